@@ -1,0 +1,69 @@
+//! Correction methods: from the LM pose and the joint torques to a better pose.
+//!
+//! A [`Method`] is trained on the first part of a recording and gives a [`Corrector`], which corrects one
+//! live measurement at a time and carries whatever state it needs (lagged inputs, a filter state) between
+//! calls, so the same object serves evaluation and live use.
+
+pub mod ekf;
+pub mod features;
+pub mod snfir;
+
+use std::path::{Path, PathBuf};
+
+use crate::Result;
+use crate::pose::XyzRpy;
+use crate::progress::Progress;
+use crate::recording::{Measurement, Sample};
+
+/// Corrects a stream of measurements, one at a time.
+pub trait Corrector: Send {
+    /// The corrected pose for `measurement`, the next sample of the stream.
+    fn correct(&mut self, measurement: &Measurement) -> XyzRpy;
+
+    /// Forgets the stream so far (lags, filter state), as before the first sample.
+    fn reset(&mut self);
+
+    /// Writes the trained model into `dir` as files starting with `stem`; returns the paths written.
+    /// Methods without parameters write nothing.
+    fn save(&self, _dir: &Path, _stem: &str) -> Result<Vec<PathBuf>> {
+        Ok(Vec::new())
+    }
+}
+
+/// A correction method: trains a [`Corrector`] on a training series.
+pub trait Method: Sync {
+    /// The name in reports and on the command line (`lm`, `ekf`, `snfir`, ...).
+    fn name(&self) -> String;
+
+    /// The fewest training rows the method can work with.
+    fn min_training_rows(&self) -> usize;
+
+    /// Trains on `training` (oldest first), reporting progress on long work.
+    fn train(&self, training: &[Sample], progress: &dyn Progress) -> Result<Box<dyn Corrector>>;
+}
+
+/// The uncorrected camera pose: the paper's "LM" rows.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct LmOnly;
+
+impl Method for LmOnly {
+    fn name(&self) -> String {
+        "lm".to_string()
+    }
+
+    fn min_training_rows(&self) -> usize {
+        0
+    }
+
+    fn train(&self, _training: &[Sample], _progress: &dyn Progress) -> Result<Box<dyn Corrector>> {
+        Ok(Box::new(LmOnly))
+    }
+}
+
+impl Corrector for LmOnly {
+    fn correct(&mut self, measurement: &Measurement) -> XyzRpy {
+        measurement.camera_lm
+    }
+
+    fn reset(&mut self) {}
+}

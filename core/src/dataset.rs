@@ -1,0 +1,164 @@
+//! The paper's public dataset layout: per process three MATLAB MAT-files, each one N x 6 float64 matrix
+//! named like the file (`Camera_LM_Milling_1.mat` holds `Camera_LM_Milling_1`).
+//!
+//! Poses are `[Tx Ty Tz (mm), roll pitch yaw (deg)]`, torques `tau1..tau6 (N m)`; rows of the three files
+//! line up one to one at 10 Hz. The loader converts to SI once ([`XyzRpy::from_dataset_row`]); the writer
+//! converts back, so recordings of the twin can be read by the same code.
+
+mod mat;
+
+use std::path::{Path, PathBuf};
+
+use crate::pose::XyzRpy;
+use crate::recording::{DATASET_SAMPLE_PERIOD_SECS, Recording, Sample};
+use crate::{Error, Result};
+
+pub use mat::{read_n_by_6, write_n_by_6};
+
+/// The paper's six processes, with the file suffix each uses.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Process {
+    /// NAS 979 milling, first pass (suffix `1`).
+    Milling1,
+    /// NAS 979 milling, second pass (suffix `2`).
+    Milling2,
+    /// Helical hole milling (suffix `3`).
+    HoleMilling,
+    /// Free-form milling with the tool rolling (suffix `Roll`).
+    MillingRoll,
+    /// Free-form milling with the tool yawing (suffix `Yaw`).
+    MillingYaw,
+    /// Free-form milling with the tool pitching (suffix `Pitch`).
+    MillingPitch,
+}
+
+impl Process {
+    /// All processes in the paper's order.
+    pub const ALL: [Process; 6] = [
+        Process::Milling1,
+        Process::Milling2,
+        Process::HoleMilling,
+        Process::MillingRoll,
+        Process::MillingYaw,
+        Process::MillingPitch,
+    ];
+
+    /// The name used on the command line and in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Process::Milling1 => "milling-1",
+            Process::Milling2 => "milling-2",
+            Process::HoleMilling => "hole-milling",
+            Process::MillingRoll => "milling-roll",
+            Process::MillingYaw => "milling-yaw",
+            Process::MillingPitch => "milling-pitch",
+        }
+    }
+
+    /// The file suffix (`Camera_LM_Milling_<suffix>.mat`).
+    pub fn suffix(self) -> &'static str {
+        match self {
+            Process::Milling1 => "1",
+            Process::Milling2 => "2",
+            Process::HoleMilling => "3",
+            Process::MillingRoll => "Roll",
+            Process::MillingYaw => "Yaw",
+            Process::MillingPitch => "Pitch",
+        }
+    }
+
+    /// Whether the tool orientation changes during the process (the paper sizes its LSTM by this).
+    pub fn orientation_varies(self) -> bool {
+        matches!(self, Process::MillingRoll | Process::MillingYaw | Process::MillingPitch)
+    }
+
+    /// The process with this name.
+    pub fn from_name(name: &str) -> Result<Self> {
+        Self::ALL.into_iter().find(|p| p.name() == name).ok_or_else(|| Error::UnknownProcess {
+            name: name.to_string(),
+            known: Self::ALL.iter().map(|p| p.name().to_string()).collect(),
+        })
+    }
+}
+
+/// The three file kinds of the layout.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum FileKind {
+    /// `Camera_LM`: pose from the camera.
+    CameraLm,
+    /// `Ground_Truth`: pose from the laser tracker.
+    GroundTruth,
+    /// `Torques`: joint torques.
+    Torques,
+}
+
+impl FileKind {
+    fn prefix(self) -> &'static str {
+        match self {
+            FileKind::CameraLm => "Camera_LM",
+            FileKind::GroundTruth => "Ground_Truth",
+            FileKind::Torques => "Torques",
+        }
+    }
+
+    /// The variable name for a suffix (also the file stem).
+    pub fn variable(self, suffix: &str) -> String {
+        format!("{}_Milling_{suffix}", self.prefix())
+    }
+
+    /// The file path in `dir` for a suffix.
+    pub fn path(self, dir: &Path, suffix: &str) -> PathBuf {
+        dir.join(format!("{}.mat", self.variable(suffix)))
+    }
+}
+
+/// Loads one process of the dataset from `dir`.
+pub fn load_process(dir: &Path, process: Process) -> Result<Recording> {
+    load_suffix(dir, process.suffix(), process.name())
+}
+
+/// Loads the three files with `suffix` from `dir` into a recording called `name`.
+pub fn load_suffix(dir: &Path, suffix: &str, name: &str) -> Result<Recording> {
+    let lm_path = FileKind::CameraLm.path(dir, suffix);
+    let truth_path = FileKind::GroundTruth.path(dir, suffix);
+    let torque_path = FileKind::Torques.path(dir, suffix);
+    let lm = read_n_by_6(&lm_path, &FileKind::CameraLm.variable(suffix))?;
+    let truth = read_n_by_6(&truth_path, &FileKind::GroundTruth.variable(suffix))?;
+    let torques = read_n_by_6(&torque_path, &FileKind::Torques.variable(suffix))?;
+    if lm.len() != truth.len() || lm.len() != torques.len() {
+        return Err(Error::RowCountMismatch {
+            process: name.to_string(),
+            lm_path,
+            lm_rows: lm.len(),
+            truth_path,
+            truth_rows: truth.len(),
+            torque_path,
+            torque_rows: torques.len(),
+        });
+    }
+    let samples = lm
+        .iter()
+        .zip(&truth)
+        .zip(&torques)
+        .map(|((lm, truth), torques)| Sample {
+            camera_lm: XyzRpy::from_dataset_row(lm),
+            truth: XyzRpy::from_dataset_row(truth),
+            torques_nm: *torques,
+        })
+        .collect();
+    Ok(Recording { name: name.to_string(), sample_period_secs: DATASET_SAMPLE_PERIOD_SECS, samples })
+}
+
+/// Writes a recording as the three files of the layout with `suffix` into `dir` (created if missing).
+pub fn write_suffix(dir: &Path, suffix: &str, recording: &Recording) -> Result<[PathBuf; 3]> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::io(dir, e))?;
+    let lm: Vec<[f64; 6]> = recording.samples.iter().map(|s| s.camera_lm.to_dataset_row()).collect();
+    let truth: Vec<[f64; 6]> = recording.samples.iter().map(|s| s.truth.to_dataset_row()).collect();
+    let torques: Vec<[f64; 6]> = recording.samples.iter().map(|s| s.torques_nm).collect();
+    let kinds = [FileKind::CameraLm, FileKind::GroundTruth, FileKind::Torques];
+    let paths = kinds.map(|kind| kind.path(dir, suffix));
+    for ((kind, path), rows) in kinds.iter().zip(&paths).zip([&lm, &truth, &torques]) {
+        write_n_by_6(path, &kind.variable(suffix), rows)?;
+    }
+    Ok(paths)
+}

@@ -1,0 +1,146 @@
+//! The core's one error type: every variant says what was expected, what came, and where.
+
+use std::path::PathBuf;
+
+/// Result with the core's [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Everything that can go wrong in the production core.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// A file could not be read or written.
+    #[error("{}: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What the operating system said.
+        source: std::io::Error,
+    },
+
+    /// A file is not a MATLAB v5 MAT-file, or it is damaged.
+    #[error("{}: not a readable MATLAB v5 MAT-file: {reason}", path.display())]
+    NotMatFile {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong with it.
+        reason: String,
+    },
+
+    /// A MAT-file does not hold the variable the dataset layout names.
+    #[error("{}: no variable named `{expected}` (found: {})", path.display(), found.join(", "))]
+    MissingVariable {
+        /// The file.
+        path: PathBuf,
+        /// The variable the layout expects.
+        expected: String,
+        /// The variables the file holds.
+        found: Vec<String>,
+    },
+
+    /// A matrix has the wrong shape or element type.
+    #[error("{}: variable `{variable}` should be {expected}, found {actual}", path.display())]
+    WrongShape {
+        /// The file.
+        path: PathBuf,
+        /// The variable.
+        variable: String,
+        /// What the layout expects (for example "a real double N x 6 matrix").
+        expected: String,
+        /// What the file holds.
+        actual: String,
+    },
+
+    /// A value that must be finite is NaN or infinite.
+    #[error("{}: non-finite value {value} at row {row}, column {column} (1-based)", path.display())]
+    NonFinite {
+        /// The file (or the stream) the value came from.
+        path: PathBuf,
+        /// Row, 1-based as MATLAB and spreadsheets count.
+        row: usize,
+        /// Column, 1-based.
+        column: usize,
+        /// The value found.
+        value: f64,
+    },
+
+    /// The three files of one process do not have the same number of rows.
+    #[error(
+        "{process}: row counts differ: {} has {lm_rows}, {} has {truth_rows}, {} has {torque_rows}",
+        lm_path.display(), truth_path.display(), torque_path.display()
+    )]
+    RowCountMismatch {
+        /// The process.
+        process: String,
+        /// The camera LM file.
+        lm_path: PathBuf,
+        /// Its rows.
+        lm_rows: usize,
+        /// The ground-truth file.
+        truth_path: PathBuf,
+        /// Its rows.
+        truth_rows: usize,
+        /// The torque file.
+        torque_path: PathBuf,
+        /// Its rows.
+        torque_rows: usize,
+    },
+
+    /// Not enough rows for what was asked.
+    #[error("too few rows for {what}: need at least {required}, have {actual}")]
+    TooFewRows {
+        /// What needed the rows (a split, a library, a window).
+        what: String,
+        /// Rows needed.
+        required: usize,
+        /// Rows available.
+        actual: usize,
+    },
+
+    /// A process name that the dataset layout does not know.
+    #[error("unknown process `{name}` (known: {})", known.join(", "))]
+    UnknownProcess {
+        /// The name given.
+        name: String,
+        /// The names the layout knows.
+        known: Vec<String>,
+    },
+
+    /// A configuration value outside its valid range.
+    #[error("invalid {field}: {reason}")]
+    InvalidConfig {
+        /// The field.
+        field: String,
+        /// Why it is invalid.
+        reason: String,
+    },
+
+    /// A model file that cannot be used.
+    #[error("{}: {reason}", path.display())]
+    BadModelFile {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
+
+    /// A numerical method failed (for example a singular system that cannot be regularised).
+    #[error("numerical failure in {what}: {reason}")]
+    Numerical {
+        /// The computation.
+        what: String,
+        /// What happened.
+        reason: String,
+    },
+}
+
+impl Error {
+    /// An I/O error on `path`.
+    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+        Self::Io { path: path.into(), source }
+    }
+
+    /// An invalid configuration field.
+    pub fn config(field: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self::InvalidConfig { field: field.into(), reason: reason.into() }
+    }
+}

@@ -1,0 +1,209 @@
+//! Evaluation against ground truth with the paper's time-series cross validation.
+//!
+//! For each training fraction f (default 30 %, 50 %, 70 %) the method is trained on the first
+//! `floor(f * rows)` rows and validated on the rest; the reported figures are the averages over the splits
+//! (the paper's protocol, Tables 7-12). The corrector runs over the whole recording from its first row, so
+//! at the first validation row it has the history a live system would have; only validation rows are scored.
+
+pub mod metric;
+pub mod paper;
+
+use std::time::Instant;
+
+use crate::correct::{Corrector, Method};
+use crate::pose::XyzRpy;
+use crate::progress::Progress;
+use crate::recording::Recording;
+use crate::{Error, Result};
+
+pub use metric::{PaperMetric, PerSampleStats, Summary, paper_metric, per_sample_stats};
+
+/// The paper's training fractions.
+pub const PAPER_TRAIN_FRACTIONS: [f64; 3] = [0.3, 0.5, 0.7];
+
+/// Settings of the cross validation.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CrossValidationConfig {
+    /// Fractions of the rows used for training, each in (0, 1); one split per fraction.
+    pub train_fractions: Vec<f64>,
+}
+
+impl Default for CrossValidationConfig {
+    fn default() -> Self {
+        Self { train_fractions: PAPER_TRAIN_FRACTIONS.to_vec() }
+    }
+}
+
+impl CrossValidationConfig {
+    /// The number of training rows of each split, checked against `rows` and `min_training_rows`.
+    pub fn split_rows(&self, rows: usize, min_training_rows: usize, method: &str) -> Result<Vec<usize>> {
+        if self.train_fractions.is_empty() {
+            return Err(Error::config("train fractions", "at least one fraction is needed"));
+        }
+        self.train_fractions
+            .iter()
+            .map(|&fraction| {
+                if !(fraction > 0.0 && fraction < 1.0) {
+                    return Err(Error::config("train fraction", format!("{fraction} is not inside (0, 1)")));
+                }
+                let train = (fraction * rows as f64).floor() as usize;
+                if train < min_training_rows.max(1) {
+                    return Err(Error::TooFewRows {
+                        what: format!("training {method} on {:.0} % of the rows", fraction * 100.0),
+                        required: (min_training_rows.max(1) as f64 / fraction).ceil() as usize,
+                        actual: rows,
+                    });
+                }
+                if train >= rows {
+                    return Err(Error::TooFewRows {
+                        what: format!("a validation part after {:.0} % of the rows", fraction * 100.0),
+                        required: train + 1,
+                        actual: rows,
+                    });
+                }
+                Ok(train)
+            })
+            .collect()
+    }
+}
+
+/// Result of one split.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SplitResult {
+    /// The training fraction.
+    pub train_fraction: f64,
+    /// Rows used for training (the first ones).
+    pub train_rows: usize,
+    /// The paper's metric on the validation rows.
+    pub metric: PaperMetric,
+    /// Per-sample statistics on the validation rows.
+    pub per_sample: PerSampleStats,
+    /// Wall time of training, seconds.
+    pub train_secs: f64,
+    /// Wall time of correcting every row of the recording, seconds.
+    pub correct_secs: f64,
+    /// The corrected poses of the validation rows (for plots).
+    pub estimates: Vec<XyzRpy>,
+}
+
+/// Result of one method on one recording.
+#[derive(Clone, Debug, PartialEq)]
+pub struct MethodResult {
+    /// The method's name.
+    pub method: String,
+    /// The paper's metric averaged over the splits.
+    pub metric: PaperMetric,
+    /// Per-sample statistics, each figure averaged over the splits.
+    pub per_sample: PerSampleStats,
+    /// The splits.
+    pub splits: Vec<SplitResult>,
+}
+
+/// Trains and validates `method` on `recording` for every split of `config`.
+pub fn evaluate(
+    recording: &Recording,
+    method: &dyn Method,
+    config: &CrossValidationConfig,
+    progress: &dyn Progress,
+) -> Result<MethodResult> {
+    evaluate_with(recording, method, config, progress, &mut |_, _| Ok(()))
+}
+
+/// [`evaluate`], handing each trained corrector to `on_trained(train_fraction, corrector)` (to save it)
+/// before it is used.
+pub fn evaluate_with(
+    recording: &Recording,
+    method: &dyn Method,
+    config: &CrossValidationConfig,
+    progress: &dyn Progress,
+    on_trained: &mut dyn FnMut(f64, &dyn Corrector) -> Result<()>,
+) -> Result<MethodResult> {
+    let name = method.name();
+    let split_rows = config.split_rows(recording.len(), method.min_training_rows(), &name)?;
+    let truths: Vec<XyzRpy> = recording.samples.iter().map(|s| s.truth).collect();
+    let mut splits = Vec::with_capacity(split_rows.len());
+    for (&train_fraction, &train_rows) in config.train_fractions.iter().zip(&split_rows) {
+        let started = Instant::now();
+        let mut corrector = method.train(&recording.samples[..train_rows], progress)?;
+        let train_secs = started.elapsed().as_secs_f64();
+        on_trained(train_fraction, corrector.as_ref())?;
+        let started = Instant::now();
+        let mut estimates = Vec::with_capacity(recording.len() - train_rows);
+        for (row, sample) in recording.samples.iter().enumerate() {
+            let estimate = corrector.correct(&sample.measurement());
+            if row >= train_rows {
+                estimates.push(estimate);
+            }
+        }
+        let correct_secs = started.elapsed().as_secs_f64();
+        let validation_truth = &truths[train_rows..];
+        splits.push(SplitResult {
+            train_fraction,
+            train_rows,
+            metric: paper_metric(&estimates, validation_truth),
+            per_sample: per_sample_stats(&estimates, validation_truth),
+            train_secs,
+            correct_secs,
+            estimates,
+        });
+    }
+    Ok(MethodResult {
+        method: name,
+        metric: mean_metric(&splits),
+        per_sample: mean_per_sample(&splits),
+        splits,
+    })
+}
+
+fn mean_metric(splits: &[SplitResult]) -> PaperMetric {
+    let n = splits.len().max(1) as f64;
+    let sum = |f: fn(&PaperMetric) -> f64| splits.iter().map(|s| f(&s.metric)).sum::<f64>() / n;
+    PaperMetric {
+        et_mm: sum(|m| m.et_mm),
+        er_deg: sum(|m| m.er_deg),
+        et_std_mm: sum(|m| m.et_std_mm),
+        er_std_deg: sum(|m| m.er_std_deg),
+    }
+}
+
+fn mean_per_sample(splits: &[SplitResult]) -> PerSampleStats {
+    let n = splits.len().max(1) as f64;
+    let mean = |f: fn(&PerSampleStats) -> &Summary| Summary {
+        mean: splits.iter().map(|s| f(&s.per_sample).mean).sum::<f64>() / n,
+        median: splits.iter().map(|s| f(&s.per_sample).median).sum::<f64>() / n,
+        p95: splits.iter().map(|s| f(&s.per_sample).p95).sum::<f64>() / n,
+        max: splits.iter().map(|s| f(&s.per_sample).max).sum::<f64>() / n,
+    };
+    PerSampleStats { position_mm: mean(|p| &p.position_mm), rotation_deg: mean(|p| &p.rotation_deg) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn split_rows_floor_the_fraction() {
+        let cv = CrossValidationConfig::default();
+        assert_eq!(cv.split_rows(19295, 2, "x").unwrap(), vec![5788, 9647, 13506]);
+    }
+
+    #[test]
+    fn split_rows_refuse_bad_fractions_and_short_recordings() {
+        let bad = CrossValidationConfig { train_fractions: vec![0.0] };
+        assert!(matches!(bad.split_rows(100, 1, "x"), Err(Error::InvalidConfig { .. })));
+        let bad = CrossValidationConfig { train_fractions: vec![1.0] };
+        assert!(matches!(bad.split_rows(100, 1, "x"), Err(Error::InvalidConfig { .. })));
+        let short = CrossValidationConfig::default();
+        match short.split_rows(100, 326, "snfir") {
+            Err(Error::TooFewRows { required, actual, .. }) => {
+                assert_eq!(actual, 100);
+                assert_eq!(required, 1087); // ceil(326 / 0.3)
+            }
+            other => panic!("expected TooFewRows, got {other:?}"),
+        }
+        assert!(matches!(
+            CrossValidationConfig { train_fractions: vec![] }.split_rows(100, 1, "x"),
+            Err(Error::InvalidConfig { .. })
+        ));
+    }
+}

@@ -1,0 +1,46 @@
+//! millpose: the command line of the millpose digital twin and test harness.
+//!
+//! Every command that prints a table also takes `--json` (one JSON document on stdout, nothing else there).
+//! Long work shows a progress bar on a terminal and stays quiet otherwise.
+
+mod evaluate;
+mod methods;
+mod progress;
+mod report;
+
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+
+/// Vision-based pose estimation for robotic machining: estimate, correct and evaluate tool poses.
+///
+/// millpose reproduces and extends Bilal, Unel et al., "Development of a vision based pose estimation
+/// system for robotic machining and improving its accuracy using LSTM neural networks and sparse
+/// regression" (RCIM 2022): an LM pose from a camera watching an ArUco target is corrected with the joint
+/// torques (SNFIR sparse regression, an EKF) and compared with a laser tracker.
+#[derive(Parser, Debug)]
+#[command(name = "millpose", version, propagate_version = true, max_term_width = 110)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    Evaluate(evaluate::EvaluateArgs),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Evaluate(args) => evaluate::run(&args),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            // Handle each error once, here: the chain says what failed and why.
+            eprintln!("error: {error:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
