@@ -19,6 +19,7 @@ pub fn method(name: &str) -> Result<Box<dyn Method>> {
         "lm" => Box::new(LmOnly),
         "ekf" => Box::new(Ekf::default()),
         "snfir-paper" => Box::new(Snfir::new(SnfirConfig::paper())),
+        "snfir" => Box::new(Snfir::new(SnfirConfig::improved())),
         _ => {
             let known: Vec<&str> = METHODS.iter().map(|(n, _)| *n).collect();
             bail!("unknown method `{name}` (known: {})", known.join(", "))

@@ -13,7 +13,7 @@ use crate::pose::XyzRpy;
 use crate::recording::{DATASET_SAMPLE_PERIOD_SECS, Recording, Sample};
 use crate::{Error, Result};
 
-pub use mat::{read_n_by_6, write_n_by_6};
+pub use mat::{read_n_by_6, write_matrix, write_n_by_6};
 
 /// The paper's six processes, with the file suffix each uses.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]

@@ -169,6 +169,22 @@ fn prescan(path: &Path, bytes: &[u8]) -> Result<()> {
 ///
 /// The file is written beside the target and renamed into place, so a crash never leaves half a file.
 pub fn write_n_by_6(path: &Path, variable: &str, rows: &[[f64; COLUMNS]]) -> Result<()> {
+    let mut column_major = Vec::with_capacity(rows.len() * COLUMNS);
+    for column in 0..COLUMNS {
+        column_major.extend(rows.iter().map(|row| row[column]));
+    }
+    write_matrix(path, variable, rows.len(), COLUMNS, &column_major)
+}
+
+/// Writes a float64 `rows x columns` matrix (values column-major, as MATLAB stores them) as variable
+/// `variable` of a new uncompressed MATLAB v5 MAT-file.
+pub fn write_matrix(
+    path: &Path,
+    variable: &str,
+    rows: usize,
+    columns: usize,
+    column_major: &[f64],
+) -> Result<()> {
     let valid_name = variable.len() <= 63
         && variable.chars().next().is_some_and(|c| c.is_ascii_alphabetic())
         && variable.chars().all(|c| c.is_ascii_alphanumeric() || c == '_');
@@ -178,20 +194,23 @@ pub fn write_n_by_6(path: &Path, variable: &str, rows: &[[f64; COLUMNS]]) -> Res
             format!("`{variable}` is not a valid MATLAB name"),
         ));
     }
-    let n = rows.len();
-    let too_big = || Error::config("MAT-file rows", format!("{n} rows exceed the v5 format's 2 GiB element"));
-    let n_i32 = i32::try_from(n).map_err(|_| too_big())?;
-    let mut payload = Vec::with_capacity(64 + n * COLUMNS * 8);
+    if column_major.len() != rows * columns {
+        return Err(Error::config(
+            "MAT-file matrix",
+            format!("{} values for a {rows} x {columns} matrix", column_major.len()),
+        ));
+    }
+    let too_big = || {
+        Error::config("MAT-file size", format!("{rows} x {columns} exceeds the v5 format's 2 GiB element"))
+    };
+    let rows_i32 = i32::try_from(rows).map_err(|_| too_big())?;
+    let columns_i32 = i32::try_from(columns).map_err(|_| too_big())?;
+    let mut payload = Vec::with_capacity(64 + column_major.len() * 8);
     // Array flags: class double, no complex/global/logical bits.
     push_element(&mut payload, MI_UINT32, &[MX_DOUBLE_CLASS.to_le_bytes(), 0u32.to_le_bytes()].concat());
-    push_element(&mut payload, MI_INT32, &[n_i32.to_le_bytes(), (COLUMNS as i32).to_le_bytes()].concat());
+    push_element(&mut payload, MI_INT32, &[rows_i32.to_le_bytes(), columns_i32.to_le_bytes()].concat());
     push_element(&mut payload, MI_INT8, variable.as_bytes());
-    let mut data = Vec::with_capacity(n * COLUMNS * 8);
-    for column in 0..COLUMNS {
-        for row in rows {
-            data.extend_from_slice(&row[column].to_le_bytes());
-        }
-    }
+    let data: Vec<u8> = column_major.iter().flat_map(|v| v.to_le_bytes()).collect();
     push_element(&mut payload, MI_DOUBLE, &data);
     let size = u32::try_from(payload.len()).map_err(|_| too_big())?;
 

@@ -109,7 +109,7 @@ pub fn summarise(values: &mut [f64]) -> Summary {
 }
 
 /// Quantile `q` in [0, 1] of sorted, non-empty `values` with linear interpolation (numpy's default).
-fn quantile_sorted(values: &[f64], q: f64) -> f64 {
+pub fn quantile_sorted(values: &[f64], q: f64) -> f64 {
     let position = q * (values.len() - 1) as f64;
     let below = position.floor() as usize;
     let above = (below + 1).min(values.len() - 1);

@@ -22,17 +22,18 @@ pub struct SubsetSolver {
 }
 
 impl SubsetSolver {
-    /// Solves `(G[S,S] + ridge * diag(G[S,S])) c = b[S]` for each right-hand side column in `rhs_columns`,
-    /// where `S = active` and `G`, `b` are `system`'s Gram matrix and right-hand sides. Returns one
-    /// coefficient vector (length `active.len()`) per requested right-hand side.
+    /// Solves `(G[S,S] + diag(penalty[S]) * diag(G[S,S])) c = b[S]` for each right-hand side column in
+    /// `rhs_columns`, where `S = active` and `G`, `b` are `system`'s Gram matrix and right-hand sides. Returns
+    /// one coefficient vector (length `active.len()`) per requested right-hand side.
     ///
-    /// `ridge` is relative to the diagonal (a ridge on the equilibrated system), 0 for plain least squares.
+    /// `penalty` (one per column, or `None` for plain least squares) is a ridge relative to the diagonal,
+    /// that is a ridge on the equilibrated system.
     pub fn solve(
         &mut self,
         system: &NormalEquations,
         active: &[usize],
         rhs_columns: &[usize],
-        ridge: f64,
+        penalty: Option<&[f64]>,
     ) -> Vec<Vec<f64>> {
         let (gram, p, rhs, m) = (&system.gram, system.columns, &system.rhs, system.outputs);
         let n = active.len();
@@ -48,6 +49,7 @@ impl SubsetSolver {
             for (j, &b) in active[..=i].iter().enumerate() {
                 let denominator = self.scale[i] * self.scale[j];
                 let value = if denominator > 0.0 { gram[a * p + b] / denominator } else { 0.0 };
+                let ridge = penalty.map_or(0.0, |p| p[a]);
                 self.factor[i * n + j] = if i == j && denominator > 0.0 { value + ridge } else { value };
             }
         }
@@ -73,29 +75,7 @@ impl SubsetSolver {
     fn factorize(&mut self, n: usize) {
         self.dependent.clear();
         self.dependent.resize(n, false);
-        let l = &mut self.factor;
-        for j in 0..n {
-            let row_j = &l[j * n..j * n + j];
-            let pivot = l[j * n + j] - dot(row_j, row_j);
-            if pivot.is_nan() || pivot <= DEPENDENT_PIVOT {
-                // Column j is (to rounding) a combination of earlier ones: drop it. Its entries below the
-                // diagonal still hold the original matrix, which later rows must not read as factor values.
-                self.dependent[j] = true;
-                l[j * n..=j * n + j].fill(0.0);
-                for i in j + 1..n {
-                    l[i * n + j] = 0.0;
-                }
-                continue;
-            }
-            let diagonal = pivot.sqrt();
-            l[j * n + j] = diagonal;
-            for i in j + 1..n {
-                let (upper, lower) = l.split_at_mut(i * n);
-                let row_j = &upper[j * n..j * n + j];
-                let row_i = &mut lower[..n];
-                row_i[j] = (row_i[j] - dot(&row_i[..j], row_j)) / diagonal;
-            }
-        }
+        cholesky_lower(&mut self.factor, n, &mut self.dependent);
     }
 
     /// Forward and back substitution on `work` with the factor (dependent columns give 0).
@@ -107,7 +87,7 @@ impl SubsetSolver {
                 x[i] = 0.0;
                 continue;
             }
-            let s = x[i] - dot(&l[i * n..i * n + i], &x[..i]);
+            let s = x[i] - dot(&l[i * n..i * n + i], &x[..i], false);
             x[i] = s / l[i * n + i];
         }
         for i in (0..n).rev() {
@@ -124,18 +104,99 @@ impl SubsetSolver {
     }
 }
 
-/// Dot product with four partial sums in a fixed order.
-fn dot(a: &[f64], b: &[f64]) -> f64 {
-    let mut acc = [0.0f64; 4];
-    let chunks = a.len() / 4;
-    for k in 0..chunks {
-        for l in 0..4 {
-            acc[l] += a[4 * k + l] * b[4 * k + l];
+/// Cholesky of the row-major lower triangle of the `n x n` matrix `l`, in place, row by row. Entries of
+/// a row are computed four at a time: the four dot products over the common prefix share the loads of the
+/// row (the kernel is bound by loads otherwise), then the few terms inside the group of four follow in
+/// order. A column whose pivot falls below [`DEPENDENT_PIVOT`] is (to rounding) a combination of earlier
+/// ones: it is marked in `dependent` and zeroed, and its entries below the diagonal (which still hold the
+/// original matrix) are zeroed too so that later rows do not read them. Compiled for AVX2+FMA and AVX-512
+/// besides the baseline and chosen at run time.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
+fn cholesky_lower(l: &mut [f64], n: usize, dependent: &mut [bool]) {
+    let fma = multiversion::target::target_cfg_f!(target_feature = "fma");
+    for i in 0..n {
+        let (upper, lower) = l.split_at_mut(i * n);
+        let row_i = &mut lower[..n];
+        let mut j = 0;
+        while j < i {
+            let width = (i - j).min(4);
+            let prefix: [f64; 4] = if width == 4 {
+                let rows: [&[f64]; 4] = std::array::from_fn(|q| &upper[(j + q) * n..(j + q) * n + j]);
+                dot4(&row_i[..j], rows, fma)
+            } else {
+                std::array::from_fn(|q| {
+                    if q < width { dot(&row_i[..j], &upper[(j + q) * n..(j + q) * n + j], fma) } else { 0.0 }
+                })
+            };
+            for q in 0..width {
+                let jj = j + q;
+                if dependent[jj] {
+                    row_i[jj] = 0.0;
+                    continue;
+                }
+                let row_jj = &upper[jj * n..jj * n + jj + 1];
+                let mut sum = row_i[jj] - prefix[q];
+                for r in j..jj {
+                    sum -= row_i[r] * row_jj[r];
+                }
+                row_i[jj] = sum / row_jj[jj];
+            }
+            j += width;
+        }
+        let pivot = row_i[i] - dot(&row_i[..i], &row_i[..i], fma);
+        if pivot.is_nan() || pivot <= DEPENDENT_PIVOT {
+            dependent[i] = true;
+            row_i[..=i].fill(0.0);
+        } else {
+            row_i[i] = pivot.sqrt();
         }
     }
-    let mut sum = (acc[0] + acc[1]) + (acc[2] + acc[3]);
-    for k in chunks * 4..a.len() {
-        sum += a[k] * b[k];
+}
+
+/// Four dot products of `a` with each of `rows` (all as long as `a`), eight partial sums each.
+#[inline(always)]
+fn dot4(a: &[f64], rows: [&[f64]; 4], fma: bool) -> [f64; 4] {
+    const LANES: usize = 8;
+    let mut acc = [[0.0f64; LANES]; 4];
+    let chunks = a
+        .chunks_exact(LANES)
+        .zip(rows[0].chunks_exact(LANES))
+        .zip(rows[1].chunks_exact(LANES))
+        .zip(rows[2].chunks_exact(LANES))
+        .zip(rows[3].chunks_exact(LANES));
+    for ((((ca, b0), b1), b2), b3) in chunks {
+        for (q, cb) in [b0, b1, b2, b3].into_iter().enumerate() {
+            for l in 0..LANES {
+                acc[q][l] = if fma { ca[l].mul_add(cb[l], acc[q][l]) } else { acc[q][l] + ca[l] * cb[l] };
+            }
+        }
+    }
+    let full = a.len() / LANES * LANES;
+    std::array::from_fn(|q| {
+        let s = &acc[q];
+        let mut sum = ((s[0] + s[1]) + (s[2] + s[3])) + ((s[4] + s[5]) + (s[6] + s[7]));
+        for (x, y) in a[full..].iter().zip(&rows[q][full..]) {
+            sum += x * y;
+        }
+        sum
+    })
+}
+
+/// Dot product with eight partial sums in a fixed order (inlined into the multiversioned callers).
+#[inline(always)]
+fn dot(a: &[f64], b: &[f64], fma: bool) -> f64 {
+    const LANES: usize = 8;
+    let mut acc = [0.0f64; LANES];
+    let (a_chunks, b_chunks) = (a.chunks_exact(LANES), b.chunks_exact(LANES));
+    let (a_tail, b_tail) = (a_chunks.remainder(), b_chunks.remainder());
+    for (ca, cb) in a_chunks.zip(b_chunks) {
+        for l in 0..LANES {
+            acc[l] = if fma { ca[l].mul_add(cb[l], acc[l]) } else { acc[l] + ca[l] * cb[l] };
+        }
+    }
+    let mut sum = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]));
+    for (x, y) in a_tail.iter().zip(b_tail) {
+        sum += x * y;
     }
     sum
 }
@@ -162,11 +223,11 @@ mod tests {
         }
         let system = NormalEquations { columns: 3, outputs: 1, rows: 5, gram, rhs, output_sum_sq: vec![0.0] };
         let mut solver = SubsetSolver::default();
-        let full = solver.solve(&system, &[0, 1, 2], &[0], 0.0);
+        let full = solver.solve(&system, &[0, 1, 2], &[0], None);
         assert!(
             (full[0][0] - 2.0).abs() < 1e-10 && (full[0][1] - 3.0).abs() < 1e-10 && full[0][2].abs() < 1e-12
         );
-        let subset = solver.solve(&system, &[0, 1], &[0], 0.0);
+        let subset = solver.solve(&system, &[0, 1], &[0], None);
         assert!((subset[0][0] - 2.0).abs() < 1e-10 && (subset[0][1] - 3.0).abs() < 1e-10);
     }
 
@@ -185,14 +246,14 @@ mod tests {
     fn dependent_columns_get_zero() {
         // Two identical columns: the second is dropped.
         let system = two_by_two([2.0, 2.0, 2.0, 2.0], [4.0, 4.0]);
-        let c = SubsetSolver::default().solve(&system, &[0, 1], &[0], 0.0);
+        let c = SubsetSolver::default().solve(&system, &[0, 1], &[0], None);
         assert!((c[0][0] - 2.0).abs() < 1e-12 && c[0][1] == 0.0, "{c:?}");
     }
 
     #[test]
     fn zero_columns_get_zero() {
         let system = two_by_two([0.0, 0.0, 0.0, 4.0], [0.0, 8.0]);
-        let c = SubsetSolver::default().solve(&system, &[0, 1], &[0], 0.0);
+        let c = SubsetSolver::default().solve(&system, &[0, 1], &[0], None);
         assert_eq!(c[0], vec![0.0, 2.0]);
     }
 }

@@ -16,13 +16,11 @@ pub struct StlsqConfig {
     pub threshold: f64,
     /// Thresholding rounds (the paper: 10).
     pub iterations: usize,
-    /// Ridge relative to the diagonal of the equilibrated normal equations (0: plain least squares).
-    pub ridge: f64,
 }
 
 impl Default for StlsqConfig {
     fn default() -> Self {
-        Self { threshold: 1e-4, iterations: 10, ridge: 0.0 }
+        Self { threshold: 1e-4, iterations: 10 }
     }
 }
 
@@ -57,7 +55,7 @@ pub fn stlsq(ne: &NormalEquations, config: &StlsqConfig, weights: Option<&[f64]>
             }
             let group: Vec<usize> =
                 (o..m).filter(|&q| stale[q] && !done[q] && active[q] == active[o]).collect();
-            let solutions = solver.solve(ne, &active[o], &group, config.ridge);
+            let solutions = solver.solve(ne, &active[o], &group, None);
             for (&q, solution) in group.iter().zip(solutions) {
                 coefficients[q].fill(0.0);
                 for (&a, value) in active[q].iter().zip(solution) {
@@ -77,14 +75,23 @@ pub fn stlsq(ne: &NormalEquations, config: &StlsqConfig, weights: Option<&[f64]>
 #[cfg(test)]
 mod tests {
     use super::super::gram::GramPlan;
-    use super::super::library::Library;
+    use super::super::library::{Library, Term};
     use super::*;
 
     #[test]
     fn recovers_a_sparse_polynomial() {
         // y0 = 1 + 2 z0 - 0.5 z0 z1, y1 = 3 z1^2; z from a deterministic sequence.
-        let library = Library::new(2, 0);
-        let plan = GramPlan::new(&library);
+        // Columns: 1, z0, z1, z0^2, z0 z1, z1^2.
+        let terms = vec![
+            Term::Constant,
+            Term::Linear(0),
+            Term::Linear(1),
+            Term::Quadratic(0, 0),
+            Term::Quadratic(0, 1),
+            Term::Quadratic(1, 1),
+        ];
+        let library = Library { variables: Vec::new(), terms };
+        let plan = GramPlan::new(&library.terms);
         let z = |r: usize| [((r * 37) % 101) as f64 / 50.0 - 1.0, ((r * 53) % 97) as f64 / 48.0 - 1.0];
         let ne = NormalEquations::build(&plan, 2, 500, |r, phi, y| {
             let zr = z(r);
@@ -92,8 +99,7 @@ mod tests {
             y[0] = 1.0 + 2.0 * zr[0] - 0.5 * zr[0] * zr[1];
             y[1] = 3.0 * zr[1] * zr[1];
         });
-        let c = stlsq(&ne, &StlsqConfig { threshold: 1e-3, iterations: 10, ridge: 0.0 }, None);
-        // Columns: 1, z0, z1, z0^2, z0 z1, z1^2.
+        let c = stlsq(&ne, &StlsqConfig { threshold: 1e-3, iterations: 10 }, None);
         let expected = [[1.0, 2.0, 0.0, 0.0, -0.5, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0, 3.0]];
         for (got, want) in c.iter().zip(&expected) {
             for (g, w) in got.iter().zip(want) {
