@@ -14,7 +14,7 @@ use crate::report;
 /// Evaluate correction methods on recorded data with the paper's protocol.
 ///
 /// For each process, reads DIR/Camera_LM_Milling_<s>.mat, Ground_Truth_Milling_<s>.mat and
-/// Torques_Milling_<s>.mat (the paper's public dataset layout, also written by `millpose run`), trains each
+/// Torques_Milling_<s>.mat (the paper's public dataset layout), trains each
 /// method on the first 30 %, 50 % and 70 % of the rows, validates on the rest, and prints the averages like
 /// the paper's Tables 7-12, with the paper's figures beside ours.
 ///
@@ -24,7 +24,6 @@ use crate::report;
 ///
 /// Example: millpose evaluate --dataset ../shared/dataset --process all --method lm,ekf,snfir --json
 #[derive(clap::Args, Debug)]
-#[command(verbatim_doc_comment)]
 pub struct EvaluateArgs {
     /// Folder holding the .mat files.
     #[arg(long, value_name = "DIR")]

@@ -131,6 +131,12 @@ pub fn evaluate_with(
         let mut estimates = Vec::with_capacity(recording.len() - train_rows);
         for (row, sample) in recording.samples.iter().enumerate() {
             let estimate = corrector.correct(&sample.measurement());
+            if !(estimate.position_m.iter().chain(estimate.rpy_rad.iter()).all(|v| v.is_finite())) {
+                return Err(Error::Numerical {
+                    what: format!("{name} trained on {train_rows} rows"),
+                    reason: format!("non-finite corrected pose at row {}", row + 1),
+                });
+            }
             if row >= train_rows {
                 estimates.push(estimate);
             }

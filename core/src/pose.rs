@@ -69,9 +69,12 @@ pub fn wrap_angle_rad(angle_rad: f64) -> f64 {
     if wrapped == -std::f64::consts::PI { std::f64::consts::PI } else { wrapped }
 }
 
-/// Geodesic angle (rad) between two rotations: the angle of `a^-1 * b`.
+/// Geodesic angle (rad, in [0, pi]) between two rotations: the angle of `a^-1 * b`. Computed from the
+/// quaternion as `2 atan2(|v|, |w|)`, which stays accurate (and defined) near 0 and pi where the
+/// trace-based `acos` loses digits or leaves its domain by rounding.
 pub fn rotation_angle_between_rad(a: &Rotation3<f64>, b: &Rotation3<f64>) -> f64 {
-    a.rotation_to(b).angle()
+    let q = UnitQuaternion::from_rotation_matrix(&a.rotation_to(b));
+    2.0 * q.imag().norm().atan2(q.w.abs())
 }
 
 #[cfg(test)]
@@ -106,6 +109,16 @@ mod tests {
         assert!((wrap_angle_rad(-PI) - PI).abs() < 1e-15);
         assert!((wrap_angle_rad(3.0 * PI / 2.0) + PI / 2.0).abs() < 1e-15);
         assert_eq!(wrap_angle_rad(0.25), 0.25);
+    }
+
+    #[test]
+    fn rotation_angle_is_defined_at_zero_and_accurate_for_tiny_angles() {
+        let r = XyzRpy::new(Vector3::zeros(), Vector3::new(0.3, -1.2, 2.9)).rotation();
+        assert_eq!(rotation_angle_between_rad(&r, &r), 0.0);
+        let tiny = r * Rotation3::from_axis_angle(&Vector3::y_axis(), 1e-9);
+        assert!((rotation_angle_between_rad(&r, &tiny) - 1e-9).abs() < 1e-15);
+        let half_turn = r * Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI);
+        assert!((rotation_angle_between_rad(&r, &half_turn) - std::f64::consts::PI).abs() < 1e-9);
     }
 
     proptest! {
