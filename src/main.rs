@@ -3,6 +3,7 @@
 //! Every command that prints a table also takes `--json` (one JSON document on stdout, nothing else there).
 //! Long work shows a progress bar on a terminal and stays quiet otherwise.
 
+mod detect;
 mod evaluate;
 mod methods;
 mod progress;
@@ -28,12 +29,16 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Command {
     Evaluate(evaluate::EvaluateArgs),
+    Detect(detect::DetectArgs),
+    Pose(detect::PoseArgs),
 }
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Evaluate(args) => evaluate::run(&args),
+        Command::Detect(args) => detect::run_detect(&args),
+        Command::Pose(args) => detect::run_pose(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -123,6 +123,33 @@ pub enum Error {
         reason: String,
     },
 
+    /// A camera file that cannot be used.
+    #[error("{}: {reason}", path.display())]
+    BadCameraFile {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
+
+    /// A marker-target file that cannot be used.
+    #[error("{}: {reason}", path.display())]
+    BadTargetFile {
+        /// The file.
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
+
+    /// An image that cannot be used.
+    #[error("{}: {reason}", path.display())]
+    BadImage {
+        /// The file (or a description of the source).
+        path: PathBuf,
+        /// What was wrong.
+        reason: String,
+    },
+
     /// A numerical method failed (for example a singular system that cannot be regularised).
     #[error("numerical failure in {what}: {reason}")]
     Numerical {

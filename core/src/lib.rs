@@ -8,13 +8,18 @@
 //! millimetres and degrees once at the edge ([`pose::XyzRpy`]); frames named in variables
 //! (`camera_from_target` maps target coordinates into the camera frame).
 
+pub mod aruco;
+pub mod camera;
 pub mod correct;
 pub mod dataset;
 pub mod error;
 pub mod eval;
+pub mod image;
 pub mod linalg;
+pub mod pnp;
 pub mod pose;
 pub mod progress;
 pub mod recording;
+pub mod target;
 
 pub use error::{Error, Result};

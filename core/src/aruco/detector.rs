@@ -1,0 +1,341 @@
+//! The marker detector: adaptive threshold, dark components, their outer contours, quadrilateral fit,
+//! bit sampling and decoding, subpixel corners. All buffers live in the [`Detector`] and are reused: after
+//! the first frame of a size, detecting allocates nothing (beyond growing `out` once).
+
+use nalgebra::Point2;
+
+use super::components::{Labeller, trace_outer};
+use super::dictionary::{BITS, Dictionary, MAX_CORRECTION_BITS};
+use super::quad::{QuadConfig, fit_quad};
+use super::refine::{RefineConfig, Refiner};
+use super::sample::{CELLS, cell_means, two_level_threshold};
+use super::threshold::AdaptiveThreshold;
+use crate::camera::Camera;
+use crate::image::GrayView;
+
+/// Settings of the detector.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DetectorConfig {
+    /// Side of the adaptive threshold's window, pixels (0: about 1/24 of the shorter image side).
+    pub window_px: usize,
+    /// Grey levels below the local mean for a pixel to be dark.
+    pub threshold_offset: u32,
+    /// Candidates closer than this to the image border are ignored (their cells cannot all be read).
+    pub border_margin_px: u32,
+    /// The quadrilateral fit.
+    pub quad: QuadConfig,
+    /// Black border cells allowed to read white (of 20).
+    pub max_border_errors: u32,
+    /// Bit errors corrected (at most [`MAX_CORRECTION_BITS`]).
+    pub max_correction_bits: u32,
+    /// Least difference between the mean light and mean dark cell, grey levels.
+    pub min_cell_contrast: f64,
+    /// Subpixel refinement (`None`: corners from the pixel contour).
+    pub refine: Option<RefineConfig>,
+}
+
+impl Default for DetectorConfig {
+    fn default() -> Self {
+        Self {
+            window_px: 0,
+            threshold_offset: 7,
+            border_margin_px: 2,
+            quad: QuadConfig::default(),
+            max_border_errors: 2,
+            max_correction_bits: MAX_CORRECTION_BITS,
+            min_cell_contrast: 25.0,
+            refine: Some(RefineConfig::default()),
+        }
+    }
+}
+
+/// A detected marker.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Detection {
+    /// Dictionary id.
+    pub id: u32,
+    /// Corners in pixels, OpenCV's order (top-left, top-right, bottom-right, bottom-left of the marker).
+    pub corners_px: [Point2<f64>; 4],
+    /// Bits corrected while decoding.
+    pub bit_errors: u32,
+    /// RMS distance of the edge points from the fitted edges, pixels (`None` if not refined).
+    pub edge_rms_px: Option<f64>,
+}
+
+/// Where the candidates of the last image went (for diagnosing missed markers).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DetectStats {
+    /// Dark components of plausible size.
+    pub components: usize,
+    /// Components whose contour is not a convex quadrilateral.
+    pub not_quad: usize,
+    /// Quads whose cells could not all be sampled or lack contrast.
+    pub low_contrast: usize,
+    /// Quads with too many white border cells.
+    pub bad_border: usize,
+    /// Quads whose bits match no code.
+    pub no_code: usize,
+    /// Markers whose subpixel refinement failed (kept with pixel corners).
+    pub unrefined: usize,
+}
+
+/// The detector with its buffers.
+#[derive(Debug)]
+pub struct Detector {
+    config: DetectorConfig,
+    dictionary: Dictionary,
+    size: (usize, usize),
+    mask: Vec<u8>,
+    threshold: AdaptiveThreshold,
+    labeller: Labeller,
+    contour: Vec<(u32, u32)>,
+    refiner: Refiner,
+    stats: DetectStats,
+}
+
+impl Detector {
+    /// A detector for images of `width x height` (other sizes work too: buffers are resized once).
+    pub fn new(config: DetectorConfig, width: usize, height: usize) -> Self {
+        let mut detector = Self {
+            config,
+            dictionary: Dictionary::default(),
+            size: (0, 0),
+            mask: Vec::new(),
+            threshold: AdaptiveThreshold::default(),
+            labeller: Labeller::default(),
+            contour: Vec::new(),
+            refiner: Refiner::default(),
+            stats: DetectStats::default(),
+        };
+        detector.resize(width, height);
+        detector
+    }
+
+    /// The settings.
+    pub fn config(&self) -> &DetectorConfig {
+        &self.config
+    }
+
+    /// What happened to the candidates of the last image.
+    pub fn stats(&self) -> &DetectStats {
+        &self.stats
+    }
+
+    fn resize(&mut self, width: usize, height: usize) {
+        if self.size != (width, height) {
+            self.size = (width, height);
+            self.mask = vec![0; width * height];
+            self.contour = Vec::with_capacity(4 * (width + height));
+        }
+    }
+
+    /// Detects the markers of `image` into `out` (cleared first). With `camera`, corners are refined on
+    /// straight edges in undistorted coordinates. Images smaller than a marker give no detections.
+    pub fn detect(&mut self, image: &GrayView<'_>, camera: Option<&Camera>, out: &mut Vec<Detection>) {
+        out.clear();
+        self.stats = DetectStats::default();
+        let (w, h) = (image.width(), image.height());
+        let min_side = self.config.quad.min_side_px.max(4.0) as usize;
+        if w < min_side + 4 || h < min_side + 4 {
+            return;
+        }
+        self.resize(w, h);
+        let window =
+            if self.config.window_px > 0 { self.config.window_px } else { (w.min(h) / 24).max(3) | 1 };
+        self.threshold.apply(image, window, self.config.threshold_offset, &mut self.mask);
+        self.labeller.label(&self.mask, w, h);
+        let margin = self.config.border_margin_px;
+        for index in 0..self.labeller.components.len() {
+            let c = self.labeller.components[index];
+            let (cw, ch) = (c.max_x - c.min_x + 1, c.max_y - c.min_y + 1);
+            // Oblique markers are narrow: only their longer extent must reach the smallest marker size.
+            if (cw.max(ch) as usize) < MIN_MARKER_PX || (cw.min(ch) as usize) < min_side {
+                continue;
+            }
+            if c.min_x < margin
+                || c.min_y < margin
+                || c.max_x + margin >= w as u32
+                || c.max_y + margin >= h as u32
+            {
+                continue;
+            }
+            self.stats.components += 1;
+            let max_points = 4 * (cw + ch) as usize + 16;
+            if !trace_outer(&self.mask, w, h, c.start, max_points, &mut self.contour) {
+                self.stats.not_quad += 1;
+                continue;
+            }
+            let Some(quad) = fit_quad(&self.contour, &self.config.quad) else {
+                self.stats.not_quad += 1;
+                continue;
+            };
+            let Some(detection) = self.decode(image, &quad, camera) else { continue };
+            merge(out, detection);
+        }
+    }
+
+    /// Decodes a candidate and refines its corners. A candidate that does not decode from its pixel-level
+    /// corners is refined first and read again: on small or oblique markers, where a cell is one or two
+    /// pixels, subpixel corners make the difference.
+    fn decode(
+        &mut self,
+        image: &GrayView<'_>,
+        quad: &[Point2<f64>; 4],
+        camera: Option<&Camera>,
+    ) -> Option<Detection> {
+        let (decoded, quad, refined) = match self.read(image, quad) {
+            Ok(decoded) => (decoded, *quad, None),
+            Err(first) => {
+                let side = (0..4).map(|k| (quad[(k + 1) % 4] - quad[k]).norm()).sum::<f64>() / 4.0;
+                let worth_retrying = first != Reject::NotMarker && side < RETRY_BELOW_SIDE_PX;
+                let retry = self.config.refine.filter(|_| worth_retrying).and_then(|config| {
+                    let r = self.refiner.refine(image, quad, CELLS as f64, camera, &config)?;
+                    let decoded = self.read(image, &r.corners).ok()?;
+                    Some((decoded, r.corners, Some(r)))
+                });
+                match retry {
+                    Some(found) => found,
+                    None => {
+                        match first {
+                            Reject::Contrast => self.stats.low_contrast += 1,
+                            Reject::Border | Reject::NotMarker => self.stats.bad_border += 1,
+                            Reject::Code => self.stats.no_code += 1,
+                        }
+                        return None;
+                    }
+                }
+            }
+        };
+        // The sampled grid is the canonical marker turned `rotation` quarter turns counter-clockwise, so
+        // the marker's top-left corner is the grid's corner `-rotation` (mod 4) clockwise from quad[0].
+        let first = (4 - usize::from(decoded.rotation)) % 4;
+        let order =
+            |q: &[Point2<f64>; 4]| -> [Point2<f64>; 4] { std::array::from_fn(|k| q[(first + k) % 4]) };
+        let ordered = order(&quad);
+        let (corners_px, edge_rms_px) = match (refined, self.config.refine) {
+            (Some(r), _) => (ordered, Some(r.edge_rms_px)),
+            (None, Some(config)) => match self.refiner.refine(image, &ordered, CELLS as f64, camera, &config)
+            {
+                Some(r) => (r.corners, Some(r.edge_rms_px)),
+                None => {
+                    self.stats.unrefined += 1;
+                    (ordered, None)
+                }
+            },
+            (None, None) => (ordered, None),
+        };
+        Some(Detection { id: decoded.id, corners_px, bit_errors: decoded.bit_errors, edge_rms_px })
+    }
+
+    /// Reads the bits of a quad and matches them against the dictionary.
+    fn read(
+        &self,
+        image: &GrayView<'_>,
+        quad: &[Point2<f64>; 4],
+    ) -> Result<super::dictionary::Decoded, Reject> {
+        let means = cell_means(image, quad).ok_or(Reject::Contrast)?;
+        let (threshold, dark, light) = two_level_threshold(&means);
+        if light - dark < self.config.min_cell_contrast {
+            return Err(Reject::Contrast);
+        }
+        let mut border_errors = 0;
+        let mut code = 0u16;
+        for r in 0..CELLS {
+            for c in 0..CELLS {
+                let white = means[r * CELLS + c] > threshold;
+                if is_border(r, c) {
+                    border_errors += u32::from(white);
+                } else if white {
+                    code |= 1 << (15 - (BITS * (r - 1) + (c - 1)));
+                }
+            }
+        }
+        if border_errors > self.config.max_border_errors {
+            return Err(Reject::Border);
+        }
+        // Nothing inside a marker is darker than its black border: a candidate whose "border" is grey
+        // background around a white margin (the ring of a marker's quiet zone) fails here.
+        let border_mean =
+            (0..CELLS * CELLS).filter(|&i| is_border(i / CELLS, i % CELLS)).map(|i| means[i]).sum::<f64>()
+                / (4 * (CELLS - 1)) as f64;
+        let darkest = means.iter().copied().fold(f64::INFINITY, f64::min);
+        let darker = (border_mean - darkest) / (light - dark);
+        // A real marker sits in a light quiet zone: half a cell outside its border must be light. Checked
+        // when something inside is notably darker than the border (the blur of small, oblique markers can
+        // lighten their border cells, so that alone does not reject them).
+        let suspicious = darker > DARKER_THAN_BORDER_IF_DARK_OUTSIDE
+            && outside_mean(image, quad).is_none_or(|m| m < border_mean + LIGHT_OUTSIDE * (light - dark));
+        if darker > DARKER_THAN_BORDER || suspicious {
+            return Err(Reject::NotMarker);
+        }
+        self.dictionary
+            .decode(code, self.config.max_correction_bits.min(MAX_CORRECTION_BITS))
+            .ok_or(Reject::Code)
+    }
+}
+
+/// Why a candidate is not a marker.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Reject {
+    /// Cells off the image or too little contrast.
+    Contrast,
+    /// The black border is not black.
+    Border,
+    /// The bits match no code.
+    Code,
+    /// Something inside is darker than the "border": not a marker however well its corners are known.
+    NotMarker,
+}
+
+/// Candidates with a mean side below this that fail to decode are refined and read again, pixels (on
+/// larger ones a cell spans several pixels and the pixel-level corners read as well).
+const RETRY_BELOW_SIDE_PX: f64 = 48.0;
+
+/// Smallest marker extent considered, pixels (six cells of under two pixels cannot be read).
+const MIN_MARKER_PX: usize = 12;
+
+/// A cell darker than the border's mean by more than this fraction of the contrast rejects a candidate...
+const DARKER_THAN_BORDER: f64 = 0.6;
+/// ... and by more than this one, unless the quiet zone outside is lighter than the border by...
+const DARKER_THAN_BORDER_IF_DARK_OUTSIDE: f64 = 0.3;
+/// ... this fraction of the contrast.
+const LIGHT_OUTSIDE: f64 = 0.4;
+
+/// The mean grey half a cell outside the quad's sides (4 points per side); `None` off the image.
+fn outside_mean(image: &GrayView<'_>, quad: &[Point2<f64>; 4]) -> Option<f64> {
+    let h = super::sample::square_to_quad(quad)?;
+    let offset = -0.5 / CELLS as f64;
+    let mut sum = 0.0;
+    for i in 0..4 {
+        let t = (i as f64 + 0.5) / 4.0;
+        for (u, v) in [(t, offset), (1.0 - offset, t), (t, 1.0 - offset), (offset, t)] {
+            let p = super::sample::map(&h, u, v)?;
+            sum += image.sample(p.x, p.y)?;
+        }
+    }
+    Some(sum / 16.0)
+}
+
+fn is_border(r: usize, c: usize) -> bool {
+    r == 0 || c == 0 || r == CELLS - 1 || c == CELLS - 1
+}
+
+fn centre(corners: &[Point2<f64>; 4]) -> Point2<f64> {
+    Point2::from(corners.iter().fold(nalgebra::Vector2::zeros(), |acc, p| acc + p.coords) / 4.0)
+}
+
+/// Adds `detection` unless the same marker was already found at the same place (then the better one stays).
+fn merge(out: &mut Vec<Detection>, detection: Detection) {
+    let side = (detection.corners_px[1] - detection.corners_px[0]).norm();
+    let here = centre(&detection.corners_px);
+    if let Some(existing) =
+        out.iter_mut().find(|d| d.id == detection.id && (centre(&d.corners_px) - here).norm() < 0.5 * side)
+    {
+        let score = |d: &Detection| (d.bit_errors, d.edge_rms_px.is_none());
+        if score(&detection) < score(existing) {
+            *existing = detection;
+        }
+        return;
+    }
+    out.push(detection);
+}

@@ -1,0 +1,194 @@
+//! Grey images: the detector's input, from files (any common format, colour converted to luminance,
+//! 16-bit scaled to 8) or from a camera buffer without copying.
+
+use std::path::Path;
+
+use crate::{Error, Result};
+
+/// Largest accepted image side, pixels (a guard against decompression bombs and absurd buffers).
+pub const MAX_SIDE: u32 = 16384;
+/// Largest decoded allocation accepted while reading a file, bytes.
+const MAX_DECODE_BYTES: u64 = 512 * 1024 * 1024;
+
+/// A borrowed 8-bit grey image, row-major with a row stride (>= width).
+#[derive(Clone, Copy, Debug)]
+pub struct GrayView<'a> {
+    width: usize,
+    height: usize,
+    stride: usize,
+    data: &'a [u8],
+}
+
+impl<'a> GrayView<'a> {
+    /// A view of `data` (rows of `stride` bytes, `width` of them pixels); `None` if the buffer is too small.
+    pub fn new(width: usize, height: usize, stride: usize, data: &'a [u8]) -> Option<Self> {
+        let needed = if height == 0 { 0 } else { (height - 1).checked_mul(stride)?.checked_add(width)? };
+        (stride >= width && data.len() >= needed).then_some(Self { width, height, stride, data })
+    }
+
+    /// Width, pixels.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Height, pixels.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Row `y` (exactly `width` pixels).
+    pub fn row(&self, y: usize) -> &'a [u8] {
+        &self.data[y * self.stride..y * self.stride + self.width]
+    }
+
+    /// Pixel at integer coordinates (caller keeps them inside).
+    pub fn get(&self, x: usize, y: usize) -> u8 {
+        self.data[y * self.stride + x]
+    }
+
+    /// Bilinear sample at `(x, y)` with pixel centres at integers; `None` outside `[0, w-1] x [0, h-1]`.
+    pub fn sample(&self, x: f64, y: f64) -> Option<f64> {
+        let (w, h) = (self.width as f64, self.height as f64);
+        if !(x >= 0.0 && y >= 0.0 && x <= w - 1.0 && y <= h - 1.0) {
+            return None;
+        }
+        // Truncation is the floor for the non-negative coordinates checked above (and avoids a libm call
+        // on targets without SSE4.1).
+        let x0 = (x as usize).min(self.width.saturating_sub(2));
+        let y0 = (y as usize).min(self.height.saturating_sub(2));
+        let (x1, y1) = ((x0 + 1).min(self.width - 1), (y0 + 1).min(self.height - 1));
+        let (fx, fy) = (x - x0 as f64, y - y0 as f64);
+        let at = |xx: usize, yy: usize| f64::from(self.data[yy * self.stride + xx]);
+        let top = at(x0, y0) * (1.0 - fx) + at(x1, y0) * fx;
+        let bottom = at(x0, y1) * (1.0 - fx) + at(x1, y1) * fx;
+        Some(top * (1.0 - fy) + bottom * fy)
+    }
+}
+
+/// An owned 8-bit grey image.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct GrayImage {
+    /// Width, pixels.
+    pub width: usize,
+    /// Height, pixels.
+    pub height: usize,
+    /// Pixels, row-major, no padding.
+    pub data: Vec<u8>,
+}
+
+impl GrayImage {
+    /// A black image.
+    pub fn new(width: usize, height: usize) -> Self {
+        Self { width, height, data: vec![0; width * height] }
+    }
+
+    /// The view of the whole image.
+    pub fn view(&self) -> GrayView<'_> {
+        GrayView { width: self.width, height: self.height, stride: self.width, data: &self.data }
+    }
+
+    /// Reads an image file (PNG, JPEG, BMP, PNM, TIFF): colour is converted to luminance, 16-bit samples
+    /// are scaled to 8 bits. Damaged, empty or oversized files give an error naming the file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        Self::decode(&bytes).map_err(|reason| Error::BadImage { path: path.to_path_buf(), reason })
+    }
+
+    /// Decodes image bytes (see [`load`](Self::load)).
+    pub fn decode(bytes: &[u8]) -> std::result::Result<Self, String> {
+        if bytes.is_empty() {
+            return Err("empty file".to_string());
+        }
+        let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
+            .with_guessed_format()
+            .map_err(|e| format!("cannot read: {e}"))?;
+        if reader.format().is_none() {
+            return Err("not an image in a supported format (PNG, JPEG, BMP, PNM, TIFF)".to_string());
+        }
+        let mut limits = image::Limits::default();
+        limits.max_image_width = Some(MAX_SIDE);
+        limits.max_image_height = Some(MAX_SIDE);
+        limits.max_alloc = Some(MAX_DECODE_BYTES);
+        reader.limits(limits);
+        let decoded = reader.decode().map_err(|e| format!("cannot decode: {e}"))?;
+        let gray = decoded.into_luma8();
+        let (width, height) = (gray.width() as usize, gray.height() as usize);
+        if width == 0 || height == 0 {
+            return Err(format!("empty image ({width} x {height})"));
+        }
+        Ok(Self { width, height, data: gray.into_raw() })
+    }
+
+    /// Writes an 8-bit grey PNG.
+    pub fn save_png(&self, path: &Path) -> Result<()> {
+        let (w, h) = (u32::try_from(self.width), u32::try_from(self.height));
+        let (Ok(w), Ok(h)) = (w, h) else {
+            return Err(Error::BadImage {
+                path: path.to_path_buf(),
+                reason: "too large to write".to_string(),
+            });
+        };
+        image::save_buffer_with_format(
+            path,
+            &self.data,
+            w,
+            h,
+            image::ExtendedColorType::L8,
+            image::ImageFormat::Png,
+        )
+        .map_err(|e| Error::BadImage { path: path.to_path_buf(), reason: e.to_string() })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn colour_and_16_bit_images_become_grey() {
+        let dir = tempfile::tempdir().unwrap();
+        let rgb = dir.path().join("rgb.png");
+        image::save_buffer(&rgb, &[255, 0, 0, 0, 0, 255], 2, 1, image::ExtendedColorType::Rgb8).unwrap();
+        let g = GrayImage::load(&rgb).unwrap();
+        assert_eq!((g.width, g.height), (2, 1));
+        // Rec. 709 luminance: red brighter than blue.
+        assert!(g.data[0] > g.data[1] && g.data[1] > 0);
+        let wide = dir.path().join("16.png");
+        let samples: Vec<u8> = [0u16, 65535].iter().flat_map(|v| v.to_ne_bytes()).collect();
+        image::save_buffer(&wide, &samples, 2, 1, image::ExtendedColorType::L16).unwrap();
+        assert_eq!(GrayImage::load(&wide).unwrap().data, vec![0, 255]);
+    }
+
+    #[test]
+    fn damaged_files_are_errors() {
+        assert!(GrayImage::decode(&[]).unwrap_err().contains("empty"));
+        assert!(GrayImage::decode(b"hello world").unwrap_err().contains("supported format"));
+        let mut png = Vec::new();
+        image::write_buffer_with_format(
+            &mut std::io::Cursor::new(&mut png),
+            &[7u8; 64],
+            8,
+            8,
+            image::ExtendedColorType::L8,
+            image::ImageFormat::Png,
+        )
+        .unwrap();
+        for cut in [8, 20, png.len() - 5] {
+            assert!(GrayImage::decode(&png[..cut]).is_err(), "truncated at {cut}");
+        }
+    }
+
+    #[test]
+    fn bilinear_sampling_uses_pixel_centres() {
+        let img = GrayImage { width: 2, height: 2, data: vec![0, 100, 100, 200] };
+        let v = img.view();
+        assert_eq!(v.sample(0.0, 0.0), Some(0.0));
+        assert_eq!(v.sample(1.0, 1.0), Some(200.0));
+        assert_eq!(v.sample(0.5, 0.5), Some(100.0));
+        assert_eq!(v.sample(1.5, 0.0), None);
+        assert_eq!(v.sample(-0.1, 0.0), None);
+        let strided = [0u8, 100, 9, 100, 200, 9];
+        assert_eq!(GrayView::new(2, 2, 3, &strided).unwrap().sample(0.5, 0.5), Some(100.0));
+        assert!(GrayView::new(2, 2, 3, &strided[..4]).is_none());
+    }
+}

@@ -1,0 +1,287 @@
+//! The pose of a marker target from its detected corners: `camera_from_target`.
+//!
+//! Start: the previous pose when tracking (kept if it fits the corners), otherwise both IPPE solutions of
+//! the marker that covers the most pixels ([`ippe`]); each start is refined by Levenberg-Marquardt over
+//! every detected corner of the target ([`lm`]) and the lowest cost wins, which resolves the planar
+//! ambiguity whenever markers of two planes are seen. Corners whose residual exceeds a robust bound are
+//! rejected and the pose refined again. When only one plane is seen the two solutions can be close in
+//! cost: the ratio is reported, and when tracking the one nearer the previous pose is kept.
+
+pub mod ippe;
+pub mod lm;
+
+use nalgebra::{Isometry3, Matrix6, Point2, Rotation3, Translation3, UnitQuaternion, Vector2};
+
+use crate::aruco::Detection;
+use crate::camera::Camera;
+use crate::target::Target;
+use lm::{Correspondence, LmConfig, LmSolution};
+
+/// Settings of the pose estimator.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoseConfig {
+    /// The solver.
+    pub lm: LmConfig,
+    /// Start from the previous pose when there is one.
+    pub tracking: bool,
+    /// A tracked pose is kept if its reprojection RMS is below this, pixels (else the closed form runs).
+    pub tracking_accept_rms_px: f64,
+    /// Corners with a residual above `max(outlier_min_px, outlier_sigmas * robust sigma)` are rejected.
+    pub outlier_sigmas: f64,
+    /// See `outlier_sigmas`, pixels.
+    pub outlier_min_px: f64,
+    /// Rounds of outlier rejection.
+    pub outlier_rounds: usize,
+    /// Two single-plane solutions whose costs are within this ratio count as ambiguous.
+    pub ambiguity_ratio: f64,
+}
+
+impl Default for PoseConfig {
+    fn default() -> Self {
+        Self {
+            lm: LmConfig::default(),
+            tracking: true,
+            tracking_accept_rms_px: 1.5,
+            outlier_sigmas: 4.0,
+            outlier_min_px: 1.5,
+            outlier_rounds: 2,
+            ambiguity_ratio: 2.0,
+        }
+    }
+}
+
+/// A pose with its diagnostics.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PoseResult {
+    /// The pose: maps target coordinates (m) into the camera frame.
+    pub camera_from_target: Isometry3<f64>,
+    /// RMS reprojection error of the corners used, pixels.
+    pub reprojection_rms_px: f64,
+    /// Markers that contributed corners.
+    pub markers_used: usize,
+    /// Corners used.
+    pub corners_used: usize,
+    /// Corners rejected as outliers.
+    pub corners_rejected: usize,
+    /// LM iterations of the final solve.
+    pub iterations: usize,
+    /// Whether the final solve converged.
+    pub converged: bool,
+    /// Covariance of the left perturbation `(rotation vector rad, translation m)`: `s^2 (J^T J)^-1`.
+    pub covariance: Matrix6<f64>,
+    /// Whether all markers used lie in one plane.
+    pub single_plane: bool,
+    /// Cost of the other single-plane solution over this one's (`None` when two planes were seen).
+    pub ambiguity_ratio: Option<f64>,
+}
+
+/// Estimates poses, remembering the last one for tracking.
+#[derive(Debug)]
+pub struct PoseEstimator {
+    config: PoseConfig,
+    previous: Option<Isometry3<f64>>,
+    correspondences: Vec<Correspondence>,
+    marker_of: Vec<usize>,
+    active: Vec<bool>,
+}
+
+impl PoseEstimator {
+    /// An estimator with no previous pose.
+    pub fn new(config: PoseConfig) -> Self {
+        Self {
+            config,
+            previous: None,
+            correspondences: Vec::new(),
+            marker_of: Vec::new(),
+            active: Vec::new(),
+        }
+    }
+
+    /// Forgets the previous pose.
+    pub fn reset(&mut self) {
+        self.previous = None;
+    }
+
+    /// The pose of `target` from `detections` (markers not in the target are ignored); `None` when no
+    /// marker of the target was detected or no start converges to a pose in front of the camera.
+    pub fn estimate(
+        &mut self,
+        camera: &Camera,
+        target: &Target,
+        detections: &[Detection],
+    ) -> Option<PoseResult> {
+        self.correspondences.clear();
+        self.marker_of.clear();
+        let mut used = Vec::new();
+        for (k, d) in detections.iter().enumerate() {
+            let Some(marker) = target.marker(d.id) else { continue };
+            if used.iter().any(|(id, _)| *id == d.id) {
+                continue; // a target's ids are unique: a second detection of an id is wrong
+            }
+            used.push((d.id, k));
+            for (p, uv) in marker.corners_m.iter().zip(&d.corners_px) {
+                self.correspondences.push(Correspondence { point_in_target: *p, observed_px: *uv });
+                self.marker_of.push(used.len() - 1);
+            }
+        }
+        if used.is_empty() {
+            return None;
+        }
+        self.active.clear();
+        self.active.resize(self.correspondences.len(), true);
+        let normals: Vec<_> =
+            used.iter().filter_map(|(id, _)| target.marker(*id)).map(|m| m.normal()).collect();
+        let single_plane = normals.iter().all(|n| n.dot(&normals[0]) > 1.0 - 1e-9);
+
+        let mut best: Option<LmSolution> = None;
+        let mut ambiguity_ratio = None;
+        if self.config.tracking
+            && let Some(previous) = self.previous
+        {
+            let s = lm::solve(camera, &self.correspondences, &self.active, &previous, &self.config.lm);
+            if rms(&s, self.correspondences.len()) < self.config.tracking_accept_rms_px {
+                best = Some(s);
+            }
+        }
+        if best.is_none() {
+            let (largest_id, detection_index) = *used.iter().max_by(|a, b| {
+                area(&detections[a.1].corners_px).total_cmp(&area(&detections[b.1].corners_px))
+            })?;
+            let marker = target.marker(largest_id)?;
+            let starts = closed_form_starts(camera, marker, &detections[detection_index])?;
+            let mut solutions: Vec<LmSolution> = starts
+                .iter()
+                .map(|start| lm::solve(camera, &self.correspondences, &self.active, start, &self.config.lm))
+                .filter(|s| s.cost.is_finite())
+                .collect();
+            solutions.sort_by(|a, b| a.cost.total_cmp(&b.cost));
+            if single_plane && solutions.len() == 2 {
+                let ratio = solutions[1].cost / solutions[0].cost.max(f64::MIN_POSITIVE);
+                ambiguity_ratio = Some(ratio);
+                if ratio < self.config.ambiguity_ratio
+                    && let Some(previous) = self.previous
+                {
+                    // Ambiguous: keep the solution that continues the motion.
+                    let distance =
+                        |s: &LmSolution| s.camera_from_target.rotation.angle_to(&previous.rotation);
+                    solutions.sort_by(|a, b| distance(a).total_cmp(&distance(b)));
+                }
+            }
+            best = solutions.into_iter().next();
+        }
+        let mut solution = best?;
+        let mut rejected = 0;
+        for _ in 0..self.config.outlier_rounds {
+            let newly = self.reject_outliers(camera, &solution.camera_from_target);
+            if newly == 0 {
+                break;
+            }
+            rejected += newly;
+            solution = lm::solve(
+                camera,
+                &self.correspondences,
+                &self.active,
+                &solution.camera_from_target,
+                &self.config.lm,
+            );
+        }
+        let corners_used = self.active.iter().filter(|a| **a).count();
+        if corners_used < 4 || !solution.cost.is_finite() {
+            return None;
+        }
+        let markers_used = (0..used.len())
+            .filter(|&m| self.active.iter().zip(&self.marker_of).any(|(a, k)| *a && *k == m))
+            .count();
+        let dof = (2 * corners_used).saturating_sub(6).max(1) as f64;
+        let sigma2 = solution.cost / dof;
+        let covariance = solution
+            .information
+            .try_inverse()
+            .map_or(Matrix6::from_element(f64::INFINITY), |inv| inv * sigma2);
+        self.previous = Some(solution.camera_from_target);
+        Some(PoseResult {
+            camera_from_target: solution.camera_from_target,
+            reprojection_rms_px: (solution.cost / corners_used as f64).sqrt(),
+            markers_used,
+            corners_used,
+            corners_rejected: rejected,
+            iterations: solution.iterations,
+            converged: solution.converged,
+            covariance,
+            single_plane,
+            ambiguity_ratio,
+        })
+    }
+
+    /// Deactivates corners far off the pose; returns how many.
+    fn reject_outliers(&mut self, camera: &Camera, pose: &Isometry3<f64>) -> usize {
+        let mut residuals: Vec<f64> = self
+            .correspondences
+            .iter()
+            .zip(&self.active)
+            .filter(|(_, a)| **a)
+            .map(|(c, _)| lm::residual(camera, pose, c).map_or(f64::INFINITY, |r| r.norm()))
+            .collect();
+        if residuals.len() <= 4 {
+            return 0;
+        }
+        residuals.sort_by(f64::total_cmp);
+        let sigma = 1.4826 * residuals[residuals.len() / 2];
+        let limit = (self.config.outlier_sigmas * sigma).max(self.config.outlier_min_px);
+        let mut count = 0;
+        for (c, a) in self.correspondences.iter().zip(self.active.iter_mut()) {
+            if *a && lm::residual(camera, pose, c).is_none_or(|r| r.norm() > limit) {
+                *a = false;
+                count += 1;
+            }
+        }
+        count
+    }
+}
+
+fn rms(s: &LmSolution, n: usize) -> f64 {
+    (s.cost / n.max(1) as f64).sqrt()
+}
+
+/// Shoelace area of a quad, pixels^2.
+fn area(q: &[Point2<f64>; 4]) -> f64 {
+    0.5 * (0..4).map(|k| q[k].x * q[(k + 1) % 4].y - q[(k + 1) % 4].x * q[k].y).sum::<f64>().abs()
+}
+
+/// The two IPPE poses of one detected marker, as `camera_from_target`.
+fn closed_form_starts(
+    camera: &Camera,
+    marker: &crate::target::TargetMarker,
+    detection: &Detection,
+) -> Option<[Isometry3<f64>; 2]> {
+    let [tl, tr, _, _] = marker.corners_m;
+    let centre = marker.centre();
+    let e1 = (tr - tl).normalize();
+    let normal = marker.normal();
+    let e2 = normal.cross(&e1);
+    // target_from_plane maps (a, b, 0) in the marker's plane frame into the target frame.
+    let basis = Rotation3::from_matrix_unchecked(nalgebra::Matrix3::from_columns(&[e1, e2, normal]));
+    let target_from_plane = Isometry3::from_parts(
+        Translation3::from(centre.coords),
+        UnitQuaternion::from_rotation_matrix(&basis),
+    );
+    let plane_points: Vec<Point2<f64>> = marker
+        .corners_m
+        .iter()
+        .map(|p| {
+            let q = target_from_plane.inverse() * p;
+            Point2::new(q.x, q.y)
+        })
+        .collect();
+    let image: Vec<Vector2<f64>> = detection
+        .corners_px
+        .iter()
+        .map(|uv| camera.unproject(uv).map(|r| Vector2::new(r.x, r.y)))
+        .collect::<Option<_>>()?;
+    let solutions = ippe::ippe(&plane_points, &image)?;
+    Some(solutions.map(|(r, t)| {
+        let camera_from_plane =
+            Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&r));
+        camera_from_plane * target_from_plane.inverse()
+    }))
+}

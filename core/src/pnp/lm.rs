@@ -1,0 +1,244 @@
+//! Levenberg-Marquardt on the reprojection error (the paper's Eqs. 5-10) with an analytic Jacobian.
+//!
+//! Parameters: a perturbation `(w, v)` applied on the left, `camera_from_target <- exp(w, v) *
+//! camera_from_target`, so a target point `p` seen at `q = R p + t` moves to `q + w x q + v` to first order,
+//! and `d q / d (w, v) = [-[q]x | I]`. Residuals are `project(q) - observed` in pixels, two per corner, in
+//! the order of the correspondences. The normal equations (6 x 6) are accumulated directly.
+
+use nalgebra::{Isometry3, Matrix6, Point2, Point3, SMatrix, Translation3, UnitQuaternion, Vector3, Vector6};
+
+use crate::camera::Camera;
+
+/// A 3D point of the target and where it was seen.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Correspondence {
+    /// Point in the target frame, metres.
+    pub point_in_target: Point3<f64>,
+    /// Observed pixel.
+    pub observed_px: Point2<f64>,
+}
+
+/// Settings of the solver.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LmConfig {
+    /// Iterations at most.
+    pub max_iterations: usize,
+    /// Converged when a step moves no point by more than this, pixels (estimated from the step).
+    pub step_tolerance: f64,
+    /// Initial damping relative to the normal equations' diagonal.
+    pub initial_damping: f64,
+}
+
+impl Default for LmConfig {
+    fn default() -> Self {
+        Self { max_iterations: 50, step_tolerance: 1e-10, initial_damping: 1e-4 }
+    }
+}
+
+/// The outcome of a solve.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LmSolution {
+    /// The refined pose.
+    pub camera_from_target: Isometry3<f64>,
+    /// Sum of squared residuals, px^2.
+    pub cost: f64,
+    /// Iterations done.
+    pub iterations: usize,
+    /// Whether the step tolerance was reached.
+    pub converged: bool,
+    /// `J^T J` at the solution (for the covariance).
+    pub information: Matrix6<f64>,
+}
+
+/// The residual (pixels) of one correspondence under a pose; `None` behind the camera.
+pub fn residual(
+    camera: &Camera,
+    pose: &Isometry3<f64>,
+    c: &Correspondence,
+) -> Option<nalgebra::Vector2<f64>> {
+    camera.project(&(pose * c.point_in_target)).map(|p| p - c.observed_px)
+}
+
+/// Residual and its 2 x 6 Jacobian with respect to the left perturbation `(w, v)`.
+pub fn residual_with_jacobian(
+    camera: &Camera,
+    pose: &Isometry3<f64>,
+    c: &Correspondence,
+) -> Option<(nalgebra::Vector2<f64>, SMatrix<f64, 2, 6>)> {
+    let q = pose * c.point_in_target;
+    let (uv, d_uv_d_q) = camera.project_with_jacobian(&q)?;
+    let mut d_q = SMatrix::<f64, 3, 6>::zeros();
+    // -[q]x
+    d_q[(0, 1)] = q.z;
+    d_q[(0, 2)] = -q.y;
+    d_q[(1, 0)] = -q.z;
+    d_q[(1, 2)] = q.x;
+    d_q[(2, 0)] = q.y;
+    d_q[(2, 1)] = -q.x;
+    d_q[(0, 3)] = 1.0;
+    d_q[(1, 4)] = 1.0;
+    d_q[(2, 5)] = 1.0;
+    Some((uv - c.observed_px, d_uv_d_q * d_q))
+}
+
+/// Applies the perturbation `delta = (w, v)` on the left.
+pub fn perturb(pose: &Isometry3<f64>, delta: &Vector6<f64>) -> Isometry3<f64> {
+    let w = Vector3::new(delta[0], delta[1], delta[2]);
+    let v = Vector3::new(delta[3], delta[4], delta[5]);
+    Isometry3::from_parts(Translation3::from(v), UnitQuaternion::from_scaled_axis(w)) * pose
+}
+
+fn cost_of(
+    camera: &Camera,
+    pose: &Isometry3<f64>,
+    correspondences: &[Correspondence],
+    active: &[bool],
+) -> f64 {
+    let mut cost = 0.0;
+    for (c, &on) in correspondences.iter().zip(active) {
+        if on {
+            match residual(camera, pose, c) {
+                Some(r) => cost += r.norm_squared(),
+                None => return f64::INFINITY,
+            }
+        }
+    }
+    cost
+}
+
+/// Minimises the reprojection error of the `active` correspondences from `initial`.
+pub fn solve(
+    camera: &Camera,
+    correspondences: &[Correspondence],
+    active: &[bool],
+    initial: &Isometry3<f64>,
+    config: &LmConfig,
+) -> LmSolution {
+    let mut pose = *initial;
+    let mut cost = cost_of(camera, &pose, correspondences, active);
+    let mut damping = config.initial_damping;
+    let mut information = Matrix6::zeros();
+    let mut converged = false;
+    let mut iterations = 0;
+    while iterations < config.max_iterations {
+        iterations += 1;
+        let mut jtj = Matrix6::zeros();
+        let mut jtr = Vector6::zeros();
+        for (c, &on) in correspondences.iter().zip(active) {
+            if !on {
+                continue;
+            }
+            if let Some((r, j)) = residual_with_jacobian(camera, &pose, c) {
+                jtj += j.transpose() * j;
+                jtr += j.transpose() * r;
+            }
+        }
+        information = jtj;
+        let mut improved = false;
+        // Raise the damping until a step lowers the cost (a handful of tries at most).
+        for _ in 0..10 {
+            let mut a = jtj;
+            for k in 0..6 {
+                a[(k, k)] += damping * jtj[(k, k)].max(1e-12);
+            }
+            let Some(step) = a.cholesky().map(|ch| -ch.solve(&jtr)) else {
+                damping *= 10.0;
+                continue;
+            };
+            let candidate = perturb(&pose, &step);
+            let candidate_cost = cost_of(camera, &candidate, correspondences, active);
+            if candidate_cost <= cost {
+                let relative_drop = (cost - candidate_cost) / cost.max(f64::MIN_POSITIVE);
+                pose = candidate;
+                cost = candidate_cost;
+                damping = (damping * 0.1).max(1e-12);
+                improved = true;
+                // Step size in pixels: the step's effect through the Jacobian, summed over points.
+                let moved = (step.transpose() * jtj * step)[(0, 0)].max(0.0).sqrt();
+                if moved < config.step_tolerance.max(1e-9 * cost.sqrt()) || relative_drop < 1e-15 {
+                    converged = true;
+                }
+                break;
+            }
+            damping *= 10.0;
+        }
+        if !improved {
+            // No step lowers the cost: a minimum to rounding.
+            converged = true;
+        }
+        if converged {
+            break;
+        }
+    }
+    LmSolution { camera_from_target: pose, cost, iterations, converged, information }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Distortion;
+
+    fn camera() -> Camera {
+        Camera {
+            width: 640,
+            height: 480,
+            fx: 900.0,
+            fy: 905.0,
+            cx: 320.0,
+            cy: 240.0,
+            skew: 0.0,
+            distortion: Distortion { k1: -0.1, k2: 0.02, p1: 0.001, p2: 0.0, k3: 0.0 },
+        }
+    }
+
+    #[test]
+    fn jacobian_matches_central_differences() {
+        let cam = camera();
+        let pose = Isometry3::new(Vector3::new(0.02, -0.01, 0.9), Vector3::new(0.3, -0.2, 0.1));
+        let c = Correspondence {
+            point_in_target: Point3::new(0.05, 0.03, -0.02),
+            observed_px: Point2::new(300.0, 250.0),
+        };
+        let (_, j) = residual_with_jacobian(&cam, &pose, &c).unwrap();
+        let h = 1e-7;
+        for k in 0..6 {
+            let mut d = Vector6::zeros();
+            d[k] = h;
+            let plus = residual(&cam, &perturb(&pose, &d), &c).unwrap();
+            let minus = residual(&cam, &perturb(&pose, &(-d)), &c).unwrap();
+            let numeric = (plus - minus) / (2.0 * h);
+            for r in 0..2 {
+                // The exponential map agrees with the linear model to O(h^2): ~1e-6 px here.
+                assert!(
+                    (numeric[r] - j[(r, k)]).abs() < 1e-4 * j[(r, k)].abs().max(1.0),
+                    "param {k} row {r}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn recovers_a_pose_from_noisy_start() {
+        let cam = camera();
+        let truth = Isometry3::new(Vector3::new(0.03, 0.02, 1.1), Vector3::new(0.5, 0.3, -0.2));
+        let points: Vec<Point3<f64>> = (0..40)
+            .map(|i| {
+                Point3::new(
+                    ((i * 7) % 11) as f64 * 0.01 - 0.05,
+                    ((i * 5) % 9) as f64 * 0.012 - 0.05,
+                    ((i * 3) % 7) as f64 * 0.01,
+                )
+            })
+            .collect();
+        let correspondences: Vec<Correspondence> = points
+            .iter()
+            .map(|p| Correspondence { point_in_target: *p, observed_px: cam.project(&(truth * p)).unwrap() })
+            .collect();
+        let start = perturb(&truth, &Vector6::new(0.05, -0.04, 0.03, 0.01, -0.02, 0.03));
+        let active = vec![true; correspondences.len()];
+        let s = solve(&cam, &correspondences, &active, &start, &LmConfig::default());
+        assert!(s.converged);
+        assert!((s.camera_from_target.translation.vector - truth.translation.vector).norm() < 1e-9);
+        assert!(s.camera_from_target.rotation.angle_to(&truth.rotation) < 1e-9);
+    }
+}
