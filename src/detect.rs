@@ -96,18 +96,24 @@ pub fn run_detect(args: &DetectArgs) -> Result<()> {
         detector.detect(&image.view(), camera.as_ref(), &mut detections);
         let detect_secs = started.elapsed().as_secs_f64();
         if !args.json {
-            println!(
-                "{}: {} markers in {:.3} ms ({:?})",
+            let s = detector.stats();
+            let mut text = format!(
+                "{}: {} markers in {:.3} ms ({} candidates: {} not quadrilateral, {} low contrast, {} bad border, {} no code)\n",
                 path.display(),
                 detections.len(),
                 detect_secs * 1e3,
-                detector.stats()
+                s.components,
+                s.not_quad,
+                s.low_contrast,
+                s.bad_border,
+                s.no_code
             );
             for d in &detections {
                 let corners: Vec<String> =
                     d.corners_px.iter().map(|p| format!("({:.3}, {:.3})", p.x, p.y)).collect();
-                println!("  id {:3}  {}", d.id, corners.join(" "));
+                text.push_str(&format!("  id {:3}  {}\n", d.id, corners.join(" ")));
             }
+            crate::output::stdout(&text)?;
         }
         images.push(json!({
             "path": path,
@@ -118,7 +124,7 @@ pub fn run_detect(args: &DetectArgs) -> Result<()> {
         }));
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&json!({ "images": images }))?);
+        crate::output::line(&serde_json::to_string_pretty(&json!({ "images": images }))?)?;
     }
     if failures > 0 {
         bail!("{failures} of {} images could not be read", args.images.len());
@@ -174,7 +180,7 @@ pub fn run_pose(args: &PoseArgs) -> Result<()> {
             match &result {
                 Some(p) => {
                     let t = p.camera_from_target.translation.vector * 1000.0;
-                    println!(
+                    crate::output::line(&format!(
                         "{}: {} markers, pose t = ({:.2}, {:.2}, {:.2}) mm, reprojection RMS {:.3} px, {} corners, {} iterations",
                         path.display(),
                         detections.len(),
@@ -184,9 +190,13 @@ pub fn run_pose(args: &PoseArgs) -> Result<()> {
                         p.reprojection_rms_px,
                         p.corners_used,
                         p.iterations
-                    );
+                    ))?;
                 }
-                None => println!("{}: {} markers, no pose", path.display(), detections.len()),
+                None => crate::output::line(&format!(
+                    "{}: {} markers, no pose",
+                    path.display(),
+                    detections.len()
+                ))?,
             }
         }
         images.push(json!({
@@ -202,7 +212,7 @@ pub fn run_pose(args: &PoseArgs) -> Result<()> {
         }));
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&json!({ "images": images }))?);
+        crate::output::line(&serde_json::to_string_pretty(&json!({ "images": images }))?)?;
     }
     if failures > 0 {
         bail!("{failures} of {} images could not be read", args.images.len());

@@ -110,9 +110,9 @@ pub fn run(args: &EvaluateArgs) -> Result<()> {
         }
     }
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report::json::document(&reports))?);
+        crate::output::line(&serde_json::to_string_pretty(&report::json::document(&reports))?)?;
     } else {
-        print!("{}", report::table::render(&reports, &args.train_fractions));
+        crate::output::stdout(&report::table::render(&reports, &args.train_fractions))?;
     }
     Ok(())
 }

@@ -6,8 +6,10 @@
 mod detect;
 mod evaluate;
 mod methods;
+mod output;
 mod progress;
 mod report;
+mod target_cmd;
 
 use std::process::ExitCode;
 
@@ -19,6 +21,10 @@ use clap::{Parser, Subcommand};
 /// system for robotic machining and improving its accuracy using LSTM neural networks and sparse
 /// regression" (RCIM 2022): an LM pose from a camera watching an ArUco target is corrected with the joint
 /// torques (SNFIR sparse regression, an EKF) and compared with a laser tracker.
+///
+/// Start with `millpose evaluate --dataset DIR` (the paper's tables on its public dataset), `millpose
+/// detect IMAGE...` and `millpose pose --camera C --target T IMAGE...` (markers and target poses), and
+/// `millpose target` (the paper's five-face target as a file).
 #[derive(Parser, Debug)]
 #[command(name = "millpose", version, propagate_version = true, max_term_width = 110)]
 struct Cli {
@@ -31,6 +37,7 @@ enum Command {
     Evaluate(evaluate::EvaluateArgs),
     Detect(detect::DetectArgs),
     Pose(detect::PoseArgs),
+    Target(target_cmd::TargetArgs),
 }
 
 fn main() -> ExitCode {
@@ -39,6 +46,7 @@ fn main() -> ExitCode {
         Command::Evaluate(args) => evaluate::run(&args),
         Command::Detect(args) => detect::run_detect(&args),
         Command::Pose(args) => detect::run_pose(&args),
+        Command::Target(args) => target_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -7,8 +7,9 @@
 //! - `detect/<case>`: one 640 x 480 frame through the whole detector (threshold, components, contours,
 //!   quads, decoding, subpixel corners), one thread, buffers warm.
 //! - `threshold/<case>`, `label/<case>`: the first two stages alone.
-//! - `pose/lm-160`: Levenberg-Marquardt from a perturbed start on 160 synthetic corners of the five-face
-//!   target (goal: under 20 us; OpenCV's ITERATIVE solvePnP takes 160-200 us).
+//! - `pose/lm-160`: Levenberg-Marquardt on 160 synthetic corners of the five-face target through a
+//!   distorting lens, from a start 1-2 degrees and 5-10 mm off (goal: under 20 us; OpenCV's ITERATIVE
+//!   solvePnP takes 160-200 us); `pose/lm-160-tracking` from a tenth of that offset (the previous frame).
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, reason = "benchmarks fail loudly")]
 
@@ -56,7 +57,10 @@ fn detection(c: &mut Criterion) {
 }
 
 fn pose(c: &mut Criterion) {
-    let camera = Camera::pinhole(640, 480, 1100.0, 1100.0, 319.5, 239.5);
+    // A realistic lens: the distortion terms are part of every projection and Jacobian.
+    let mut camera = Camera::pinhole(640, 480, 1100.0, 1100.0, 319.5, 239.5);
+    camera.distortion =
+        millpose_core::camera::Distortion { k1: -0.12, k2: 0.05, p1: 0.0008, p2: -0.0005, k3: 0.0 };
     let target = FiveFaceConfig::default().build();
     let truth = Isometry3::new(Vector3::new(0.02, -0.03, 1.4), Vector3::new(0.5, -0.6, 0.3));
     // All 160 corners (a pose benchmark does not need visibility: the cost is per correspondence).
@@ -68,10 +72,14 @@ fn pose(c: &mut Criterion) {
         .collect();
     assert_eq!(correspondences.len(), 160);
     let active = vec![true; 160];
-    let start = lm::perturb(&truth, &Vector6::new(0.01, -0.02, 0.015, 0.005, 0.004, -0.01));
-    c.bench_function("pose/lm-160", |b| {
-        b.iter(|| lm::solve(&camera, black_box(&correspondences), &active, &start, &LmConfig::default()))
-    });
+    // Cold: a start 1-2 degrees and 5-10 mm off (a closed-form start); tracking: the previous frame's pose
+    // at 10 Hz, a tenth of that.
+    for (label, scale) in [("lm-160", 1.0), ("lm-160-tracking", 0.1)] {
+        let start = lm::perturb(&truth, &(Vector6::new(0.01, -0.02, 0.015, 0.005, 0.004, -0.01) * scale));
+        c.bench_function(&format!("pose/{label}"), |b| {
+            b.iter(|| lm::solve(&camera, black_box(&correspondences), &active, &start, &LmConfig::default()))
+        });
+    }
 }
 
 criterion_group!(vision, detection, pose);

@@ -51,6 +51,7 @@ impl Distortion {
     }
 
     /// Distorted normalised coordinates of `p` and the Jacobian `d distorted / d p`.
+    #[inline]
     pub fn apply_with_jacobian(&self, p: &Vector2<f64>) -> (Vector2<f64>, Matrix2<f64>) {
         let (x, y) = (p.x, p.y);
         let r2 = x * x + y * y;
@@ -68,7 +69,16 @@ impl Distortion {
 
     /// Distorted normalised coordinates of `p`.
     pub fn apply(&self, p: &Vector2<f64>) -> Vector2<f64> {
-        self.apply_with_jacobian(p).0
+        if self.is_zero() {
+            return *p;
+        }
+        let (x, y) = (p.x, p.y);
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
+        Vector2::new(
+            x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x),
+            y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y,
+        )
     }
 
     /// The undistorted normalised coordinates whose distortion is `distorted`, by Newton's method from
@@ -143,16 +153,35 @@ impl Camera {
     }
 
     /// Pixel of a point in the camera frame and `d pixel / d point_in_camera`; `None` if `Z <= 0`.
+    ///
+    /// With `M = K2 D` (`K2 = [fx skew; 0 fy]`, `D` the distortion's Jacobian) and `n = (X/Z, Y/Z)`, each
+    /// row of the result is `[m0 / Z, m1 / Z, -(m0 nx + m1 ny) / Z]`, written out (this is the inner loop
+    /// of every pose solve).
+    #[inline]
     pub fn project_with_jacobian(&self, p: &Point3<f64>) -> Option<(Point2<f64>, Matrix2x3<f64>)> {
         if p.z <= 0.0 {
             return None;
         }
         let inv_z = 1.0 / p.z;
         let n = Vector2::new(p.x * inv_z, p.y * inv_z);
-        let (d, d_d_n) = self.distortion.apply_with_jacobian(&n);
-        let d_n_p = Matrix2x3::new(inv_z, 0.0, -n.x * inv_z, 0.0, inv_z, -n.y * inv_z);
-        let d_uv_d = Matrix2::new(self.fx, self.skew, 0.0, self.fy);
-        Some((self.pixel_from_distorted(&d), d_uv_d * d_d_n * d_n_p))
+        let (d, j) = if self.distortion.is_zero() {
+            (n, Matrix2::identity())
+        } else {
+            self.distortion.apply_with_jacobian(&n)
+        };
+        let m00 = self.fx * j[(0, 0)] + self.skew * j[(1, 0)];
+        let m01 = self.fx * j[(0, 1)] + self.skew * j[(1, 1)];
+        let m10 = self.fy * j[(1, 0)];
+        let m11 = self.fy * j[(1, 1)];
+        let jacobian = Matrix2x3::new(
+            m00 * inv_z,
+            m01 * inv_z,
+            -(m00 * n.x + m01 * n.y) * inv_z,
+            m10 * inv_z,
+            m11 * inv_z,
+            -(m10 * n.x + m11 * n.y) * inv_z,
+        );
+        Some((self.pixel_from_distorted(&d), jacobian))
     }
 
     /// The undistorted normalised coordinates (a ray `(x, y, 1)`) of a pixel; `None` where undistortion

@@ -41,7 +41,7 @@ impl Default for PoseConfig {
         Self {
             lm: LmConfig::default(),
             tracking: true,
-            tracking_accept_rms_px: 1.5,
+            tracking_accept_rms_px: 1.0,
             outlier_sigmas: 4.0,
             outlier_min_px: 1.5,
             outlier_rounds: 2,
@@ -133,33 +133,41 @@ impl PoseEstimator {
             used.iter().filter_map(|(id, _)| target.marker(*id)).map(|m| m.normal()).collect();
         let single_plane = normals.iter().all(|n| n.dot(&normals[0]) > 1.0 - 1e-9);
 
-        let mut best: Option<LmSolution> = None;
+        // The tracked start is enough when two planes are seen and it fits; with one plane the pose is
+        // ambiguous, so both closed-form solutions are always tried beside it.
+        let tracked = (self.config.tracking)
+            .then_some(self.previous)
+            .flatten()
+            .map(|previous| {
+                lm::solve(camera, &self.correspondences, &self.active, &previous, &self.config.lm)
+            })
+            .filter(|s| s.cost.is_finite());
+        let tracked_fits = tracked
+            .as_ref()
+            .is_some_and(|s| rms(s, self.correspondences.len()) < self.config.tracking_accept_rms_px);
         let mut ambiguity_ratio = None;
-        if self.config.tracking
-            && let Some(previous) = self.previous
-        {
-            let s = lm::solve(camera, &self.correspondences, &self.active, &previous, &self.config.lm);
-            if rms(&s, self.correspondences.len()) < self.config.tracking_accept_rms_px {
-                best = Some(s);
-            }
-        }
-        if best.is_none() {
+        let best = if tracked_fits && !single_plane {
+            tracked
+        } else {
             let (largest_id, detection_index) = *used.iter().max_by(|a, b| {
                 area(&detections[a.1].corners_px).total_cmp(&area(&detections[b.1].corners_px))
             })?;
             let marker = target.marker(largest_id)?;
-            let starts = closed_form_starts(camera, marker, &detections[detection_index])?;
-            let mut solutions: Vec<LmSolution> = starts
-                .iter()
-                .map(|start| lm::solve(camera, &self.correspondences, &self.active, start, &self.config.lm))
-                .filter(|s| s.cost.is_finite())
-                .collect();
+            let mut solutions: Vec<LmSolution> =
+                closed_form_starts(camera, marker, &detections[detection_index])
+                    .into_iter()
+                    .flatten()
+                    .map(|start| {
+                        lm::solve(camera, &self.correspondences, &self.active, &start, &self.config.lm)
+                    })
+                    .filter(|s| s.cost.is_finite())
+                    .collect();
             solutions.sort_by(|a, b| a.cost.total_cmp(&b.cost));
             if single_plane && solutions.len() == 2 {
                 let ratio = solutions[1].cost / solutions[0].cost.max(f64::MIN_POSITIVE);
                 ambiguity_ratio = Some(ratio);
                 if ratio < self.config.ambiguity_ratio
-                    && let Some(previous) = self.previous
+                    && let Some(previous) = self.previous.filter(|_| self.config.tracking)
                 {
                     // Ambiguous: keep the solution that continues the motion.
                     let distance =
@@ -167,8 +175,19 @@ impl PoseEstimator {
                     solutions.sort_by(|a, b| distance(a).total_cmp(&distance(b)));
                 }
             }
-            best = solutions.into_iter().next();
-        }
+            // A tracked solution that fits better than every closed-form one wins (it is one of them,
+            // refined from nearer).
+            match (solutions.into_iter().next(), tracked) {
+                (Some(c), Some(t))
+                    if t.cost < c.cost
+                        && ambiguity_ratio.is_none_or(|r| r >= self.config.ambiguity_ratio) =>
+                {
+                    Some(t)
+                }
+                (Some(c), _) => Some(c),
+                (None, t) => t,
+            }
+        };
         let mut solution = best?;
         let mut rejected = 0;
         for _ in 0..self.config.outlier_rounds {

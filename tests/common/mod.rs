@@ -66,3 +66,62 @@ pub fn synthetic_recording(rows: usize, seed: u64) -> Recording {
         .collect();
     Recording { name: "synthetic".to_string(), sample_period_secs: DATASET_SAMPLE_PERIOD_SECS, samples }
 }
+
+use millpose_core::aruco::dictionary::Dictionary;
+use millpose_core::image::GrayImage;
+use nalgebra::{Matrix3, Point2, Vector3 as V3};
+
+/// Renders markers into a grey image by supersampling (`ss x ss` samples per pixel, pixel centres at
+/// integer coordinates): each marker is given by the homography from its unit square (marker image, (0,0)
+/// top-left, 6 x 6 cells) to the image, drawn on a white margin of `margin_cells` on a grey background.
+pub fn render_markers(
+    width: usize,
+    height: usize,
+    markers: &[(u32, Matrix3<f64>)],
+    margin_cells: f64,
+    ss: usize,
+) -> GrayImage {
+    let dictionary = Dictionary::default();
+    let inverse: Vec<(Matrix3<f64>, [[u8; 4]; 4])> =
+        markers.iter().map(|(id, h)| (h.try_inverse().unwrap(), dictionary.bits(*id).unwrap())).collect();
+    let (background, white, black) = (110.0, 215.0, 30.0);
+    let mut img = GrayImage::new(width, height);
+    for y in 0..height {
+        for x in 0..width {
+            let mut sum = 0.0;
+            for sy in 0..ss {
+                for sx in 0..ss {
+                    let px = x as f64 - 0.5 + (sx as f64 + 0.5) / ss as f64;
+                    let py = y as f64 - 0.5 + (sy as f64 + 0.5) / ss as f64;
+                    let mut value = background;
+                    for (inv, bits) in &inverse {
+                        let q = inv * V3::new(px, py, 1.0);
+                        let (u, v) = (q.x / q.z * 6.0, q.y / q.z * 6.0);
+                        let m = margin_cells;
+                        if u >= -m && u < 6.0 + m && v >= -m && v < 6.0 + m {
+                            value = if u < 0.0 || v < 0.0 || u >= 6.0 || v >= 6.0 {
+                                white
+                            } else {
+                                let (c, r) = (u as usize, v as usize);
+                                if r == 0 || c == 0 || r == 5 || c == 5 || bits[r - 1][c - 1] == 0 {
+                                    black
+                                } else {
+                                    white
+                                }
+                            };
+                        }
+                    }
+                    sum += value;
+                }
+            }
+            img.data[y * width + x] = (sum / (ss * ss) as f64).round() as u8;
+        }
+    }
+    img
+}
+
+/// The homography of a marker whose corners (top-left, top-right, bottom-right, bottom-left) land at
+/// `corners`.
+pub fn marker_homography(corners: [Point2<f64>; 4]) -> Matrix3<f64> {
+    millpose_core::aruco::sample::square_to_quad(&corners).unwrap()
+}

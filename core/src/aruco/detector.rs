@@ -89,6 +89,7 @@ pub struct Detector {
     threshold: AdaptiveThreshold,
     labeller: Labeller,
     contour: Vec<(u32, u32)>,
+    quad_scratch: Vec<nalgebra::Vector2<f64>>,
     refiner: Refiner,
     stats: DetectStats,
 }
@@ -104,6 +105,7 @@ impl Detector {
             threshold: AdaptiveThreshold::default(),
             labeller: Labeller::default(),
             contour: Vec::new(),
+            quad_scratch: Vec::new(),
             refiner: Refiner::default(),
             stats: DetectStats::default(),
         };
@@ -165,7 +167,7 @@ impl Detector {
                 self.stats.not_quad += 1;
                 continue;
             }
-            let Some(quad) = fit_quad(&self.contour, &self.config.quad) else {
+            let Some(quad) = fit_quad(&self.contour, &self.config.quad, &mut self.quad_scratch) else {
                 self.stats.not_quad += 1;
                 continue;
             };

@@ -33,14 +33,22 @@ impl Default for QuadConfig {
 type Line = (Vector2<f64>, Vector2<f64>);
 
 /// The four corners of `contour` (pixel coordinates of a closed, clockwise-on-screen contour), clockwise on
-/// the screen (y down), or `None` if the contour is not a convex quadrilateral.
-pub fn fit_quad(contour: &[(u32, u32)], config: &QuadConfig) -> Option<[Point2<f64>; 4]> {
+/// the screen (y down), or `None` if the contour is not a convex quadrilateral. `scratch` is reused
+/// between calls.
+pub fn fit_quad(
+    contour: &[(u32, u32)],
+    config: &QuadConfig,
+    scratch: &mut Vec<Vector2<f64>>,
+) -> Option<[Point2<f64>; 4]> {
     let n = contour.len();
     if n < 8 {
         return None;
     }
-    let p = |i: usize| Vector2::new(f64::from(contour[i].0), f64::from(contour[i].1));
-    let centroid = (0..n).fold(Vector2::zeros(), |acc, i| acc + p(i)) / n as f64;
+    scratch.clear();
+    scratch.extend(contour.iter().map(|&(x, y)| Vector2::new(f64::from(x), f64::from(y))));
+    let points: &[Vector2<f64>] = scratch;
+    let p = |i: usize| points[i];
+    let centroid = points.iter().fold(Vector2::zeros(), |acc, q| acc + q) / n as f64;
     let farthest_from = |q: Vector2<f64>| {
         (0..n).max_by(|&a, &b| (p(a) - q).norm_squared().total_cmp(&(p(b) - q).norm_squared()))
     };
@@ -74,15 +82,22 @@ pub fn fit_quad(contour: &[(u32, u32)], config: &QuadConfig) -> Option<[Point2<f
         }
         let direction = (pb - pa) / length;
         let skip = (config.corner_skip_rate * length).max(1.0);
-        let middle = |j: usize| {
-            let q = p((start + j) % n);
-            let along = (q - pa).dot(&direction);
-            (along > skip && along < length - skip).then_some(q)
-        };
+        // The middle of the side's run of points (the run may wrap around the contour's start).
         let run = (end + n - start) % n;
-        let line = total_least_squares((0..run).filter_map(middle))?;
+        let (first, second) = if start + run <= n {
+            (&points[start..start + run], &points[..0])
+        } else {
+            (&points[start..], &points[..start + run - n])
+        };
+        let middle = || {
+            first.iter().chain(second).copied().filter(move |q| {
+                let along = (q - pa).dot(&direction);
+                along > skip && along < length - skip
+            })
+        };
+        let line = total_least_squares(middle())?;
         let normal = Vector2::new(-line.1.y, line.1.x);
-        if (0..run).filter_map(middle).any(|q| (q - line.0).dot(&normal).abs() > tolerance) {
+        if middle().any(|q| (q - line.0).dot(&normal).abs() > tolerance) {
             return None;
         }
         lines[k] = line;
@@ -151,7 +166,7 @@ mod tests {
 
     #[test]
     fn finds_the_corners_of_a_rectangle_in_clockwise_order() {
-        let quad = fit_quad(&rectangle(10, 20, 40, 35), &QuadConfig::default()).unwrap();
+        let quad = fit_quad(&rectangle(10, 20, 40, 35), &QuadConfig::default(), &mut Vec::new()).unwrap();
         let expected = [(10.0, 20.0), (40.0, 20.0), (40.0, 35.0), (10.0, 35.0)];
         for (got, want) in quad.iter().zip(expected) {
             assert!((got.x - want.0).abs() < 1e-9 && (got.y - want.1).abs() < 1e-9, "{got}");
@@ -165,7 +180,7 @@ mod tests {
             .into_iter()
             .filter(|&(x, y)| !((x == 10 || x == 50) && (y == 10 || y == 40)))
             .collect();
-        let quad = fit_quad(&c, &QuadConfig::default()).unwrap();
+        let quad = fit_quad(&c, &QuadConfig::default(), &mut Vec::new()).unwrap();
         // The contour now starts after the missing top-left pixel: the first corner is the top-right one.
         let expected = [(50.0, 10.0), (50.0, 40.0), (10.0, 40.0), (10.0, 10.0)];
         for (got, want) in quad.iter().zip(expected) {
@@ -175,7 +190,7 @@ mod tests {
 
     #[test]
     fn rejects_small_and_non_quadrilateral_contours() {
-        assert!(fit_quad(&rectangle(0, 0, 3, 3), &QuadConfig::default()).is_none());
+        assert!(fit_quad(&rectangle(0, 0, 3, 3), &QuadConfig::default(), &mut Vec::new()).is_none());
         // An L shape: the extreme points make a quad the contour does not follow.
         let mut l = Vec::new();
         l.extend((0..=30).map(|x| (x, 0)));
@@ -184,6 +199,6 @@ mod tests {
         l.extend((11..=30).map(|y| (10, y)));
         l.extend((0..10).rev().map(|x| (x, 30)));
         l.extend((1..30).rev().map(|y| (0, y)));
-        assert!(fit_quad(&l, &QuadConfig::default()).is_none());
+        assert!(fit_quad(&l, &QuadConfig::default(), &mut Vec::new()).is_none());
     }
 }

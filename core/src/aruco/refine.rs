@@ -42,7 +42,7 @@ impl Default for RefineConfig {
             min_search_px: 2.0,
             max_search_px: 4.0,
             step_px: 0.5,
-            points_per_edge: 24,
+            points_per_edge: 16,
             end_margin: 0.15,
             min_contrast: 12.0,
             max_shift_cells: 0.6,

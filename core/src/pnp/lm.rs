@@ -23,7 +23,8 @@ pub struct Correspondence {
 pub struct LmConfig {
     /// Iterations at most.
     pub max_iterations: usize,
-    /// Converged when a step moves no point by more than this, pixels (estimated from the step).
+    /// Converged when a step changes the residual vector by less than this, pixels (its norm, from the
+    /// linearisation: `|J step|`); 1e-3 px is two orders below the noise of the best corners.
     pub step_tolerance: f64,
     /// Initial damping relative to the normal equations' diagonal.
     pub initial_damping: f64,
@@ -31,7 +32,7 @@ pub struct LmConfig {
 
 impl Default for LmConfig {
     fn default() -> Self {
-        Self { max_iterations: 50, step_tolerance: 1e-10, initial_damping: 1e-4 }
+        Self { max_iterations: 50, step_tolerance: 1e-3, initial_damping: 1e-8 }
     }
 }
 
@@ -88,25 +89,70 @@ pub fn perturb(pose: &Isometry3<f64>, delta: &Vector6<f64>) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::from(v), UnitQuaternion::from_scaled_axis(w)) * pose
 }
 
-fn cost_of(
+/// The pose as a rotation matrix and translation (cheaper to apply to many points than a quaternion).
+fn matrix_form(pose: &Isometry3<f64>) -> (nalgebra::Matrix3<f64>, Vector3<f64>) {
+    (*pose.rotation.to_rotation_matrix().matrix(), pose.translation.vector)
+}
+
+/// Cost, `J^T J` and `J^T r` of the active correspondences in one pass (infinite cost if a point is
+/// behind the camera). Per row `a` of `d pixel / d q`, the Jacobian row is `[q x a, a]`
+/// (`d q / d w = -[q]x`, and `a . (w x q) = w . (q x a)`); `J^T J` is accumulated on its upper triangle.
+fn linearise(
     camera: &Camera,
     pose: &Isometry3<f64>,
     correspondences: &[Correspondence],
     active: &[bool],
-) -> f64 {
+) -> (f64, Matrix6<f64>, Vector6<f64>) {
+    let (r, t) = matrix_form(pose);
     let mut cost = 0.0;
+    let mut upper = [0.0f64; 21];
+    let mut jtr = [0.0f64; 6];
     for (c, &on) in correspondences.iter().zip(active) {
-        if on {
-            match residual(camera, pose, c) {
-                Some(r) => cost += r.norm_squared(),
-                None => return f64::INFINITY,
+        if !on {
+            continue;
+        }
+        let p = c.point_in_target.coords;
+        let q = Point3::new(
+            r[(0, 0)] * p.x + r[(0, 1)] * p.y + r[(0, 2)] * p.z + t.x,
+            r[(1, 0)] * p.x + r[(1, 1)] * p.y + r[(1, 2)] * p.z + t.y,
+            r[(2, 0)] * p.x + r[(2, 1)] * p.y + r[(2, 2)] * p.z + t.z,
+        );
+        let Some((uv, a)) = camera.project_with_jacobian(&q) else {
+            return (f64::INFINITY, Matrix6::zeros(), Vector6::zeros());
+        };
+        let residual = [uv.x - c.observed_px.x, uv.y - c.observed_px.y];
+        cost += residual[0] * residual[0] + residual[1] * residual[1];
+        for row in 0..2 {
+            let (ax, ay, az) = (a[(row, 0)], a[(row, 1)], a[(row, 2)]);
+            let j = [q.y * az - q.z * ay, q.z * ax - q.x * az, q.x * ay - q.y * ax, ax, ay, az];
+            let e = residual[row];
+            let mut k = 0;
+            for m in 0..6 {
+                jtr[m] += j[m] * e;
+                for n in m..6 {
+                    upper[k] += j[m] * j[n];
+                    k += 1;
+                }
             }
         }
     }
-    cost
+    let mut jtj = Matrix6::zeros();
+    let mut k = 0;
+    for m in 0..6 {
+        for n in m..6 {
+            jtj[(m, n)] = upper[k];
+            jtj[(n, m)] = upper[k];
+            k += 1;
+        }
+    }
+    (cost, jtj, Vector6::from(jtr))
 }
 
 /// Minimises the reprojection error of the `active` correspondences from `initial`.
+///
+/// Each trial pose is linearised in the same pass that computes its cost, so an accepted step's
+/// linearisation is reused; a step whose predicted effect `|J step|` is below the tolerance is applied
+/// without another pass and ends the solve.
 pub fn solve(
     camera: &Camera,
     correspondences: &[Correspondence],
@@ -115,25 +161,12 @@ pub fn solve(
     config: &LmConfig,
 ) -> LmSolution {
     let mut pose = *initial;
-    let mut cost = cost_of(camera, &pose, correspondences, active);
+    let (mut cost, mut jtj, mut jtr) = linearise(camera, &pose, correspondences, active);
     let mut damping = config.initial_damping;
-    let mut information = Matrix6::zeros();
     let mut converged = false;
     let mut iterations = 0;
-    while iterations < config.max_iterations {
+    while iterations < config.max_iterations && cost.is_finite() {
         iterations += 1;
-        let mut jtj = Matrix6::zeros();
-        let mut jtr = Vector6::zeros();
-        for (c, &on) in correspondences.iter().zip(active) {
-            if !on {
-                continue;
-            }
-            if let Some((r, j)) = residual_with_jacobian(camera, &pose, c) {
-                jtj += j.transpose() * j;
-                jtr += j.transpose() * r;
-            }
-        }
-        information = jtj;
         let mut improved = false;
         // Raise the damping until a step lowers the cost (a handful of tries at most).
         for _ in 0..10 {
@@ -145,19 +178,22 @@ pub fn solve(
                 damping *= 10.0;
                 continue;
             };
+            let predicted = (step.transpose() * jtj * step)[(0, 0)].max(0.0).sqrt();
+            if predicted < config.step_tolerance {
+                pose = perturb(&pose, &step);
+                converged = true;
+                improved = true;
+                break;
+            }
             let candidate = perturb(&pose, &step);
-            let candidate_cost = cost_of(camera, &candidate, correspondences, active);
+            let (candidate_cost, candidate_jtj, candidate_jtr) =
+                linearise(camera, &candidate, correspondences, active);
             if candidate_cost <= cost {
                 let relative_drop = (cost - candidate_cost) / cost.max(f64::MIN_POSITIVE);
-                pose = candidate;
-                cost = candidate_cost;
+                (pose, cost, jtj, jtr) = (candidate, candidate_cost, candidate_jtj, candidate_jtr);
                 damping = (damping * 0.1).max(1e-12);
                 improved = true;
-                // Step size in pixels: the step's effect through the Jacobian, summed over points.
-                let moved = (step.transpose() * jtj * step)[(0, 0)].max(0.0).sqrt();
-                if moved < config.step_tolerance.max(1e-9 * cost.sqrt()) || relative_drop < 1e-15 {
-                    converged = true;
-                }
+                converged = relative_drop < 1e-15;
                 break;
             }
             damping *= 10.0;
@@ -170,7 +206,7 @@ pub fn solve(
             break;
         }
     }
-    LmSolution { camera_from_target: pose, cost, iterations, converged, information }
+    LmSolution { camera_from_target: pose, cost, iterations, converged, information: jtj }
 }
 
 #[cfg(test)]
