@@ -69,6 +69,7 @@ pub struct Refined {
 pub struct Refiner {
     points: Vec<Point2<f64>>,
     profile: Vec<f64>,
+    residuals: Vec<f64>,
 }
 
 /// A line through `point` along unit `direction`.
@@ -120,7 +121,7 @@ impl Refiner {
             if self.points.len() < 3.max(n / 3) {
                 return None;
             }
-            let (line, rms) = fit_line(&mut self.points)?;
+            let (line, rms) = fit_line(&mut self.points, &mut self.residuals)?;
             lines[k] = line;
             squared += rms * rms * self.points.len() as f64;
             count += self.points.len();
@@ -197,14 +198,15 @@ impl Refiner {
 
 /// Total-least-squares line through `points`, refitted once without points farther than 3 robust sigmas
 /// (at least 0.1 px); the RMS distance of the points kept.
-fn fit_line(points: &mut Vec<Point2<f64>>) -> Option<(Line, f64)> {
+fn fit_line(points: &mut Vec<Point2<f64>>, residuals: &mut Vec<f64>) -> Option<(Line, f64)> {
     let mut line = tls(points)?;
     let distance = |p: &Point2<f64>, l: &Line| {
         let d = p - l.point;
         (d.x * l.direction.y - d.y * l.direction.x).abs()
     };
-    let mut residuals: Vec<f64> = points.iter().map(|p| distance(p, &line)).collect();
-    residuals.sort_by(f64::total_cmp);
+    residuals.clear();
+    residuals.extend(points.iter().map(|p| distance(p, &line)));
+    residuals.sort_unstable_by(f64::total_cmp);
     let sigma = 1.4826 * residuals[residuals.len() / 2];
     let limit = (3.0 * sigma).max(0.1);
     points.retain(|p| distance(p, &line) <= limit);

@@ -72,7 +72,7 @@ pub fn cell_means(image: &GrayView<'_>, quad: &[Point2<f64>; 4]) -> Option<[f64;
 /// Otsu's threshold between the dark and light cells, and the two class means (no allocation).
 pub fn two_level_threshold<const N: usize>(values: &[f64; N]) -> (f64, f64, f64) {
     let mut sorted = *values;
-    sorted.sort_by(f64::total_cmp);
+    sorted.sort_unstable_by(f64::total_cmp);
     let n = sorted.len();
     let total: f64 = sorted.iter().sum();
     let (mut best, mut best_split) = (f64::NEG_INFINITY, 1);
