@@ -8,6 +8,7 @@ mod evaluate;
 mod methods;
 mod output;
 mod progress;
+mod render_cmd;
 mod report;
 mod target_cmd;
 
@@ -23,8 +24,9 @@ use clap::{Parser, Subcommand};
 /// torques (SNFIR sparse regression, an EKF) and compared with a laser tracker.
 ///
 /// Start with `millpose evaluate --dataset DIR` (the paper's tables on its public dataset), `millpose
-/// detect IMAGE...` and `millpose pose --camera C --target T IMAGE...` (markers and target poses), and
-/// `millpose target` (the paper's five-face target as a file).
+/// detect IMAGE...` and `millpose pose --camera C --target T IMAGE...` (markers and target poses),
+/// `millpose target` (the paper's five-face target as a file) and `millpose render SCENARIO.toml` (the twin
+/// camera's frames of a simulated run, with exact truth).
 #[derive(Parser, Debug)]
 #[command(name = "millpose", version, propagate_version = true, max_term_width = 110)]
 struct Cli {
@@ -38,6 +40,7 @@ enum Command {
     Detect(detect::DetectArgs),
     Pose(detect::PoseArgs),
     Target(target_cmd::TargetArgs),
+    Render(render_cmd::RenderArgs),
 }
 
 fn main() -> ExitCode {
@@ -47,6 +50,7 @@ fn main() -> ExitCode {
         Command::Detect(args) => detect::run_detect(&args),
         Command::Pose(args) => detect::run_pose(&args),
         Command::Target(args) => target_cmd::run(&args),
+        Command::Render(args) => render_cmd::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -41,7 +41,7 @@ fn benches(c: &mut Criterion) {
     };
     let train_rows = (0.7 * recording.len() as f64).floor() as usize;
     let training = &recording.samples[..train_rows];
-    for (label, config) in [("paper", SnfirConfig::paper())] {
+    for (label, config) in [("paper", SnfirConfig::paper()), ("improved", SnfirConfig::improved())] {
         let method = Snfir::new(config);
         let mut group = c.benchmark_group("train");
         group.sample_size(10);

@@ -24,12 +24,31 @@ pub struct Cell {
     pub fb_from_tracker: Isometry3<f64>,
     /// What the flange carries (spindle, tool holder, probe, target), in the last link's frame.
     pub payload: Inertial,
+    /// The end effector's solid shapes on the flange (flange plate, spindle, tool), for the camera: they
+    /// can hide parts of the target.
+    pub flange_shapes: Vec<FlangeCylinder>,
+}
+
+/// A cylinder on the flange, along the flange's z axis.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FlangeCylinder {
+    /// What it is.
+    pub name: &'static str,
+    /// Centre of its first cap on the flange axis, flange frame (m).
+    pub start_m: Vector3<f64>,
+    /// Length along the flange's z axis, m.
+    pub length_m: f64,
+    /// Radius, m.
+    pub radius_m: f64,
+    /// Reflectance (0..1).
+    pub albedo: f64,
 }
 
 impl Default for Cell {
     /// The part 1.55 m in front of the robot with its top 0.8 m above the floor, a 35 kg spindle putting the
-    /// tool tip 320 mm beyond the flange, the probe and the target on opposite sides of the spindle, the
-    /// tracker 2.6 m away to the robot's right.
+    /// tool tip 320 mm beyond the flange, the probe on the spindle's far side (away from the robot) and the
+    /// target on its left (facing +y of FB while the tool points down, towards the camera's side of the
+    /// cell), the tracker 2.6 m away to the robot's right.
     fn default() -> Self {
         Self {
             fb_from_base: Isometry3::translation(-1.55, 0.1, -0.8),
@@ -40,8 +59,8 @@ impl Default for Cell {
                 UnitQuaternion::from_axis_angle(&Vector3::y_axis(), std::f64::consts::FRAC_PI_2),
             ),
             flange_from_target: Isometry3::from_parts(
-                Translation3::new(-0.17, 0.0, 0.12),
-                UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -std::f64::consts::FRAC_PI_2),
+                Translation3::new(0.0, -0.17, 0.12),
+                UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::FRAC_PI_2),
             ),
             fb_from_tracker: Isometry3::from_parts(
                 Translation3::new(0.8, -2.5, 0.3),
@@ -52,6 +71,29 @@ impl Default for Cell {
                 com_m: Vector3::new(0.0, 0.0, 0.15),
                 inertia: Matrix3::from_diagonal(&Vector3::new(0.45, 0.45, 0.2)),
             },
+            flange_shapes: vec![
+                FlangeCylinder {
+                    name: "flange plate",
+                    start_m: Vector3::zeros(),
+                    length_m: 0.03,
+                    radius_m: 0.125,
+                    albedo: 0.35,
+                },
+                FlangeCylinder {
+                    name: "spindle",
+                    start_m: Vector3::new(0.0, 0.0, 0.03),
+                    length_m: 0.22,
+                    radius_m: 0.075,
+                    albedo: 0.5,
+                },
+                FlangeCylinder {
+                    name: "tool",
+                    start_m: Vector3::new(0.0, 0.0, 0.25),
+                    length_m: 0.07,
+                    radius_m: 0.008,
+                    albedo: 0.6,
+                },
+            ],
         }
     }
 }

@@ -81,6 +81,13 @@ pub enum Error {
         reason: String,
     },
 
+    /// The renderer could not run (no adapter, a device error).
+    #[error("renderer: {reason}")]
+    Render {
+        /// What went wrong, and what to do about it.
+        reason: String,
+    },
+
     /// An error of the production core (writing the dataset layout, for example).
     #[error(transparent)]
     Core(#[from] millpose_core::Error),

@@ -11,7 +11,9 @@ pub mod cell;
 pub mod error;
 pub mod machining;
 pub mod process;
+pub mod render;
 pub mod robot;
+pub mod scenario;
 pub mod tracker;
 
 pub use error::{Error, Result};

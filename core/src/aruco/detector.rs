@@ -191,6 +191,9 @@ impl Detector {
                 let side = (0..4).map(|k| (quad[(k + 1) % 4] - quad[k]).norm()).sum::<f64>() / 4.0;
                 let worth_retrying = first != Reject::NotMarker && side < RETRY_BELOW_SIDE_PX;
                 let retry = self.config.refine.filter(|_| worth_retrying).and_then(|config| {
+                    // Marginal markers: the local mid-level crossings only (the area estimate's window can
+                    // reach the next cell there).
+                    let config = RefineConfig { area_estimate: false, ..config };
                     let r = self.refiner.refine(image, quad, CELLS as f64, camera, &config)?;
                     let decoded = self.read(image, &r.corners).ok()?;
                     Some((decoded, r.corners, Some(r)))

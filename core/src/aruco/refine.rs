@@ -33,6 +33,9 @@ pub struct RefineConfig {
     pub min_contrast: f64,
     /// Largest move of a corner from its coarse position, in cells.
     pub max_shift_cells: f64,
+    /// Refine each edge point by the area under its profile (exact for any symmetric blur, independent of
+    /// where the edge falls between pixels) after the mid-level crossing; off: the crossing only.
+    pub area_estimate: bool,
 }
 
 impl Default for RefineConfig {
@@ -46,6 +49,7 @@ impl Default for RefineConfig {
             end_margin: 0.15,
             min_contrast: 12.0,
             max_shift_cells: 0.6,
+            area_estimate: true,
         }
     }
 }
@@ -191,6 +195,24 @@ impl Refiner {
                 }
             }
             centre = best?;
+        }
+        // Area estimate on a window symmetric about the crossing: for a step blurred by any symmetric
+        // kernel, the edge lies at b - integral over [a, b] of (I - dark) / (light - dark). Unlike the
+        // mid-level crossing it does not depend on where the edge falls between pixels.
+        let w = half_width - centre.abs();
+        let (dark, light) = (mean(centre - w, centre - w / 2.0), mean(centre + w / 2.0, centre + w));
+        let (a, b) = (at(centre - w), at(centre + w));
+        if config.area_estimate && b > a && light - dark >= config.min_contrast {
+            let level = |v: f64| ((v - dark) / (light - dark)).clamp(0.0, 1.0);
+            let mut area = 0.0;
+            for j in a..b {
+                area += 0.5 * (level(profile[j]) + level(profile[j + 1])) * step;
+            }
+            let end = start + b as f64 * step;
+            let estimate = end - area;
+            if (estimate - centre).abs() <= 0.25 {
+                return Some(estimate);
+            }
         }
         Some(centre)
     }

@@ -169,7 +169,7 @@ mod tests {
         let candidates = ippe(&plane, &image).unwrap();
         let best = candidates
             .iter()
-            .map(|(r, tt)| (r.rotation_to(&rotation).angle() + (tt - t).norm()))
+            .map(|(r, tt)| r.rotation_to(&rotation).angle() + (tt - t).norm())
             .fold(f64::INFINITY, f64::min);
         // Exact data: the true pose is recovered to the homography's precision (the DLT solves the
         // normal equations of its 9 x 9 system, which squares the condition: ~1e-8 here). It only

@@ -1,0 +1,73 @@
+//! The twin camera against the clock: one 640 x 480 frame of the five-face target with the spindle behind
+//! it (the default camera, 1.4 m away), rendered offscreen and read back, for 1, 4 and 16 jittered passes
+//! (area samples per pixel), and the sensor model (blur, shot and read noise, quantisation) on its own.
+//!
+//! Run: `cargo bench -p millpose-sim --bench render` (WGPU_BACKEND=vulkan or gl picks the driver). The
+//! issue's goal is 300 frames/s of rendering and readback on the 2-core development machine; frames/s is
+//! one over the time per iteration.
+
+#![allow(clippy::unwrap_used, reason = "benchmarks fail loudly")]
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use millpose_core::target::five_face::FiveFaceConfig;
+use millpose_sim::cell::Cell;
+use millpose_sim::render::geometry::{BodyConfig, Cylinder, SceneGeometry};
+use millpose_sim::render::{FrameScene, RenderSettings, Renderer, Sensor, SensorConfig};
+use millpose_sim::scenario::default_camera;
+use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand::rngs::ChaCha8Rng;
+
+fn scene() -> SceneGeometry {
+    let target = FiveFaceConfig::default().build();
+    let mut scene = SceneGeometry::from_target(&target, &BodyConfig::default()).unwrap();
+    let cell = Cell::default();
+    let target_from_flange = cell.flange_from_target.inverse();
+    for s in &cell.flange_shapes {
+        let c = Cylinder {
+            base: Point3::from(s.start_m),
+            axis: Vector3::z(),
+            length_m: s.length_m,
+            radius_m: s.radius_m,
+            albedo: s.albedo,
+        };
+        scene.cylinders.push(c.transformed(&target_from_flange));
+    }
+    scene
+}
+
+fn pose() -> Isometry3<f64> {
+    let rotation = UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 2.55)
+        * UnitQuaternion::from_axis_angle(&Vector3::y_axis(), 0.3);
+    Isometry3::from_parts(Translation3::new(0.0, 0.0, 1.4), rotation)
+}
+
+fn render(c: &mut Criterion) {
+    let camera = default_camera();
+    let scene = scene();
+    let mut group = c.benchmark_group("render");
+    group.sample_size(20);
+    let poses = [pose()];
+    for passes in [1, 4, 16] {
+        let settings = RenderSettings { passes, ..RenderSettings::default() };
+        let mut renderer = Renderer::new(&camera, &scene, &settings).unwrap();
+        let mut out = Vec::new();
+        group.bench_function(format!("640x480-{passes}-passes"), |b| {
+            b.iter(|| {
+                renderer.render(&FrameScene { camera_from_target: &poses, face_gain: &[] }, &mut out).unwrap()
+            })
+        });
+    }
+    let mut renderer = Renderer::new(&camera, &scene, &RenderSettings::default()).unwrap();
+    let mut radiance = Vec::new();
+    renderer.render(&FrameScene { camera_from_target: &poses, face_gain: &[] }, &mut radiance).unwrap();
+    let mut sensor = Sensor::new(&camera, &SensorConfig::default()).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    group.bench_function("sensor-640x480", |b| {
+        b.iter(|| sensor.expose(&radiance, 1.4, true, &mut rng).unwrap())
+    });
+    group.finish();
+}
+
+criterion_group!(benches, render);
+criterion_main!(benches);

@@ -1,0 +1,480 @@
+//! The camera's sensor and optics after the scene's radiance: defocus, vignetting, photon shot noise, read
+//! noise, gain, black level and quantisation, plus the frame clock (timestamps, dropped frames). Every
+//! random draw comes from the generator passed in.
+//!
+//! Radiance 1 fills the full well at unit gain. Electrons: `e = radiance * V(x, y) * full_well`, shot noise
+//! Poisson(e), read noise Normal(0, read_noise); digital numbers `DN = round(e * K + black)` clamped to
+//! `[0, 2^bits - 1]`, with `K = (2^bits - 1) / full_well * 10^(gain_db / 20)`. So the model's variance at
+//! mean signal `mu` DN (above black) is `K mu + K^2 read^2 + 1/12`.
+
+use rand::RngExt;
+use rand::rngs::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use millpose_core::camera::Camera;
+use millpose_core::image::GrayImage;
+
+use crate::{Error, Result};
+
+/// Thin-lens defocus.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Defocus {
+    /// Distance the lens is focused at, m.
+    pub focus_distance_m: f64,
+    /// Aperture (entrance pupil) diameter, mm.
+    pub aperture_mm: f64,
+}
+
+impl Defocus {
+    /// Diameter of the circle of confusion, pixels, for an object at `distance_m` seen with focal length
+    /// `focal_px` (thin lens, focal length much shorter than the distances).
+    pub fn blur_diameter_px(&self, focal_px: f64, distance_m: f64) -> f64 {
+        self.aperture_mm * 1e-3 * focal_px * (1.0 / self.focus_distance_m - 1.0 / distance_m).abs()
+    }
+}
+
+/// The sensor and lens defects; every field has a default for the paper's camera (Basler acA2040-120um,
+/// Sony IMX252, 640 x 480 region).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SensorConfig {
+    /// Full-well capacity, electrons (the signal of radiance 1).
+    pub full_well_e: f64,
+    /// Read noise, electrons RMS.
+    pub read_noise_e: f64,
+    /// Analog gain, dB.
+    pub gain_db: f64,
+    /// Black level, digital numbers at the output bit depth.
+    pub black_level_dn: f64,
+    /// Output bit depth: 8, 10 or 12.
+    pub bit_depth: u32,
+    /// Photon shot and read noise on (off: a noise-free render).
+    pub noise: bool,
+    /// Relative illumination at the image corners (1: no vignetting), falling off with the squared radius.
+    pub vignetting_corner: f64,
+    /// Exposure time, s; the target's motion during it blurs the image.
+    pub exposure_s: f64,
+    /// Time samples over the exposure (1..=8; 1 renders the pose at mid-exposure only).
+    pub exposure_samples: u32,
+    /// Blur of the lens in focus (diffraction and aberrations; a Gaussian's sigma), pixels: about 0.5 for
+    /// an f/4 lens on 6.9 um pixels (the Airy disc's core is 2.4 lambda N = 5.4 um wide).
+    pub lens_blur_px: f64,
+    /// Thin-lens defocus (none: everything in focus).
+    pub defocus: Option<Defocus>,
+    /// Frame rate, Hz.
+    pub frame_rate_hz: f64,
+    /// Trigger jitter of the timestamps, s RMS.
+    pub timestamp_jitter_s: f64,
+    /// Probability that a frame is dropped (never delivered).
+    pub drop_rate: f64,
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        Self {
+            full_well_e: 10_500.0,
+            read_noise_e: 2.4,
+            gain_db: 0.0,
+            black_level_dn: 2.0,
+            bit_depth: 8,
+            noise: true,
+            vignetting_corner: 0.92,
+            exposure_s: 0.002,
+            exposure_samples: 4,
+            lens_blur_px: 0.5,
+            defocus: None,
+            frame_rate_hz: 10.0,
+            timestamp_jitter_s: 20e-6,
+            drop_rate: 0.0,
+        }
+    }
+}
+
+impl SensorConfig {
+    /// Checks every value, naming the field (`sensor.<name>`) that is wrong.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, reason: String| Err(Error::config(format!("sensor.{field}"), reason));
+        let positive = [("full_well_e", self.full_well_e), ("frame_rate_hz", self.frame_rate_hz)];
+        for (name, v) in positive {
+            if !(v.is_finite() && v > 0.0) {
+                return bad(name, format!("{v} must be positive"));
+            }
+        }
+        let non_negative = [
+            ("read_noise_e", self.read_noise_e),
+            ("black_level_dn", self.black_level_dn),
+            ("exposure_s", self.exposure_s),
+            ("lens_blur_px", self.lens_blur_px),
+            ("timestamp_jitter_s", self.timestamp_jitter_s),
+        ];
+        for (name, v) in non_negative {
+            if !(v.is_finite() && v >= 0.0) {
+                return bad(name, format!("{v} must be zero or more"));
+            }
+        }
+        if !self.gain_db.is_finite() || self.gain_db.abs() > 48.0 {
+            return bad("gain_db", format!("{} is outside -48..48 dB", self.gain_db));
+        }
+        if ![8, 10, 12].contains(&self.bit_depth) {
+            return bad("bit_depth", format!("{} is not 8, 10 or 12", self.bit_depth));
+        }
+        if !(self.vignetting_corner > 0.0 && self.vignetting_corner <= 1.0) {
+            return bad("vignetting_corner", format!("{} is outside (0, 1]", self.vignetting_corner));
+        }
+        if !(1..=super::gpu::MAX_PASSES as u32).contains(&self.exposure_samples) {
+            return bad(
+                "exposure_samples",
+                format!("{} is outside 1..={}", self.exposure_samples, super::gpu::MAX_PASSES),
+            );
+        }
+        if !(0.0..1.0).contains(&self.drop_rate) {
+            return bad("drop_rate", format!("{} is outside [0, 1)", self.drop_rate));
+        }
+        if self.exposure_s * self.frame_rate_hz > 1.0 {
+            return bad(
+                "exposure_s",
+                format!("{} s is longer than a frame at {} Hz", self.exposure_s, self.frame_rate_hz),
+            );
+        }
+        if let Some(d) = self.defocus
+            && !(d.focus_distance_m.is_finite()
+                && d.focus_distance_m > 0.0
+                && d.aperture_mm.is_finite()
+                && d.aperture_mm >= 0.0)
+        {
+            return bad(
+                "defocus",
+                format!(
+                    "focus distance {} m and aperture {} mm must be positive",
+                    d.focus_distance_m, d.aperture_mm
+                ),
+            );
+        }
+        Ok(())
+    }
+
+    /// The largest digital number.
+    pub fn max_dn(&self) -> u16 {
+        ((1u32 << self.bit_depth) - 1) as u16
+    }
+
+    /// Conversion gain, DN per electron.
+    pub fn dn_per_electron(&self) -> f64 {
+        f64::from(self.max_dn()) / self.full_well_e * 10f64.powf(self.gain_db / 20.0)
+    }
+
+    /// Times over the exposure of a frame whose exposure is centred on `t_mid`, evenly spaced.
+    pub fn exposure_times(&self, t_mid: f64) -> Vec<f64> {
+        let n = self.exposure_samples.max(1) as usize;
+        if n == 1 || self.exposure_s == 0.0 {
+            return vec![t_mid];
+        }
+        (0..n).map(|k| t_mid + self.exposure_s * ((k as f64 + 0.5) / n as f64 - 0.5)).collect()
+    }
+}
+
+/// A frame as the camera delivers it: digital numbers at the configured bit depth.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct SensorImage {
+    /// Width, pixels.
+    pub width: usize,
+    /// Height, pixels.
+    pub height: usize,
+    /// Bit depth of the values.
+    pub bit_depth: u32,
+    /// Row-major digital numbers.
+    pub data: Vec<u16>,
+}
+
+impl SensorImage {
+    /// The 8-bit image the detector reads (the top 8 bits).
+    pub fn to_gray8(&self) -> GrayImage {
+        let shift = self.bit_depth.saturating_sub(8);
+        GrayImage {
+            width: self.width,
+            height: self.height,
+            data: self.data.iter().map(|&v| (v >> shift) as u8).collect(),
+        }
+    }
+
+    /// Encodes a PNG: 8-bit grey at 8 bits, otherwise 16-bit grey with the value in the top bits (as machine
+    /// vision cameras pack Mono10/Mono12 into 16 bits), so any viewer shows it at the right brightness.
+    pub fn encode_png(&self) -> Result<Vec<u8>> {
+        use image::ImageEncoder;
+        let mut out = Vec::new();
+        let encoder = image::codecs::png::PngEncoder::new_with_quality(
+            &mut out,
+            image::codecs::png::CompressionType::Fast,
+            image::codecs::png::FilterType::Sub,
+        );
+        let (w, h) = (self.width as u32, self.height as u32);
+        let result = if self.bit_depth == 8 {
+            let bytes: Vec<u8> = self.data.iter().map(|&v| v as u8).collect();
+            encoder.write_image(&bytes, w, h, image::ExtendedColorType::L8)
+        } else {
+            let shift = 16 - self.bit_depth;
+            let bytes: Vec<u8> = self.data.iter().flat_map(|&v| (v << shift).to_be_bytes()).collect();
+            encoder.write_image(&bytes, w, h, image::ExtendedColorType::L16)
+        };
+        result.map_err(|e| Error::config("png", format!("cannot encode: {e}")))?;
+        Ok(out)
+    }
+}
+
+/// The optics and sensor of one camera: precomputed vignetting, and the exposure of radiance images.
+#[derive(Clone, Debug)]
+pub struct Sensor {
+    config: SensorConfig,
+    width: usize,
+    height: usize,
+    focal_px: f64,
+    vignetting: Vec<f32>,
+    scratch: Vec<f32>,
+}
+
+impl Sensor {
+    /// The sensor of `camera` with `config` (validated).
+    pub fn new(camera: &Camera, config: &SensorConfig) -> Result<Self> {
+        config.validate()?;
+        let (width, height) = (camera.width as usize, camera.height as usize);
+        // Relative illumination 1 - (1 - corner) (r / r_corner)^2 about the principal point.
+        let corner_r2 = [
+            (0.0, 0.0),
+            (width as f64 - 1.0, 0.0),
+            (0.0, height as f64 - 1.0),
+            (width as f64 - 1.0, height as f64 - 1.0),
+        ]
+        .iter()
+        .map(|&(x, y)| (x - camera.cx).powi(2) + (y - camera.cy).powi(2))
+        .fold(0.0f64, f64::max)
+        .max(1.0);
+        let fall = 1.0 - config.vignetting_corner;
+        let mut vignetting = Vec::with_capacity(width * height);
+        for y in 0..height {
+            for x in 0..width {
+                let r2 = (x as f64 - camera.cx).powi(2) + (y as f64 - camera.cy).powi(2);
+                vignetting.push((1.0 - fall * r2 / corner_r2) as f32);
+            }
+        }
+        Ok(Self {
+            config: *config,
+            width,
+            height,
+            focal_px: 0.5 * (camera.fx + camera.fy),
+            vignetting,
+            scratch: Vec::new(),
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &SensorConfig {
+        &self.config
+    }
+
+    /// The optical blur (Gaussian sigma, pixels) for the target at `distance_m`: the lens's own blur and the
+    /// defocus (a quarter of the circle of confusion's diameter, which gives the disc's second moment),
+    /// added in quadrature.
+    pub fn blur_sigma_px(&self, distance_m: f64) -> f64 {
+        let defocus =
+            self.config.defocus.map_or(0.0, |d| d.blur_diameter_px(self.focal_px, distance_m) / 4.0);
+        defocus.hypot(self.config.lens_blur_px)
+    }
+
+    /// Exposes a radiance image (from the renderer) with the target at `distance_m` (for defocus); `noise`
+    /// false skips the random noise (the optics still apply).
+    pub fn expose(
+        &mut self,
+        radiance: &[f32],
+        distance_m: f64,
+        noise: bool,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<SensorImage> {
+        let n = self.width * self.height;
+        if radiance.len() != n {
+            return Err(Error::config(
+                "radiance",
+                format!("{} values for a {} x {} sensor", radiance.len(), self.width, self.height),
+            ));
+        }
+        let sigma = self.blur_sigma_px(distance_m);
+        self.scratch.clear();
+        self.scratch.extend_from_slice(radiance);
+        if sigma > 0.05 {
+            gaussian_blur(&mut self.scratch, self.width, self.height, sigma);
+        }
+        let c = &self.config;
+        let k = c.dn_per_electron();
+        let max = f64::from(c.max_dn());
+        let noisy = noise && c.noise;
+        let read_var = c.read_noise_e * c.read_noise_e;
+        let mut normals = NormalPairs::default();
+        let mut data = Vec::with_capacity(n);
+        for (r, v) in self.scratch.iter().zip(&self.vignetting) {
+            let mean_e = (f64::from(*r) * f64::from(*v)).max(0.0) * c.full_well_e;
+            let e = if !noisy {
+                mean_e
+            } else if mean_e >= POISSON_NORMAL_ABOVE {
+                // Shot (Poisson, here in its normal limit) and read noise are independent: one normal draw
+                // with their summed variance.
+                mean_e + (mean_e + read_var).sqrt() * normals.next(rng)
+            } else {
+                poisson(mean_e, rng) + c.read_noise_e * normals.next(rng)
+            };
+            data.push((e * k + c.black_level_dn).round().clamp(0.0, max) as u16);
+        }
+        Ok(SensorImage { width: self.width, height: self.height, bit_depth: c.bit_depth, data })
+    }
+}
+
+/// Mean electrons above which shot noise is drawn from the normal limit of the Poisson distribution.
+const POISSON_NORMAL_ABOVE: f64 = 30.0;
+
+/// Standard normals two at a time (Box-Muller gives a pair per logarithm and square root).
+#[derive(Default)]
+struct NormalPairs {
+    spare: Option<f64>,
+}
+
+impl NormalPairs {
+    fn next(&mut self, rng: &mut ChaCha8Rng) -> f64 {
+        if let Some(z) = self.spare.take() {
+            return z;
+        }
+        let u1: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
+        let u2: f64 = rng.random::<f64>();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
+        self.spare = Some(r * s);
+        r * c
+    }
+}
+
+/// A standard normal draw (Box-Muller).
+pub fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
+    let u1: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
+    let u2: f64 = rng.random::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// A Poisson draw of mean `mean`: exact (by multiplication of uniforms) below 30, the normal
+/// approximation with a continuity-free continuous value above (the electrons are scaled to DN after).
+pub fn poisson(mean: f64, rng: &mut ChaCha8Rng) -> f64 {
+    if mean <= 0.0 {
+        return 0.0;
+    }
+    if mean < POISSON_NORMAL_ABOVE {
+        let limit = (-mean).exp();
+        let mut k = 0.0;
+        let mut p: f64 = rng.random::<f64>();
+        while p > limit {
+            k += 1.0;
+            p *= rng.random::<f64>();
+        }
+        return k;
+    }
+    mean + mean.sqrt() * standard_normal(rng)
+}
+
+/// In-place separable Gaussian blur (clamped borders), kernel out to 3 sigma.
+pub fn gaussian_blur(data: &mut [f32], width: usize, height: usize, sigma: f64) {
+    let radius = (3.0 * sigma).ceil() as usize;
+    let kernel: Vec<f32> = {
+        let raw: Vec<f64> = (0..=2 * radius)
+            .map(|i| (-((i as f64 - radius as f64).powi(2)) / (2.0 * sigma * sigma)).exp())
+            .collect();
+        let sum: f64 = raw.iter().sum();
+        raw.iter().map(|v| (v / sum) as f32).collect()
+    };
+    // One line at a time through a padded copy (the border value repeated), so the inner loop has no
+    // bounds clamping.
+    let blur_line = |line: &[f32], padded: &mut Vec<f32>, out: &mut [f32]| {
+        let n = line.len();
+        padded.clear();
+        padded.extend(std::iter::repeat_n(line[0], radius));
+        padded.extend_from_slice(line);
+        padded.extend(std::iter::repeat_n(line[n - 1], radius));
+        for (x, o) in out.iter_mut().enumerate() {
+            *o = padded[x..x + kernel.len()].iter().zip(&kernel).map(|(a, b)| a * b).sum();
+        }
+    };
+    let mut padded = Vec::with_capacity(width.max(height) + 2 * radius);
+    let mut out = vec![0.0f32; width.max(height)];
+    for y in 0..height {
+        let row = &mut data[y * width..(y + 1) * width];
+        blur_line(row, &mut padded, &mut out[..width]);
+        row.copy_from_slice(&out[..width]);
+    }
+    let mut column = vec![0.0f32; height];
+    for x in 0..width {
+        for y in 0..height {
+            column[y] = data[y * width + x];
+        }
+        blur_line(&column, &mut padded, &mut out[..height]);
+        for y in 0..height {
+            data[y * width + x] = out[y];
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn noise_free_exposure_is_the_radiance_scaled_and_quantised() {
+        let camera = Camera::pinhole(4, 3, 100.0, 100.0, 1.5, 1.0);
+        let config = SensorConfig {
+            vignetting_corner: 1.0,
+            black_level_dn: 0.0,
+            lens_blur_px: 0.0,
+            ..SensorConfig::default()
+        };
+        let mut sensor = Sensor::new(&camera, &config).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let radiance = [0.0, 0.5, 1.0, 2.0, 0.25, 0.75, 0.1, 0.2, 0.3, 0.4, 0.6, 0.9];
+        let image = sensor.expose(&radiance, 1.0, false, &mut rng).unwrap();
+        let expect: Vec<u16> =
+            radiance.iter().map(|r| (f64::from(*r) * 255.0).round().min(255.0) as u16).collect();
+        assert_eq!(image.data, expect);
+    }
+
+    #[test]
+    fn poisson_mean_and_variance() {
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        for mean in [0.5, 4.0, 25.0, 400.0] {
+            let n = 40_000;
+            let draws: Vec<f64> = (0..n).map(|_| poisson(mean, &mut rng)).collect();
+            let m = draws.iter().sum::<f64>() / n as f64;
+            let v = draws.iter().map(|d| (d - m).powi(2)).sum::<f64>() / (n - 1) as f64;
+            assert!((m - mean).abs() < 4.0 * (mean / n as f64).sqrt(), "mean {m} vs {mean}");
+            assert!((v / mean - 1.0).abs() < 0.05, "variance {v} vs {mean}");
+        }
+    }
+
+    #[test]
+    fn blur_keeps_the_mean_and_spreads_a_point() {
+        let (w, h) = (21, 21);
+        let mut data = vec![0.0f32; w * h];
+        data[10 * w + 10] = 1.0;
+        gaussian_blur(&mut data, w, h, 1.5);
+        let sum: f32 = data.iter().sum();
+        assert!((sum - 1.0).abs() < 1e-5);
+        let var_x: f64 = (0..h)
+            .flat_map(|y| (0..w).map(move |x| (x, y)))
+            .map(|(x, y)| f64::from(data[y * w + x]) * (x as f64 - 10.0).powi(2))
+            .sum();
+        assert!((var_x - 2.25).abs() < 0.01, "{var_x}");
+    }
+
+    #[test]
+    fn invalid_values_name_their_field() {
+        let bad = SensorConfig { bit_depth: 9, ..SensorConfig::default() };
+        assert!(bad.validate().unwrap_err().to_string().contains("sensor.bit_depth"));
+        let bad = SensorConfig { drop_rate: 1.0, ..SensorConfig::default() };
+        assert!(bad.validate().unwrap_err().to_string().contains("sensor.drop_rate"));
+        let bad = SensorConfig { exposure_s: 0.2, ..SensorConfig::default() };
+        assert!(bad.validate().unwrap_err().to_string().contains("sensor.exposure_s"));
+    }
+}
