@@ -6,6 +6,7 @@
 
 pub mod ekf;
 pub mod features;
+pub mod lstm;
 pub mod snfir;
 
 use std::path::{Path, PathBuf};
