@@ -1,9 +1,9 @@
 //! `millpose evaluate`: the paper's protocol on recorded data.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use millpose_core::correct::Corrector;
+use millpose_core::correct::{Corrector, Method};
 use millpose_core::dataset::{self, FileKind, Process};
 use millpose_core::eval::{self, CrossValidationConfig, MethodResult};
 use millpose_core::recording::Recording;
@@ -35,9 +35,21 @@ pub struct EvaluateArgs {
     process: Vec<String>,
 
     /// Methods, comma separated: lm (uncorrected), ekf, snfir-paper (the paper's SNFIR exactly), snfir
-    /// (improved).
-    #[arg(long, value_name = "LIST", default_value = "lm,ekf,snfir-paper,snfir", value_delimiter = ',')]
+    /// (improved), lstm (the paper's LSTM, trained with candle: about 15 s per split here).
+    #[arg(long, value_name = "LIST", default_value = "lm,ekf,snfir-paper,snfir,lstm", value_delimiter = ',')]
     method: Vec<String>,
+
+    /// LSTM state size (the paper: 10 for fixed orientation, 20 for changing orientation).
+    #[arg(long, value_name = "N", default_value_t = crate::methods::MethodOptions::default().lstm_state)]
+    lstm_state: usize,
+
+    /// LSTM training iterations (Adam steps on mini-batches of 128 windows of 32 samples).
+    #[arg(long, value_name = "N", default_value_t = crate::methods::MethodOptions::default().lstm_iterations)]
+    lstm_iterations: usize,
+
+    /// Seed of the LSTM's initialisation, mini-batches and input noise (same seed, same model).
+    #[arg(long, value_name = "N", default_value_t = crate::methods::MethodOptions::default().seed)]
+    seed: u64,
 
     /// Training fractions of the time-series cross validation, comma separated, each in (0, 1).
     #[arg(long, value_name = "LIST", default_value = "0.3,0.5,0.7", value_delimiter = ',')]
@@ -71,7 +83,13 @@ pub fn run(args: &EvaluateArgs) -> Result<()> {
         bail!("--dataset {}: no such folder", args.dataset.display());
     }
     let processes = select_processes(args)?;
-    let methods = args.method.iter().map(|name| crate::methods::method(name)).collect::<Result<Vec<_>>>()?;
+    let options = crate::methods::MethodOptions {
+        lstm_state: args.lstm_state,
+        lstm_iterations: args.lstm_iterations,
+        seed: args.seed,
+    };
+    let methods =
+        args.method.iter().map(|name| crate::methods::method(name, &options)).collect::<Result<Vec<_>>>()?;
     let cv = CrossValidationConfig { train_fractions: args.train_fractions.clone() };
     let progress = TerminalProgress::new((processes.len() * methods.len()) as u64);
     if let Some(dir) = &args.save_models {
@@ -81,26 +99,16 @@ pub fn run(args: &EvaluateArgs) -> Result<()> {
     for process in processes {
         let recording = dataset::load_process(&args.dataset, process)
             .with_context(|| format!("loading {} from {}", process.name(), args.dataset.display()))?;
-        let mut results = Vec::with_capacity(methods.len());
-        for method in &methods {
-            progress.job(format!("{} {}", process.name(), method.name()));
-            let mut save = |fraction: f64, corrector: &dyn Corrector| -> millpose_core::Result<()> {
-                if let Some(dir) = &args.save_models {
-                    let stem = format!("{}_{}_train{:02.0}", process.name(), method.name(), fraction * 100.0);
-                    for path in corrector.save(dir, &stem)? {
-                        if !args.json {
-                            eprintln!("wrote {}", path.display());
-                        }
-                    }
-                }
-                Ok(())
-            };
-            let result = eval::evaluate_with(&recording, method.as_ref(), &cv, &progress, &mut save)
-                .with_context(|| format!("evaluating {} on {}", method.name(), process.name()))?;
-            progress.job_done();
-            results.push(result);
-        }
-        reports.push(ProcessReport { process: process.name().to_string(), recording, methods: results });
+        let report = evaluate_recording(
+            process.name(),
+            recording,
+            &methods,
+            &cv,
+            &progress,
+            args.save_models.as_deref(),
+            !args.json,
+        )?;
+        reports.push(report);
     }
     progress.finish();
     if let Some(dir) = &args.plots {
@@ -115,6 +123,39 @@ pub fn run(args: &EvaluateArgs) -> Result<()> {
         crate::output::stdout(&report::table::render(&reports, &args.train_fractions))?;
     }
     Ok(())
+}
+
+/// Trains and validates every method on one recording (saving each trained model into `save_models` if
+/// given, naming the files on stderr when `announce`).
+pub fn evaluate_recording(
+    name: &str,
+    recording: Recording,
+    methods: &[Box<dyn Method>],
+    cv: &CrossValidationConfig,
+    progress: &TerminalProgress,
+    save_models: Option<&Path>,
+    announce: bool,
+) -> Result<ProcessReport> {
+    let mut results = Vec::with_capacity(methods.len());
+    for method in methods {
+        progress.job(format!("{name} {}", method.name()));
+        let mut save = |fraction: f64, corrector: &dyn Corrector| -> millpose_core::Result<()> {
+            if let Some(dir) = save_models {
+                let stem = format!("{name}_{}_train{:02.0}", method.name(), fraction * 100.0);
+                for path in corrector.save(dir, &stem)? {
+                    if announce {
+                        eprintln!("wrote {}", path.display());
+                    }
+                }
+            }
+            Ok(())
+        };
+        let result = eval::evaluate_with(&recording, method.as_ref(), cv, progress, &mut save)
+            .with_context(|| format!("evaluating {} on {name}", method.name()))?;
+        progress.job_done();
+        results.push(result);
+    }
+    Ok(ProcessReport { process: name.to_string(), recording, methods: results })
 }
 
 fn select_processes(args: &EvaluateArgs) -> Result<Vec<Process>> {

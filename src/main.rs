@@ -8,8 +8,11 @@ mod evaluate;
 mod methods;
 mod output;
 mod progress;
+mod refine_cmd;
 mod render_cmd;
 mod report;
+mod rerun_log;
+mod run_cmd;
 mod target_cmd;
 
 use std::process::ExitCode;
@@ -23,7 +26,8 @@ use clap::{Parser, Subcommand};
 /// regression" (RCIM 2022): an LM pose from a camera watching an ArUco target is corrected with the joint
 /// torques (SNFIR sparse regression, an EKF) and compared with a laser tracker.
 ///
-/// Start with `millpose evaluate --dataset DIR` (the paper's tables on its public dataset), `millpose
+/// Start with `millpose run SCENARIO.toml` (a scenario of the simulated cell end to end: the table, the
+/// streams and a rerun recording), `millpose evaluate --dataset DIR` (the paper's tables on its public dataset), `millpose
 /// detect IMAGE...` and `millpose pose --camera C --target T IMAGE...` (markers and target poses),
 /// `millpose target` (the paper's five-face target as a file) and `millpose render SCENARIO.toml` (the twin
 /// camera's frames of a simulated run, with exact truth).
@@ -36,6 +40,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    Run(run_cmd::RunArgs),
+    RefineTarget(refine_cmd::RefineArgs),
     Evaluate(evaluate::EvaluateArgs),
     Detect(detect::DetectArgs),
     Pose(detect::PoseArgs),
@@ -46,6 +52,8 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Run(args) => run_cmd::run(&args),
+        Command::RefineTarget(args) => refine_cmd::run(&args),
         Command::Evaluate(args) => evaluate::run(&args),
         Command::Detect(args) => detect::run_detect(&args),
         Command::Pose(args) => detect::run_pose(&args),

@@ -142,3 +142,53 @@ fn help_explains_the_metric() {
     assert!(text.contains("norm of the per-axis mean absolute"), "{text}");
     assert!(text.contains("--train-fractions"));
 }
+
+#[test]
+fn lstm_flags_seed_and_saved_models() {
+    let dir = tempfile::tempdir().unwrap();
+    synthetic_dataset(dir.path());
+    let d = dir.path().to_str().unwrap();
+    let models = dir.path().join("models");
+    let run = |seed: &str, save: bool| {
+        let mut args = vec![
+            "evaluate",
+            "--dataset",
+            d,
+            "--method",
+            "lm,lstm",
+            "--train-fractions",
+            "0.5",
+            "--lstm-state",
+            "8",
+            "--lstm-iterations",
+            "60",
+            "--seed",
+            seed,
+            "--json",
+        ];
+        let models_s = models.display().to_string();
+        if save {
+            args.extend(["--save-models", models_s.as_str()]);
+        }
+        let out = millpose(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let lstm = doc["processes"][0]["methods"][1].clone();
+        assert_eq!(lstm["method"], "lstm");
+        assert!(lstm["splits"][0]["train_secs"].as_f64().unwrap() > 0.0);
+        lstm["et_mm"].as_f64().unwrap()
+    };
+    let a = run("7", true);
+    assert_eq!(a, run("7", false), "same seed, same model");
+    assert_ne!(a, run("8", false), "another seed, another model");
+    let model = models.join("milling-1_lstm_train50.lstm.toml");
+    millpose_core::correct::lstm::LstmModel::load(&model).unwrap();
+
+    let out = millpose(&["evaluate", "--dataset", d, "--method", "lstm", "--lstm-state", "0"]);
+    assert!(!out.status.success());
+    assert!(
+        String::from_utf8_lossy(&out.stderr).contains("LSTM"),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}

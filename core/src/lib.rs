@@ -16,10 +16,13 @@ pub mod error;
 pub mod eval;
 pub mod image;
 pub mod linalg;
+pub mod pipeline;
 pub mod pnp;
 pub mod pose;
 pub mod progress;
 pub mod recording;
+pub mod refine_target;
+pub mod sources;
 pub mod target;
 
 pub use error::{Error, Result};

@@ -34,6 +34,13 @@ pub struct PoseConfig {
     pub outlier_rounds: usize,
     /// Two single-plane solutions whose costs are within this ratio count as ambiguous.
     pub ambiguity_ratio: f64,
+    /// A pose whose reprojection RMS stays above this (pixels) after outlier rejection is searched again
+    /// from every marker's closed-form solutions, keeping the start that most markers agree with (a marker
+    /// with wrong corners, seen at a grazing angle or partly hidden, can pull the first solve into a false
+    /// minimum that the corner-wise rejection cannot leave).
+    pub retry_rms_px: f64,
+    /// A marker agrees with a start when its corners reproject within this RMS, pixels.
+    pub marker_inlier_px: f64,
 }
 
 impl Default for PoseConfig {
@@ -46,6 +53,8 @@ impl Default for PoseConfig {
             outlier_min_px: 1.5,
             outlier_rounds: 2,
             ambiguity_ratio: 2.0,
+            retry_rms_px: 3.0,
+            marker_inlier_px: 4.0,
         }
     }
 }
@@ -189,20 +198,27 @@ impl PoseEstimator {
             }
         };
         let mut solution = best?;
-        let mut rejected = 0;
-        for _ in 0..self.config.outlier_rounds {
-            let newly = self.reject_outliers(camera, &solution.camera_from_target);
-            if newly == 0 {
-                break;
+        let mut rejected = self.refine_with_rejection(camera, &mut solution);
+        let active_count = |active: &[bool]| active.iter().filter(|a| **a).count();
+        if rms(&solution, active_count(&self.active)) > self.config.retry_rms_px
+            && let Some(start) = self.consensus_start(camera, target, detections, &used)
+        {
+            let kept = (solution, self.active.clone(), rejected);
+            self.active.clear();
+            self.active.resize(self.correspondences.len(), true);
+            self.deactivate_disagreeing_markers(camera, &start, used.len());
+            let pre_rejected = self.active.iter().filter(|a| !**a).count();
+            let mut retried = lm::solve(camera, &self.correspondences, &self.active, &start, &self.config.lm);
+            let retried_rejected = pre_rejected + self.refine_with_rejection(camera, &mut retried);
+            let better = retried.cost.is_finite()
+                && active_count(&self.active) >= 4
+                && rms(&retried, active_count(&self.active)) < rms(&kept.0, active_count(&kept.1));
+            if better {
+                solution = retried;
+                rejected = retried_rejected;
+            } else {
+                (solution, self.active, rejected) = kept;
             }
-            rejected += newly;
-            solution = lm::solve(
-                camera,
-                &self.correspondences,
-                &self.active,
-                &solution.camera_from_target,
-                &self.config.lm,
-            );
         }
         let corners_used = self.active.iter().filter(|a| **a).count();
         if corners_used < 4 || !solution.cost.is_finite() {
@@ -230,6 +246,73 @@ impl PoseEstimator {
             single_plane,
             ambiguity_ratio,
         })
+    }
+
+    /// Rounds of outlier rejection and re-solving; returns the corners rejected.
+    fn refine_with_rejection(&mut self, camera: &Camera, solution: &mut LmSolution) -> usize {
+        let mut rejected = 0;
+        for _ in 0..self.config.outlier_rounds {
+            let newly = self.reject_outliers(camera, &solution.camera_from_target);
+            if newly == 0 {
+                break;
+            }
+            rejected += newly;
+            *solution = lm::solve(
+                camera,
+                &self.correspondences,
+                &self.active,
+                &solution.camera_from_target,
+                &self.config.lm,
+            );
+        }
+        rejected
+    }
+
+    /// Per used marker, the RMS reprojection error of its corners under `pose` (infinite if behind).
+    fn marker_rms(&self, camera: &Camera, pose: &Isometry3<f64>, markers: usize) -> Vec<f64> {
+        let mut sum = vec![0.0; markers];
+        let mut count = vec![0usize; markers];
+        for (c, &m) in self.correspondences.iter().zip(&self.marker_of) {
+            sum[m] += lm::residual(camera, pose, c).map_or(f64::INFINITY, |r| r.norm_squared());
+            count[m] += 1;
+        }
+        sum.iter().zip(&count).map(|(s, n)| (s / (*n).max(1) as f64).sqrt()).collect()
+    }
+
+    /// The closed-form start (two per marker) that the most markers agree with, ties to the lower summed
+    /// error of the agreeing markers.
+    fn consensus_start(
+        &self,
+        camera: &Camera,
+        target: &Target,
+        detections: &[Detection],
+        used: &[(u32, usize)],
+    ) -> Option<Isometry3<f64>> {
+        let mut best: Option<(usize, f64, Isometry3<f64>)> = None;
+        for &(id, k) in used {
+            let Some(marker) = target.marker(id) else { continue };
+            for start in closed_form_starts(camera, marker, &detections[k]).into_iter().flatten() {
+                let per_marker = self.marker_rms(camera, &start, used.len());
+                let agreeing = per_marker.iter().filter(|r| **r < self.config.marker_inlier_px).count();
+                let error: f64 = per_marker.iter().filter(|r| **r < self.config.marker_inlier_px).sum();
+                let wins =
+                    best.as_ref().is_none_or(|(n, e, _)| agreeing > *n || (agreeing == *n && error < *e));
+                if wins {
+                    best = Some((agreeing, error, start));
+                }
+            }
+        }
+        best.filter(|(n, _, _)| *n >= 2).map(|(_, _, pose)| pose)
+    }
+
+    /// Deactivates the corners of markers that disagree with `pose`.
+    fn deactivate_disagreeing_markers(&mut self, camera: &Camera, pose: &Isometry3<f64>, markers: usize) {
+        let per_marker = self.marker_rms(camera, pose, markers);
+        for (a, &m) in self.active.iter_mut().zip(&self.marker_of) {
+            if per_marker[m] >= self.config.marker_inlier_px {
+                *a = false;
+            }
+        }
     }
 
     /// Deactivates corners far off the pose; returns how many.

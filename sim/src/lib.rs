@@ -15,6 +15,7 @@ pub mod render;
 pub mod robot;
 pub mod scenario;
 pub mod tracker;
+pub mod twin;
 
 pub use error::{Error, Result};
 pub use millpose_core as core;

@@ -1,12 +1,17 @@
-//! Scenario files (TOML): which process the robot machines and for how long, the camera (model, placement,
-//! sensor defects), the target, the renderer and the seeds. Paths in a scenario are relative to its file.
+//! Scenario files (TOML): which process the robot machines and for how long, the cell's layout, the camera
+//! (model, placement, sensor defects), the target, the construction and calibration errors, the renderer,
+//! the evaluation and the seed. Paths in a scenario are relative to its file; unknown fields are errors.
+//! `scenarios/*.toml` write every section out with its defaults.
 //!
 //! ```toml
 //! name = "milling-1"
 //! process = "milling-1"        # milling-1, milling-2, hole-milling, milling-roll, milling-yaw, milling-pitch
 //! duration_s = 60.0
 //! seed = 1
+//! sample_rate_hz = 10.0        # synchronised samples (LM, torques, tracker)
 //!
+//! [cell]                       # base_mm, base_yaw_deg, tracker_mm, tracker_yaw_deg, target_on_flange_mm,
+//!                              # target_on_flange_rpy_deg, tool_length_mm (defaults: `Cell::default`)
 //! [camera]
 //! file = "../assets/camera_basler_640x480.toml"   # or inline: [camera.intrinsics] width, height, fx, ...
 //! distance_mm = 1500.0          # from the centre of the target's travel (auto placement) ...
@@ -16,16 +21,27 @@
 //! [target]
 //! file = "../assets/five_face_target.toml"       # default: the paper's five-face target
 //!
+//! [errors]                      # standard deviations, drawn once from the seed (see `ErrorsSection`)
+//! focal_length_rel = 0.002
+//!
 //! [render]
 //! passes = 16                   # jittered passes: area samples per pixel
 //!
 //! [sensor]
 //! frame_rate_hz = 10.0          # and every field of the sensor model (see `render::sensor`)
+//!
+//! [evaluation]                  # what `millpose run` trains and validates
+//! methods = ["lm", "ekf", "snfir-paper", "snfir", "lstm"]
+//! train_fractions = [0.3, 0.5, 0.7]
+//!
+//! [recording]                   # the rerun recording
+//! image_every = 20
+//! robot_every = 1
 //! ```
 
 use std::path::{Path, PathBuf};
 
-use nalgebra::{Isometry3, Point3, Vector3};
+use nalgebra::{Isometry3, Point3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
 
 use millpose_core::camera::Camera;
@@ -35,6 +51,7 @@ use millpose_core::pose::MM_PER_M;
 use millpose_core::target::Target;
 use millpose_core::target::five_face::FiveFaceConfig;
 
+use crate::cell::Cell;
 use crate::machining::MachiningSample;
 use crate::render::geometry::{Background, BodyConfig};
 use crate::render::gpu::RenderSettings;
@@ -51,6 +68,11 @@ pub struct ScenarioFile {
     /// What it shows, one line.
     #[serde(default)]
     pub description: String,
+    /// What the run does: `machining` (the process, default) or `target-calibration` (the paper's
+    /// calibration motion for `millpose refine-target`: the target turned +-30 deg about its x, y and z axes
+    /// from the process's start pose, `duration_s * sample_rate_hz` still frames).
+    #[serde(default = "default_kind")]
+    pub kind: String,
     /// The process machined.
     pub process: String,
     /// Length of the run, s.
@@ -70,6 +92,165 @@ pub struct ScenarioFile {
     /// The sensor and its clock.
     #[serde(default)]
     pub sensor: SensorConfig,
+    /// Rate of the synchronised samples (LM pose, torques, tracker), Hz: the paper's 10 Hz.
+    #[serde(default = "default_sample_rate")]
+    pub sample_rate_hz: f64,
+    /// The cell's layout (robot base, tracker, target on the flange, tool).
+    #[serde(default)]
+    pub cell: CellSection,
+    /// Physical causes of the camera pose's error (construction and calibration), drawn from the seed.
+    #[serde(default)]
+    pub errors: ErrorsSection,
+    /// The correction methods and the cross validation of `millpose run`.
+    #[serde(default)]
+    pub evaluation: EvaluationSection,
+    /// What the rerun recording holds.
+    #[serde(default)]
+    pub recording: RecordingSection,
+}
+
+fn default_kind() -> String {
+    "machining".to_string()
+}
+
+fn default_sample_rate() -> f64 {
+    10.0
+}
+
+/// `[cell]`: where things are; every field defaults to the cell of [`Cell::default`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellSection {
+    /// The robot base's origin in FB, mm.
+    pub base_mm: Option<[f64; 3]>,
+    /// The robot base's rotation about FB's z, degrees.
+    pub base_yaw_deg: Option<f64>,
+    /// The laser tracker's origin in FB, mm.
+    pub tracker_mm: Option<[f64; 3]>,
+    /// The tracker's rotation about FB's z, degrees.
+    pub tracker_yaw_deg: Option<f64>,
+    /// The target's origin in the flange frame, mm.
+    pub target_on_flange_mm: Option<[f64; 3]>,
+    /// The target's orientation on the flange (roll, pitch, yaw about x, y, z), degrees.
+    pub target_on_flange_rpy_deg: Option<[f64; 3]>,
+    /// The tool tip's distance from the flange along its axis, mm.
+    pub tool_length_mm: Option<f64>,
+}
+
+/// `[errors]`: standard deviations of the construction and calibration errors that make the camera's pose
+/// wrong in the real cell. Each is drawn once per scenario from the seed: the renderer sees the true cell,
+/// the pipeline the calibrated one. Zero everything for a perfectly calibrated cell.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ErrorsSection {
+    /// Position of each printed face of the target (its markers move together), per axis, mm.
+    pub target_face_position_mm: f64,
+    /// Orientation of each face about its centre, per axis, degrees.
+    pub target_face_rotation_deg: f64,
+    /// Relative error of the calibrated focal lengths.
+    pub focal_length_rel: f64,
+    /// Error of the calibrated principal point, per axis, pixels.
+    pub principal_point_px: f64,
+    /// Error of the calibrated first radial distortion coefficient.
+    pub distortion_k1: f64,
+    /// Camera-to-base (hand-eye) calibration, position per axis, mm.
+    pub camera_to_base_mm: f64,
+    /// Camera-to-base calibration, rotation per axis, degrees.
+    pub camera_to_base_deg: f64,
+    /// Target-to-tool calibration, position per axis, mm.
+    pub target_to_tool_mm: f64,
+    /// Target-to-tool calibration, rotation per axis, degrees.
+    pub target_to_tool_deg: f64,
+}
+
+impl Default for ErrorsSection {
+    /// Typical of a careful shop-floor setup: a 3D-printed body with stuck-on markers, a checkerboard
+    /// calibration of the lens, a hand-eye calibration against the tracker.
+    fn default() -> Self {
+        Self {
+            target_face_position_mm: 0.3,
+            target_face_rotation_deg: 0.3,
+            focal_length_rel: 0.002,
+            principal_point_px: 1.0,
+            distortion_k1: 0.005,
+            camera_to_base_mm: 1.0,
+            camera_to_base_deg: 0.05,
+            target_to_tool_mm: 0.5,
+            target_to_tool_deg: 0.1,
+        }
+    }
+}
+
+impl ErrorsSection {
+    /// No error at all.
+    pub fn none() -> Self {
+        Self {
+            target_face_position_mm: 0.0,
+            target_face_rotation_deg: 0.0,
+            focal_length_rel: 0.0,
+            principal_point_px: 0.0,
+            distortion_k1: 0.0,
+            camera_to_base_mm: 0.0,
+            camera_to_base_deg: 0.0,
+            target_to_tool_mm: 0.0,
+            target_to_tool_deg: 0.0,
+        }
+    }
+
+    fn validate(&self) -> std::result::Result<(), String> {
+        let fields = [
+            ("target_face_position_mm", self.target_face_position_mm, 10.0),
+            ("target_face_rotation_deg", self.target_face_rotation_deg, 10.0),
+            ("focal_length_rel", self.focal_length_rel, 0.2),
+            ("principal_point_px", self.principal_point_px, 100.0),
+            ("distortion_k1", self.distortion_k1, 0.5),
+            ("camera_to_base_mm", self.camera_to_base_mm, 100.0),
+            ("camera_to_base_deg", self.camera_to_base_deg, 10.0),
+            ("target_to_tool_mm", self.target_to_tool_mm, 100.0),
+            ("target_to_tool_deg", self.target_to_tool_deg, 10.0),
+        ];
+        for (name, value, max) in fields {
+            if !(value.is_finite() && (0.0..=max).contains(&value)) {
+                return Err(format!("[errors] {name} = {value} is not in [0, {max}]"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `[evaluation]`: what `millpose run` trains and validates, with `evaluate`'s protocol.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvaluationSection {
+    /// Correction methods by name (see `millpose evaluate --help`).
+    pub methods: Vec<String>,
+    /// Training fractions of the time-series cross validation.
+    pub train_fractions: Vec<f64>,
+}
+
+impl Default for EvaluationSection {
+    fn default() -> Self {
+        Self {
+            methods: ["lm", "ekf", "snfir-paper", "snfir", "lstm"].map(String::from).to_vec(),
+            train_fractions: vec![0.3, 0.5, 0.7],
+        }
+    }
+}
+
+/// `[recording]`: how much of the run the rerun recording keeps.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecordingSection {
+    /// Log every this many camera frames with its image and detections (0: none).
+    pub image_every: usize,
+    /// Log the robot's links every this many samples.
+    pub robot_every: usize,
+}
+
+impl Default for RecordingSection {
+    fn default() -> Self {
+        Self { image_every: 20, robot_every: 1 }
+    }
 }
 
 fn default_seed() -> u64 {
@@ -173,8 +354,8 @@ impl Scenario {
             let names: Vec<_> = Process::ALL.iter().map(|p| p.name()).collect();
             bad(format!("process \"{}\" is not one of {}", file.process, names.join(", ")))
         })?;
-        if !(file.duration_s.is_finite() && file.duration_s > 0.0 && file.duration_s <= 3600.0) {
-            return Err(bad(format!("duration_s = {} is not in (0, 3600]", file.duration_s)));
+        if !(file.duration_s.is_finite() && file.duration_s > 0.0 && file.duration_s <= 10_000.0) {
+            return Err(bad(format!("duration_s = {} is not in (0, 10000]", file.duration_s)));
         }
         let dir = path.parent().unwrap_or(Path::new("."));
         let camera = match (&file.camera.file, &file.camera.intrinsics) {
@@ -192,6 +373,27 @@ impl Scenario {
             None => FiveFaceConfig::default().build(),
         };
         file.sensor.validate()?;
+        file.errors.validate().map_err(bad)?;
+        if !["machining", "target-calibration"].contains(&file.kind.as_str()) {
+            return Err(bad(format!("kind = \"{}\" is not machining or target-calibration", file.kind)));
+        }
+        if !(file.sample_rate_hz.is_finite() && file.sample_rate_hz > 0.0 && file.sample_rate_hz <= 100.0) {
+            return Err(bad(format!("sample_rate_hz = {} is not in (0, 100]", file.sample_rate_hz)));
+        }
+        if file.recording.robot_every == 0 {
+            return Err(bad("[recording] robot_every must be at least 1".into()));
+        }
+        if file.evaluation.methods.is_empty() {
+            return Err(bad("[evaluation] methods is empty".into()));
+        }
+        if let Some(f) = file.evaluation.train_fractions.iter().find(|f| !(**f > 0.0 && **f < 1.0)) {
+            return Err(bad(format!("[evaluation] train_fractions: {f} is not in (0, 1)")));
+        }
+        if let Some(l) = file.cell.tool_length_mm
+            && !(l.is_finite() && (0.0..=2000.0).contains(&l))
+        {
+            return Err(bad(format!("[cell] tool_length_mm = {l} is not in [0, 2000]")));
+        }
         let c = &file.camera;
         if c.position_mm.is_some() != c.look_at_mm.is_some() {
             return Err(bad("[camera] needs both position_mm and look_at_mm (or neither)".into()));
@@ -224,6 +426,37 @@ impl Scenario {
         let centre = Point3::from((lo + hi) / 2.0);
         let direction = Vector3::from(c.direction.unwrap_or([0.35, 1.0, 0.5]));
         look_at(&centre, &direction, c.distance_mm.unwrap_or(1500.0) / MM_PER_M)
+    }
+
+    /// The cell with `[cell]`'s changes to the default layout.
+    pub fn cell(&self) -> Cell {
+        let mut cell = Cell::default();
+        let c = &self.file.cell;
+        let mm = |v: [f64; 3]| Vector3::from(v) / MM_PER_M;
+        let yaw = |deg: f64| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), deg.to_radians());
+        if let Some(p) = c.base_mm {
+            cell.fb_from_base.translation.vector = mm(p);
+        }
+        if let Some(d) = c.base_yaw_deg {
+            cell.fb_from_base.rotation = yaw(d);
+        }
+        if let Some(p) = c.tracker_mm {
+            cell.fb_from_tracker.translation.vector = mm(p);
+        }
+        if let Some(d) = c.tracker_yaw_deg {
+            cell.fb_from_tracker.rotation = yaw(d);
+        }
+        if let Some(p) = c.target_on_flange_mm {
+            cell.flange_from_target.translation.vector = mm(p);
+        }
+        if let Some([r, p, y]) = c.target_on_flange_rpy_deg {
+            cell.flange_from_target.rotation =
+                UnitQuaternion::from_euler_angles(r.to_radians(), p.to_radians(), y.to_radians());
+        }
+        if let Some(l) = c.tool_length_mm {
+            cell.flange_from_tool.translation.vector = Vector3::new(0.0, 0.0, l / MM_PER_M);
+        }
+        cell
     }
 
     /// The centre of the target's markers (target frame).

@@ -94,11 +94,60 @@ pub struct Renderer {
     color: wgpu::Texture,
     color_view: wgpu::TextureView,
     readback: wgpu::Buffer,
-    padded_row_bytes: u32,
     background: Vec<f32>,
     sums: Vec<f32>,
     uncovered: Vec<u8>,
     errors: Arc<Mutex<Vec<String>>>,
+    /// Points whose images bound the scene's (target frame): face corners, cylinder rims.
+    hull: Vec<Point3<f64>>,
+}
+
+/// A rectangle of the image, pixels: columns `x0..x1`, rows `y0..y1`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+struct Region {
+    x0: u32,
+    y0: u32,
+    x1: u32,
+    y1: u32,
+}
+
+impl Region {
+    fn width(&self) -> u32 {
+        self.x1 - self.x0
+    }
+    fn height(&self) -> u32 {
+        self.y1 - self.y0
+    }
+}
+
+/// Pixels beyond the projected hull that a region keeps (jitter, the hull's chords, anti-aliasing).
+const REGION_MARGIN_PX: f64 = 3.0;
+
+/// Points bounding the scene: every face's corners and each cylinder's rims (on polygons circumscribing
+/// the circles, so that the hull's image covers the cylinder's).
+fn scene_hull(scene: &SceneGeometry) -> Vec<Point3<f64>> {
+    let mut points = Vec::new();
+    for f in &scene.faces {
+        let [u0, u1, v0, v1] = f.rect;
+        for (a, b) in [(u0, v0), (u1, v0), (u1, v1), (u0, v1)] {
+            points.push(f.origin + a * f.u + b * f.v);
+        }
+    }
+    const SIDES: usize = 24;
+    for c in &scene.cylinders {
+        let axis = c.axis.normalize();
+        let helper = if axis.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
+        let e1 = axis.cross(&helper).normalize();
+        let e2 = axis.cross(&e1);
+        let r = c.radius_m / (std::f64::consts::PI / SIDES as f64).cos();
+        for k in 0..SIDES {
+            let a = std::f64::consts::TAU * k as f64 / SIDES as f64;
+            let rim = r * (a.cos() * e1 + a.sin() * e2);
+            points.push(c.base + rim);
+            points.push(c.base + c.length_m * axis + rim);
+        }
+    }
+    points
 }
 
 /// Something drawn as one unit in painter's order: a face (its white print, then its markers' black cells)
@@ -354,12 +403,47 @@ impl Renderer {
             items,
             grid_rays,
             readback,
-            padded_row_bytes,
             background,
             sums: Vec::new(),
             uncovered: Vec::new(),
             errors,
+            hull: scene_hull(scene),
         })
+    }
+
+    /// The part of the image the scene can cover in any of `poses`: the projected hull with a margin,
+    /// clamped to the image; the whole image when a hull point is behind the camera or projects outside
+    /// the image (where the lens model may fold back); `None` when nothing can be seen.
+    fn region(&self, poses: &[Isometry3<f64>]) -> Option<Region> {
+        let (w, h) = (f64::from(self.camera.width), f64::from(self.camera.height));
+        let whole = Region { x0: 0, y0: 0, x1: self.camera.width, y1: self.camera.height };
+        let (mut lo, mut hi) =
+            (Point2::new(f64::INFINITY, f64::INFINITY), Point2::new(f64::NEG_INFINITY, f64::NEG_INFINITY));
+        for pose in poses {
+            for p in &self.hull {
+                let q = pose * p;
+                if q.z <= 1e-6 {
+                    return Some(whole);
+                }
+                let Some(uv) = self.camera.project(&q) else { return Some(whole) };
+                if uv.x < -0.5 || uv.y < -0.5 || uv.x > w - 0.5 || uv.y > h - 0.5 {
+                    return Some(whole);
+                }
+                lo = Point2::new(lo.x.min(uv.x), lo.y.min(uv.y));
+                hi = Point2::new(hi.x.max(uv.x), hi.y.max(uv.y));
+            }
+        }
+        if !(lo.x.is_finite() && hi.x.is_finite()) {
+            return None;
+        }
+        let clamp = |v: f64, max: u32| v.clamp(0.0, f64::from(max)) as u32;
+        let region = Region {
+            x0: clamp((lo.x - REGION_MARGIN_PX).floor(), self.camera.width),
+            y0: clamp((lo.y - REGION_MARGIN_PX).floor(), self.camera.height),
+            x1: clamp((hi.x + REGION_MARGIN_PX).ceil() + 1.0, self.camera.width),
+            y1: clamp((hi.y + REGION_MARGIN_PX).ceil() + 1.0, self.camera.height),
+        };
+        (region.x1 > region.x0 && region.y1 > region.y0).then_some(region)
     }
 
     /// The adapter in use (name, backend, driver).
@@ -385,8 +469,16 @@ impl Renderer {
     /// Renders one frame into `radiance` (row-major, `width * height` linear values; 1 = saturation).
     pub fn render(&mut self, frame: &FrameScene<'_>, radiance: &mut Vec<f32>) -> Result<()> {
         let passes = self.upload(frame)?;
-        let (width, height) = (self.camera.width, self.camera.height);
-        let pass_bytes = u64::from(self.padded_row_bytes) * u64::from(height);
+        let (w, h) = (self.camera.width as usize, self.camera.height as usize);
+        radiance.clear();
+        radiance.extend_from_slice(&self.background);
+        let Some(region) = self.region(&passes) else {
+            return Ok(());
+        };
+        // Only the region the scene can cover is copied back and averaged; the rest is background.
+        let row_bytes = (region.width() * 2).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT)
+            * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
+        let pass_bytes = u64::from(row_bytes) * u64::from(region.height());
         let mut encoder =
             self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
         let order = self.draw_order(&passes[passes.len() / 2]);
@@ -414,6 +506,7 @@ impl Renderer {
                     multiview_mask: None,
                 });
                 pass.set_pipeline(&self.pipeline);
+                pass.set_scissor_rect(region.x0, region.y0, region.width(), region.height());
                 pass.set_bind_group(0, &self.group, &[(k * PASS_STRIDE) as u32]);
                 pass.set_vertex_buffer(0, self.vertices.slice(..));
                 pass.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
@@ -425,18 +518,18 @@ impl Renderer {
                 wgpu::TexelCopyTextureInfo {
                     texture: &self.color,
                     mip_level: 0,
-                    origin: wgpu::Origin3d::ZERO,
+                    origin: wgpu::Origin3d { x: region.x0, y: region.y0, z: 0 },
                     aspect: wgpu::TextureAspect::All,
                 },
                 wgpu::TexelCopyBufferInfo {
                     buffer: &self.readback,
                     layout: wgpu::TexelCopyBufferLayout {
                         offset: k as u64 * pass_bytes,
-                        bytes_per_row: Some(self.padded_row_bytes),
-                        rows_per_image: Some(height),
+                        bytes_per_row: Some(row_bytes),
+                        rows_per_image: Some(region.height()),
                     },
                 },
-                wgpu::Extent3d { width, height, depth_or_array_layers: 1 },
+                wgpu::Extent3d { width: region.width(), height: region.height(), depth_or_array_layers: 1 },
             );
         }
         self.queue.submit([encoder.finish()]);
@@ -459,20 +552,21 @@ impl Renderer {
                 .readback
                 .get_mapped_range(..used)
                 .map_err(|e| render_error(format!("readback is not mapped: {e}")))?;
-            let (w, h) = (width as usize, height as usize);
-            // Per pixel: the sum of the covered samples' radiance, and how many samples nothing covered.
+            let (rw, rh) = (region.width() as usize, region.height() as usize);
+            // Per pixel of the region: the sum of the covered samples' radiance, and how many samples
+            // nothing covered.
             self.sums.clear();
-            self.sums.resize(w * h, 0.0);
+            self.sums.resize(rw * rh, 0.0);
             self.uncovered.clear();
-            self.uncovered.resize(w * h, 0);
+            self.uncovered.resize(rw * rh, 0);
             let inv = 1.0 / RADIANCE_SCALE;
             for image in view.chunks_exact(pass_bytes as usize) {
-                let rows = image.chunks_exact(self.padded_row_bytes as usize);
+                let rows = image.chunks_exact(row_bytes as usize);
                 for ((row, sums), misses) in
-                    rows.zip(self.sums.chunks_exact_mut(w)).zip(self.uncovered.chunks_exact_mut(w))
+                    rows.zip(self.sums.chunks_exact_mut(rw)).zip(self.uncovered.chunks_exact_mut(rw))
                 {
                     for ((texel, sum), miss) in
-                        row[..2 * w].chunks_exact(2).zip(sums.iter_mut()).zip(misses.iter_mut())
+                        row[..2 * rw].chunks_exact(2).zip(sums.iter_mut()).zip(misses.iter_mut())
                     {
                         let v = u16::from_le_bytes([texel[0], texel[1]]);
                         if v == UNCOVERED {
@@ -484,14 +578,18 @@ impl Renderer {
                 }
             }
             let n = passes.len() as f32;
-            radiance.clear();
-            radiance.extend(
-                self.sums
-                    .iter()
-                    .zip(&self.uncovered)
-                    .zip(&self.background)
-                    .map(|((&sum, &miss), &bg)| (sum + f32::from(miss) * bg) / n),
-            );
+            let (x0, y0) = (region.x0 as usize, region.y0 as usize);
+            for (j, (sums, misses)) in
+                self.sums.chunks_exact(rw).zip(self.uncovered.chunks_exact(rw)).enumerate()
+            {
+                let start = (y0 + j) * w + x0;
+                let out = &mut radiance[start..start + rw];
+                let bg = &self.background[start..start + rw];
+                for (((o, &sum), &miss), &b) in out.iter_mut().zip(sums).zip(misses).zip(bg) {
+                    *o = (sum + f32::from(miss) * b) / n;
+                }
+            }
+            debug_assert_eq!(radiance.len(), w * h);
         }
         self.readback.unmap();
         if let Some(e) = self.errors.lock().ok().and_then(|mut list| list.drain(..).next()) {

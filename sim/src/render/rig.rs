@@ -252,15 +252,37 @@ impl CameraRig {
         let mid = pose_at(samples, time_s, |s| s.fb_from_target)
             .map(|p| camera_from_fb * p)
             .ok_or_else(|| Error::config("run", "the machining run has no samples"))?;
+        self.capture_poses(index, time_s, &poses, &mid, noise)
+    }
+
+    /// Renders frame `index` of the target held at `camera_from_target` (no motion during the exposure).
+    pub fn capture_still(
+        &mut self,
+        index: usize,
+        time_s: f64,
+        camera_from_target: &Isometry3<f64>,
+        noise: bool,
+    ) -> Result<CapturedFrame> {
+        self.capture_poses(index, time_s, std::slice::from_ref(camera_from_target), camera_from_target, noise)
+    }
+
+    fn capture_poses(
+        &mut self,
+        index: usize,
+        time_s: f64,
+        poses: &[Isometry3<f64>],
+        mid: &Isometry3<f64>,
+        noise: bool,
+    ) -> Result<CapturedFrame> {
         self.renderer.render(
-            &FrameScene { camera_from_target: &poses, face_gain: &self.face_gain },
+            &FrameScene { camera_from_target: poses, face_gain: &self.face_gain },
             &mut self.radiance,
         )?;
         let mut rng = self.frame_rng(index, 2);
         let distance = (mid * self.scene().bounding_sphere().0).coords.norm();
         let image = self.sensor.expose(&self.radiance, distance, noise, &mut rng)?;
-        let markers = self.truth(&mid);
-        Ok(CapturedFrame { index, time_s, image, camera_from_target: mid, markers })
+        let markers = self.truth(mid);
+        Ok(CapturedFrame { index, time_s, image, camera_from_target: *mid, markers })
     }
 
     /// The markers seen from `camera_from_target`: facing the camera, the centre in sight, all corners

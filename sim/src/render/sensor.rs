@@ -317,9 +317,9 @@ impl Sensor {
             } else if mean_e >= POISSON_NORMAL_ABOVE {
                 // Shot (Poisson, here in its normal limit) and read noise are independent: one normal draw
                 // with their summed variance.
-                mean_e + (mean_e + read_var).sqrt() * normals.next(rng)
+                mean_e + (mean_e + read_var).sqrt() * f64::from(normals.next(rng))
             } else {
-                poisson(mean_e, rng) + c.read_noise_e * normals.next(rng)
+                poisson(mean_e, rng) + c.read_noise_e * f64::from(normals.next(rng))
             };
             data.push((e * k + c.black_level_dn).round().clamp(0.0, max) as u16);
         }
@@ -330,24 +330,108 @@ impl Sensor {
 /// Mean electrons above which shot noise is drawn from the normal limit of the Poisson distribution.
 const POISSON_NORMAL_ABOVE: f64 = 30.0;
 
-/// Standard normals two at a time (Box-Muller gives a pair per logarithm and square root).
+/// Standard normals for the per-pixel noise, two per 64-bit draw: each 32-bit half indexes a table of the
+/// inverse normal distribution function at 2^16 equally spaced probabilities and interpolates linearly
+/// within the cell. Exact to about 1e-4 in the body; the tails are cut at the table's ends (|z| <= 4.42,
+/// the distribution's mass beyond is 1e-5), which lowers the variance by about 2e-4 of itself.
 #[derive(Default)]
 struct NormalPairs {
-    spare: Option<f64>,
+    spare: Option<f32>,
+}
+
+const NORMAL_TABLE_BITS: u32 = 16;
+
+fn normal_table() -> &'static [f32] {
+    static TABLE: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+    TABLE.get_or_init(|| {
+        let n = 1usize << NORMAL_TABLE_BITS;
+        // Cell centres at (i + 0.5) / n keep the table finite at both ends.
+        (0..=n)
+            .map(|i| inverse_normal_cdf(((i as f64).min(n as f64 - 0.5).max(0.5)) / n as f64) as f32)
+            .collect()
+    })
 }
 
 impl NormalPairs {
-    fn next(&mut self, rng: &mut ChaCha8Rng) -> f64 {
+    fn next(&mut self, rng: &mut ChaCha8Rng) -> f32 {
         if let Some(z) = self.spare.take() {
             return z;
         }
-        let u1: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
-        let u2: f64 = rng.random::<f64>();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-        self.spare = Some(r * s);
-        r * c
+        let bits: u64 = rng.random();
+        let table = normal_table();
+        let lookup = |half: u32| {
+            let i = (half >> (32 - NORMAL_TABLE_BITS)) as usize;
+            let f = (half & ((1 << (32 - NORMAL_TABLE_BITS)) - 1)) as f32
+                / (1u32 << (32 - NORMAL_TABLE_BITS)) as f32;
+            table[i] + (table[i + 1] - table[i]) * f
+        };
+        self.spare = Some(lookup((bits >> 32) as u32));
+        lookup(bits as u32)
     }
+}
+
+/// The standard normal quantile at probability `p` in (0, 1): Acklam's rational approximation refined by
+/// one Halley step on the complementary error function (error below 1e-6, limited by the erfc fit; the
+/// table it fills is f32).
+pub fn inverse_normal_cdf(p: f64) -> f64 {
+    const A: [f64; 6] = [
+        -3.969683028665376e1,
+        2.209460984245205e2,
+        -2.759285104469687e2,
+        1.38357751867269e2,
+        -3.066479806614716e1,
+        2.506628277459239,
+    ];
+    const B: [f64; 5] = [
+        -5.447609879822406e1,
+        1.615858368580409e2,
+        -1.556989798598866e2,
+        6.680131188771972e1,
+        -1.328068155288572e1,
+    ];
+    const C: [f64; 6] = [
+        -7.784894002430293e-3,
+        -3.223964580411365e-1,
+        -2.400758277161838,
+        -2.549732539343734,
+        4.374664141464968,
+        2.938163982698783,
+    ];
+    const D: [f64; 4] = [7.784695709041462e-3, 3.224671290700398e-1, 2.445134137142996, 3.754408661907416];
+    let tail = |q: f64| {
+        let r = (-2.0 * q.ln()).sqrt();
+        (((((C[0] * r + C[1]) * r + C[2]) * r + C[3]) * r + C[4]) * r + C[5])
+            / ((((D[0] * r + D[1]) * r + D[2]) * r + D[3]) * r + 1.0)
+    };
+    let x = if p < 0.02425 {
+        tail(p)
+    } else if p > 1.0 - 0.02425 {
+        -tail(1.0 - p)
+    } else {
+        let q = p - 0.5;
+        let r = q * q;
+        (((((A[0] * r + A[1]) * r + A[2]) * r + A[3]) * r + A[4]) * r + A[5]) * q
+            / (((((B[0] * r + B[1]) * r + B[2]) * r + B[3]) * r + B[4]) * r + 1.0)
+    };
+    let e = 0.5 * erfc(-x / std::f64::consts::SQRT_2) - p;
+    let u = e * (2.0 * std::f64::consts::PI).sqrt() * (x * x / 2.0).exp();
+    x - u / (1.0 + x * u / 2.0)
+}
+
+/// The complementary error function (Numerical Recipes' Chebyshev fit, relative error below 1.2e-7,
+/// enough for one refinement step of the quantile).
+fn erfc(x: f64) -> f64 {
+    let z = x.abs();
+    let t = 1.0 / (1.0 + 0.5 * z);
+    let poly = -z * z - 1.26551223
+        + t * (1.00002368
+            + t * (0.37409196
+                + t * (0.09678418
+                    + t * (-0.18628806
+                        + t * (0.27886807
+                            + t * (-1.13520398 + t * (1.48851587 + t * (-0.82215223 + t * 0.17087277))))))));
+    let r = t * poly.exp();
+    if x >= 0.0 { r } else { 2.0 - r }
 }
 
 /// A standard normal draw (Box-Muller).
@@ -398,21 +482,24 @@ pub fn gaussian_blur(data: &mut [f32], width: usize, height: usize, sigma: f64) 
             *o = padded[x..x + kernel.len()].iter().zip(&kernel).map(|(a, b)| a * b).sum();
         }
     };
-    let mut padded = Vec::with_capacity(width.max(height) + 2 * radius);
-    let mut out = vec![0.0f32; width.max(height)];
+    let mut padded = Vec::with_capacity(width + 2 * radius);
+    let mut out = vec![0.0f32; width];
     for y in 0..height {
         let row = &mut data[y * width..(y + 1) * width];
         blur_line(row, &mut padded, &mut out[..width]);
         row.copy_from_slice(&out[..width]);
     }
-    let mut column = vec![0.0f32; height];
-    for x in 0..width {
-        for y in 0..height {
-            column[y] = data[y * width + x];
-        }
-        blur_line(&column, &mut padded, &mut out[..height]);
-        for y in 0..height {
-            data[y * width + x] = out[y];
+    // Columns: whole rows at a time (cache-friendly and vectorisable), borders clamped.
+    let source = data.to_vec();
+    for y in 0..height {
+        let row = &mut data[y * width..(y + 1) * width];
+        row.fill(0.0);
+        for (j, w) in kernel.iter().enumerate() {
+            let sy = (y + j).saturating_sub(radius).min(height - 1);
+            let src = &source[sy * width..(sy + 1) * width];
+            for (o, v) in row.iter_mut().zip(src) {
+                *o += w * v;
+            }
         }
     }
 }
@@ -421,6 +508,31 @@ pub fn gaussian_blur(data: &mut [f32], width: usize, height: usize, sigma: f64) 
 mod tests {
     use super::*;
     use rand::SeedableRng;
+
+    #[test]
+    fn normal_quantiles_and_table_draws_are_right() {
+        for (p, z) in
+            [(0.5, 0.0), (0.975, 1.959963984540054), (0.001, -3.090232306167813), (1e-6, -4.753424308822899)]
+        {
+            assert!((inverse_normal_cdf(p) - z).abs() < 1e-6, "{p}: {}", inverse_normal_cdf(p));
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let mut normals = NormalPairs::default();
+        let n = 400_000;
+        let (mut sum, mut sum2, mut beyond2) = (0.0, 0.0, 0usize);
+        for _ in 0..n {
+            let z = f64::from(normals.next(&mut rng));
+            sum += z;
+            sum2 += z * z;
+            beyond2 += usize::from(z.abs() > 2.0);
+        }
+        let mean = sum / n as f64;
+        let var = sum2 / n as f64 - mean * mean;
+        assert!(mean.abs() < 0.005, "{mean}");
+        assert!((var - 1.0).abs() < 0.01, "{var}");
+        let tail = beyond2 as f64 / n as f64;
+        assert!((tail - 0.0455).abs() < 0.002, "{tail}");
+    }
 
     #[test]
     fn noise_free_exposure_is_the_radiance_scaled_and_quantised() {

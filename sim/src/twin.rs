@@ -1,0 +1,345 @@
+//! The scenario runner's half of the twin: the true cell (with its construction and calibration errors
+//! drawn from the seed), the machining run, and the sources that feed the production core: the camera's
+//! frames rendered from the true cell, the controller's torques and the tracker's poses.
+//!
+//! The pipeline gets the [`Calibration`] (what the cell's owner measured), never the truth, so the LM pose
+//! is wrong for the physical reasons the real cell's is.
+
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use rand::SeedableRng;
+use rand::rngs::ChaCha8Rng;
+use serde::Serialize;
+
+use millpose_core::camera::Camera;
+use millpose_core::image::GrayImage;
+use millpose_core::pipeline::{Calibration, SampleSchedule};
+use millpose_core::pose::MM_PER_M;
+use millpose_core::progress::Progress;
+use millpose_core::recording::JOINTS;
+use millpose_core::sources::{CameraFrame, CameraSource, TorqueSource, TrackerSource};
+use millpose_core::target::Target;
+
+use crate::Result;
+use crate::cell::Cell;
+use crate::machining::{MachiningConfig, MachiningRun, MachiningSample, simulate};
+use crate::process::paths::ProcessSpec;
+use crate::render::rig::{CameraRig, MarkerTruth};
+use crate::render::sensor::standard_normal;
+use crate::scenario::{ErrorsSection, Scenario};
+
+/// Rate of the kept machining samples: the frames' exposures interpolate between them.
+pub const MACHINING_SAMPLE_RATE_HZ: f64 = 100.0;
+
+/// The reported tool frame in the tool's: turned half a turn about x, so that while the tool points down into
+/// the part the reported frame's axes line up with FB's and its roll, pitch and yaw stay near zero (the
+/// public dataset's convention; near +-180 deg the angles would wrap between samples).
+pub fn tool_from_reported() -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::identity(),
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
+    )
+}
+
+/// The errors drawn for one scenario (what the calibration got wrong), for reports.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct DrawnErrors {
+    /// Calibrated minus true focal lengths, pixels.
+    pub focal_length_px: [f64; 2],
+    /// Calibrated minus true principal point, pixels.
+    pub principal_point_px: [f64; 2],
+    /// Calibrated minus true k1.
+    pub distortion_k1: f64,
+    /// Camera-to-base calibration error: position mm, rotation deg.
+    pub camera_to_base_mm: f64,
+    /// See `camera_to_base_mm`.
+    pub camera_to_base_deg: f64,
+    /// Target-to-tool calibration error: position mm, rotation deg.
+    pub target_to_tool_mm: f64,
+    /// See `target_to_tool_mm`.
+    pub target_to_tool_deg: f64,
+    /// Largest corner displacement of the built target from its design, mm.
+    pub target_corner_max_mm: f64,
+}
+
+/// The simulated cell of a scenario, after its machining run.
+#[derive(Debug)]
+pub struct Twin {
+    /// The scenario.
+    pub scenario: Scenario,
+    /// The true cell.
+    pub cell: Cell,
+    /// The machining run (samples at [`MACHINING_SAMPLE_RATE_HZ`]).
+    pub run: MachiningRun,
+    /// The true camera (what the lens does).
+    pub camera: Camera,
+    /// The target as built.
+    pub target: Target,
+    /// The camera's true pose.
+    pub fb_from_camera: Isometry3<f64>,
+    /// What the pipeline is told.
+    pub calibration: Calibration,
+    /// What the calibration got wrong.
+    pub errors: DrawnErrors,
+}
+
+/// A normal vector with standard deviation `sigma` per axis.
+fn normal3(rng: &mut ChaCha8Rng, sigma: f64) -> Vector3<f64> {
+    Vector3::new(standard_normal(rng), standard_normal(rng), standard_normal(rng)) * sigma
+}
+
+/// A small random rigid motion: `mm` per axis of translation, `deg` per axis of rotation.
+fn perturbation(rng: &mut ChaCha8Rng, mm: f64, deg: f64) -> Isometry3<f64> {
+    let t = normal3(rng, mm / MM_PER_M);
+    let r = normal3(rng, deg.to_radians());
+    Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_scaled_axis(r))
+}
+
+/// The AT960's error on a measured pose (5 um per axis, 0.005 deg per axis).
+pub fn tracker_noise(rng: &mut ChaCha8Rng) -> Isometry3<f64> {
+    perturbation(rng, 0.005, 0.005)
+}
+
+/// The angle (deg) and distance (mm) of a rigid motion.
+fn size_of(p: &Isometry3<f64>) -> (f64, f64) {
+    (p.translation.vector.norm() * MM_PER_M, p.rotation.angle().to_degrees())
+}
+
+/// The target as built: each face (the markers of one plane) moved rigidly about its centre.
+pub fn build_target(design: &Target, errors: &ErrorsSection, rng: &mut ChaCha8Rng) -> Target {
+    let mut built = design.clone();
+    let mut faces: Vec<(Vector3<f64>, f64, Vec<usize>)> = Vec::new();
+    for (i, m) in design.markers.iter().enumerate() {
+        let n = m.normal();
+        let d = n.dot(&m.centre().coords);
+        match faces.iter_mut().find(|(fn_, fd, _)| fn_.dot(&n) > 1.0 - 1e-6 && (fd - d).abs() < 1e-6) {
+            Some(face) => face.2.push(i),
+            None => faces.push((n, d, vec![i])),
+        }
+    }
+    for (_, _, members) in &faces {
+        let centre = members.iter().map(|&i| design.markers[i].centre().coords).sum::<Vector3<f64>>()
+            / members.len() as f64;
+        let motion = perturbation(rng, errors.target_face_position_mm, errors.target_face_rotation_deg);
+        let about = Isometry3::from_parts(Translation3::from(centre), UnitQuaternion::identity());
+        let moved = about * motion * about.inverse();
+        for &i in members {
+            for c in &mut built.markers[i].corners_m {
+                *c = moved * *c;
+            }
+        }
+    }
+    built
+}
+
+impl Twin {
+    /// Simulates the scenario's machining (`duration_s` overrides the file's) and draws its errors.
+    pub fn build(scenario: Scenario, duration_s: Option<f64>, progress: &dyn Progress) -> Result<Self> {
+        let duration = duration_s.unwrap_or(scenario.file.duration_s);
+        let cell = scenario.cell();
+        let mut config = MachiningConfig::new(ProcessSpec::of(scenario.process), duration);
+        config.seed = scenario.file.seed;
+        config.tracker.seed = scenario.file.seed ^ 0x0074_7261_636b_6572;
+        config.sample_rate_hz = MACHINING_SAMPLE_RATE_HZ;
+        let run = simulate(&cell, &config, progress)?;
+        let fb_from_camera = scenario.fb_from_camera(&run.samples)?;
+
+        let e = scenario.file.errors;
+        let mut rng = ChaCha8Rng::seed_from_u64(scenario.file.seed ^ 0x6572_726f_7273);
+        let calibrated = scenario.camera;
+        let mut camera = calibrated;
+        let focal = 1.0 + e.focal_length_rel * standard_normal(&mut rng);
+        camera.fx = calibrated.fx * focal;
+        camera.fy = calibrated.fy * focal * (1.0 + 0.2 * e.focal_length_rel * standard_normal(&mut rng));
+        camera.cx = calibrated.cx + e.principal_point_px * standard_normal(&mut rng);
+        camera.cy = calibrated.cy + e.principal_point_px * standard_normal(&mut rng);
+        camera.distortion.k1 = calibrated.distortion.k1 + e.distortion_k1 * standard_normal(&mut rng);
+        let target = build_target(&scenario.target, &e, &mut rng);
+        let camera_error = perturbation(&mut rng, e.camera_to_base_mm, e.camera_to_base_deg);
+        let tool_error = perturbation(&mut rng, e.target_to_tool_mm, e.target_to_tool_deg);
+
+        let target_from_tool = cell.flange_from_target.inverse() * cell.flange_from_tool;
+        let calibration = Calibration {
+            camera: calibrated,
+            target: scenario.target.clone(),
+            fb_from_camera: fb_from_camera * camera_error,
+            target_from_tool: target_from_tool * tool_error * tool_from_reported(),
+        };
+        let corner_max = scenario
+            .target
+            .markers
+            .iter()
+            .zip(&target.markers)
+            .flat_map(|(a, b)| a.corners_m.iter().zip(&b.corners_m).map(|(p, q)| (p - q).norm()))
+            .fold(0.0, f64::max);
+        let (cm, cd) = size_of(&camera_error);
+        let (tm, td) = size_of(&tool_error);
+        let errors = DrawnErrors {
+            focal_length_px: [calibrated.fx - camera.fx, calibrated.fy - camera.fy],
+            principal_point_px: [calibrated.cx - camera.cx, calibrated.cy - camera.cy],
+            distortion_k1: calibrated.distortion.k1 - camera.distortion.k1,
+            camera_to_base_mm: cm,
+            camera_to_base_deg: cd,
+            target_to_tool_mm: tm,
+            target_to_tool_deg: td,
+            target_corner_max_mm: corner_max * MM_PER_M,
+        };
+        Ok(Self { scenario, cell, run, camera, target, fb_from_camera, calibration, errors })
+    }
+
+    /// The paper's calibration motion (Fig. 9) as `count` poses of the target in FB: from the run's first
+    /// pose, turned about the target's own x, then y, then z axis through its markers' centre, each sweep
+    /// going through `+-amplitude_deg` in one sine period.
+    pub fn calibration_poses(&self, count: usize, amplitude_deg: f64) -> Vec<Isometry3<f64>> {
+        let Some(first) = self.run.samples.first() else { return Vec::new() };
+        let start = first.fb_from_target;
+        let centre = self.scenario.body_centre().coords;
+        let about = Isometry3::from_parts(Translation3::from(centre), UnitQuaternion::identity());
+        let per_axis = count.div_ceil(3).max(1);
+        (0..count)
+            .map(|k| {
+                let axis = [Vector3::x_axis(), Vector3::y_axis(), Vector3::z_axis()][(k / per_axis).min(2)];
+                let phase = (k % per_axis) as f64 / per_axis as f64;
+                let angle = amplitude_deg.to_radians() * (std::f64::consts::TAU * phase).sin();
+                let turn = Isometry3::from_parts(
+                    Translation3::identity(),
+                    UnitQuaternion::from_axis_angle(&axis, angle),
+                );
+                start * about * turn * about.inverse()
+            })
+            .collect()
+    }
+
+    /// The synchronised samples: every `1 / sample_rate_hz` over the run, from its start.
+    pub fn schedule(&self) -> SampleSchedule {
+        let period_s = 1.0 / self.scenario.file.sample_rate_hz;
+        let end = self.run.samples.last().map_or(0.0, |s| s.time_secs);
+        let count = (end / period_s + 1e-9).floor() as usize + 1;
+        SampleSchedule { start_s: 0.0, period_s, count }
+    }
+
+    /// The camera rig of the true cell.
+    pub fn rig(&self) -> Result<CameraRig> {
+        CameraRig::new(
+            &self.camera,
+            self.fb_from_camera,
+            &self.target,
+            &self.cell,
+            &self.scenario.rig_config(),
+        )
+    }
+
+    /// The three sources; `noise` false renders noise-free frames.
+    pub fn sources(&self, noise: bool) -> Result<(SimCamera<'_>, SimTorques<'_>, SimTracker<'_>)> {
+        let end_s = self.run.samples.last().map_or(0.0, |s| s.time_secs);
+        let camera = SimCamera {
+            rig: self.rig()?,
+            samples: &self.run.samples,
+            next: 0,
+            end_s,
+            noise,
+            truth: Vec::new(),
+        };
+        Ok((camera, SimTorques { samples: &self.run.samples }, SimTracker { samples: &self.run.samples }))
+    }
+}
+
+/// The truth of one delivered frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FrameTruth {
+    /// Frame counter.
+    pub index: usize,
+    /// Timestamp, s.
+    pub time_s: f64,
+    /// The target's true pose.
+    pub camera_from_target: Isometry3<f64>,
+    /// The visible markers.
+    pub markers: Vec<MarkerTruth>,
+}
+
+/// The simulated camera: renders each frame of its clock from the true cell.
+#[derive(Debug)]
+pub struct SimCamera<'a> {
+    rig: CameraRig,
+    samples: &'a [MachiningSample],
+    next: usize,
+    end_s: f64,
+    noise: bool,
+    truth: Vec<FrameTruth>,
+}
+
+impl SimCamera<'_> {
+    /// The rig (adapter, sensor).
+    pub fn rig(&self) -> &CameraRig {
+        &self.rig
+    }
+
+    /// The truth of every frame delivered so far.
+    pub fn truth(&self) -> &[FrameTruth] {
+        &self.truth
+    }
+}
+
+impl CameraSource for SimCamera<'_> {
+    fn next_frame(&mut self) -> millpose_core::Result<Option<CameraFrame>> {
+        let exposure = self.rig.sensor().exposure_s;
+        loop {
+            let index = self.next;
+            let (time_s, delivered) = self.rig.clock(index, 0.0);
+            if time_s + exposure / 2.0 > self.end_s + 1e-9 {
+                return Ok(None);
+            }
+            self.next += 1;
+            if !delivered {
+                continue;
+            }
+            let frame = self
+                .rig
+                .capture(self.samples, index, time_s.max(exposure / 2.0), self.noise)
+                .map_err(|e| millpose_core::Error::config("simulated camera", e.to_string()))?;
+            let image: GrayImage = frame.image.to_gray8();
+            self.truth.push(FrameTruth {
+                index,
+                time_s: frame.time_s,
+                camera_from_target: frame.camera_from_target,
+                markers: frame.markers,
+            });
+            return Ok(Some(CameraFrame { index, time_s: frame.time_s, image }));
+        }
+    }
+}
+
+fn nearest(samples: &[MachiningSample], time_s: f64) -> millpose_core::Result<&MachiningSample> {
+    let i = samples.partition_point(|s| s.time_secs < time_s);
+    let candidates = [i.checked_sub(1), Some(i)];
+    candidates
+        .into_iter()
+        .flatten()
+        .filter_map(|k| samples.get(k))
+        .min_by(|a, b| (a.time_secs - time_s).abs().total_cmp(&(b.time_secs - time_s).abs()))
+        .ok_or_else(|| millpose_core::Error::config("machining run", "no samples"))
+}
+
+/// The controller's torque reports (at the machining samples, nearest in time).
+#[derive(Clone, Copy, Debug)]
+pub struct SimTorques<'a> {
+    samples: &'a [MachiningSample],
+}
+
+impl TorqueSource for SimTorques<'_> {
+    fn torques_at(&mut self, time_s: f64) -> millpose_core::Result<[f64; JOINTS]> {
+        Ok(nearest(self.samples, time_s)?.torques_nm)
+    }
+}
+
+/// The AT960's tool poses through the calibrated frame chain (at the machining samples, nearest in time), in
+/// the reported tool frame ([`tool_from_reported`]).
+#[derive(Clone, Copy, Debug)]
+pub struct SimTracker<'a> {
+    samples: &'a [MachiningSample],
+}
+
+impl TrackerSource for SimTracker<'_> {
+    fn fb_from_tool_at(&mut self, time_s: f64) -> millpose_core::Result<Isometry3<f64>> {
+        Ok(nearest(self.samples, time_s)?.fb_from_tool_tracker * tool_from_reported())
+    }
+}

@@ -1,0 +1,136 @@
+//! `millpose refine-target` on the twin's calibration recording (`scenarios/target-calibration.toml`): the
+//! JSON users read, the reprojection error before and after, the poses with the refined target, bad input.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, reason = "tests fail loudly")]
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+use serde_json::Value;
+
+fn millpose(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_millpose")).args(args).output().unwrap()
+}
+
+fn json(output: &Output) -> Value {
+    assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
+    serde_json::from_slice(&output.stdout).unwrap()
+}
+
+/// Mean position error (mm) of `millpose pose` with `target` on the recording's frames against the truth.
+fn pose_error_mm(dir: &Path, target: &str) -> f64 {
+    let truth: Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
+    let frames: Vec<String> = truth["images"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|i| dir.join(i["path"].as_str().unwrap()).display().to_string())
+        .collect();
+    let camera = dir.join("camera.toml").display().to_string();
+    let target = dir.join(target).display().to_string();
+    let mut args = vec!["pose", "--camera", &camera, "--target", &target, "--json"];
+    args.extend(frames.iter().map(String::as_str));
+    let doc = json(&millpose(&args));
+    let mut sum = 0.0;
+    let mut n = 0;
+    for (estimate, truth) in doc["images"].as_array().unwrap().iter().zip(truth["images"].as_array().unwrap())
+    {
+        let Some(p) = estimate["camera_from_target"]["translation_mm"].as_array() else { continue };
+        let t = truth["camera_from_target"]["translation_mm"].as_array().unwrap();
+        let d: f64 = (0..3).map(|k| (p[k].as_f64().unwrap() - t[k].as_f64().unwrap()).powi(2)).sum();
+        sum += d.sqrt();
+        n += 1;
+    }
+    assert!(n > 0);
+    sum / n as f64
+}
+
+#[test]
+fn calibration_recording_refines_the_target() {
+    let dir = tempfile::tempdir().unwrap();
+    let cal = dir.path().join("cal");
+    let cal_s = cal.display().to_string();
+    let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/target-calibration.toml");
+    let doc = json(&millpose(&[
+        "run",
+        &scenario.display().to_string(),
+        "--duration",
+        "12",
+        "--out",
+        &cal_s,
+        "--json",
+    ]));
+    assert_eq!(doc["scenario"]["frames"], 120);
+    for file in
+        ["recording.json", "truth.json", "camera.toml", "target.toml", "true_target.toml", "frame_0000.png"]
+    {
+        assert!(cal.join(file).is_file(), "{file} missing");
+    }
+    let file = |name: &str| cal.join(name).display().to_string();
+    let mut results = Vec::new();
+    for method in ["lm", "adam"] {
+        let out = file(&format!("refined_{method}.toml"));
+        let doc = json(&millpose(&[
+            "refine-target",
+            "--camera",
+            &file("camera.toml"),
+            "--target",
+            &file("target.toml"),
+            "--recording",
+            &cal_s,
+            "--out",
+            &out,
+            "--method",
+            method,
+            "--truth",
+            &file("true_target.toml"),
+            "--json",
+        ]));
+        assert!(doc["samples_used"].as_u64().unwrap() >= 110, "{doc}");
+        let mse = &doc["reprojection_mse_px"];
+        for key in ["mean", "max", "min"] {
+            assert!(mse["before"][key].as_f64().unwrap() >= 0.0);
+        }
+        let (before, after) =
+            (mse["before"]["mean"].as_f64().unwrap(), mse["after"]["mean"].as_f64().unwrap());
+        assert!(after < 0.8 * before, "{method}: MSE {before} -> {after}");
+        assert!(doc["corner_rms_mm"]["before"].as_f64().unwrap() > 0.2, "{doc}");
+        results.push(after);
+    }
+    assert!(results[0] < results[1], "LM's MSE {} should beat Adam's {}", results[0], results[1]);
+    // The pose with the refined target is nearer the truth than with the CAD one.
+    let (cad, refined) = (pose_error_mm(&cal, "target.toml"), pose_error_mm(&cal, "refined_lm.toml"));
+    assert!(refined < 0.8 * cad, "pose error {cad} mm with CAD, {refined} mm refined");
+}
+
+#[test]
+fn bad_recordings_are_clear_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path().display().to_string();
+    let camera = dir.path().join("camera.toml");
+    std::fs::write(&camera, "width = 640\nheight = 480\nfx = 1000.0\nfy = 1000.0\ncx = 320.0\ncy = 240.0\n")
+        .unwrap();
+    let target = dir.path().join("target.toml").display().to_string();
+    assert!(millpose(&["target", "--out", &target]).status.success());
+    let camera = camera.display().to_string();
+    let out = dir.path().join("r.toml").display().to_string();
+    let args = ["refine-target", "--camera", &camera, "--target", &target, "--recording", &d, "--out", &out];
+    let output = millpose(&args);
+    assert!(!output.status.success());
+    assert!(
+        String::from_utf8_lossy(&output.stderr).contains("recording.json"),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    // Every image without a pose or unreadable: nothing usable remains.
+    std::fs::write(
+        dir.path().join("recording.json"),
+        r#"{"images": [{"path": "a.png"}, {"path": "missing.png", "camera_from_target": {"rotation": [[1,0,0],[0,1,0],[0,0,1]], "translation_mm": [0,0,1000]}}]}"#,
+    )
+    .unwrap();
+    let output = millpose(&args);
+    assert!(!output.status.success());
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert!(stderr.contains("no usable sample"), "{stderr}");
+}
