@@ -68,6 +68,9 @@ pub struct RefineConfig {
     /// tracker is wrong (partly hidden, misread) and left out: construction errors move corners by a
     /// fraction of that.
     pub outlier_px: f64,
+    /// After a first solve, markers further than this (RMS, pixels) from the refined corners are left out
+    /// too and the corners solved again.
+    pub final_outlier_px: f64,
 }
 
 impl Default for RefineConfig {
@@ -83,6 +86,7 @@ impl Default for RefineConfig {
             prior_mm: 0.5,
             corner_noise_px: 0.2,
             outlier_px: 1.5,
+            final_outlier_px: 0.5,
         }
     }
 }
@@ -107,7 +111,8 @@ pub struct RefineReport {
     pub samples_skipped_few_corners: usize,
     /// Detections of ids the target does not have (ignored).
     pub unknown_detections: usize,
-    /// Detections left out as wrong (further than `outlier_px` from the posed CAD corners).
+    /// Detections left out as wrong (further than `outlier_px` from the posed CAD corners, or than
+    /// `final_outlier_px` from the first solve's).
     pub outlier_detections: usize,
     /// Corners moved (seen often enough).
     pub corners_refined: usize,
@@ -190,18 +195,27 @@ pub fn refine_target(
         ));
     }
     let cad: Vec<Point3<f64>> = target.markers.iter().flat_map(|m| m.corners_m).collect();
-    let mut refined = cad.clone();
-    let movable: Vec<bool> = sightings.iter().map(|s| s.len() >= config.min_views).collect();
-    match config.method {
-        RefineMethod::Lm => {
-            for c in 0..corners {
-                if movable[c] {
-                    refined[c] = refine_corner(camera, &poses, &sightings[c], cad[c], config);
+    let optimise = |sightings: &[Sightings]| -> (Vec<Point3<f64>>, Vec<bool>) {
+        let mut refined = cad.clone();
+        let movable: Vec<bool> = sightings.iter().map(|s| s.len() >= config.min_views).collect();
+        match config.method {
+            RefineMethod::Lm => {
+                for c in 0..corners {
+                    if movable[c] {
+                        refined[c] = refine_corner(camera, &poses, &sightings[c], cad[c], config);
+                    }
                 }
             }
+            RefineMethod::Adam => adam(camera, &poses, sightings, &movable, &mut refined, config),
         }
-        RefineMethod::Adam => adam(camera, &poses, &sightings, &movable, &mut refined, config),
-    }
+        (refined, movable)
+    };
+    // Round one against the CAD corners' loose bound; round two drops the markers the refined corners
+    // still miss by more than the tight bound (a marker cut by the face in front of it keeps corners off
+    // by a pixel that round one's bound lets through) and solves again from the design.
+    let (first, _) = optimise(&sightings);
+    outliers += drop_disagreeing_markers(camera, &poses, &mut sightings, &first, config.final_outlier_px);
+    let (refined, movable) = optimise(&sightings);
     let before = mse_stats(camera, &poses, &sightings, &cad);
     let after = mse_stats(camera, &poses, &sightings, &refined);
     let mut out = target.clone();
@@ -220,6 +234,39 @@ pub fn refine_target(
         after,
     };
     Ok((out, report))
+}
+
+/// Removes the sightings of every (sample, marker) whose corners reproject further than `bound_px` (RMS)
+/// from `corners`; returns how many markers' sightings went.
+fn drop_disagreeing_markers(
+    camera: &Camera,
+    poses: &[Isometry3<f64>],
+    sightings: &mut [Sightings],
+    corners: &[Point3<f64>],
+    bound_px: f64,
+) -> usize {
+    let markers = sightings.len() / 4;
+    let mut sums = std::collections::HashMap::<(usize, usize), (f64, usize)>::new();
+    for (c, list) in sightings.iter().enumerate() {
+        for (s, uv) in list {
+            let e = camera
+                .project(&(poses[*s] * corners[c]))
+                .map_or(f64::INFINITY, |q| (q.coords - uv).norm_squared());
+            let entry = sums.entry((*s, c / 4)).or_insert((0.0, 0));
+            entry.0 += e;
+            entry.1 += 1;
+        }
+    }
+    let bad: std::collections::HashSet<(usize, usize)> = sums
+        .iter()
+        .filter(|(_, (sum, n))| (sum / *n as f64).sqrt() > bound_px)
+        .map(|(key, _)| *key)
+        .collect();
+    for (c, list) in sightings.iter_mut().enumerate() {
+        list.retain(|(s, _)| !bad.contains(&(*s, c / 4)));
+    }
+    debug_assert!(bad.iter().all(|(_, m)| *m < markers));
+    bad.len()
 }
 
 /// The residual (projected minus observed, pixels) and its Jacobian with respect to the corner (pixels per
