@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use millpose_core::progress::Progress;
-use millpose_sim::cell::Cell;
 use millpose_sim::machining::{MachiningConfig, simulate};
 use millpose_sim::process::paths::ProcessSpec;
 use millpose_sim::render::rig::{CameraRig, MarkerTruth, PoseTruth};
@@ -105,15 +104,17 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
 
     let progress = TerminalProgress::new(2);
-    progress.job(format!("simulating {} for {} s", scenario.process.name(), scenario.file.duration_s));
-    let cell = Cell::default();
-    let mut config = MachiningConfig::new(ProcessSpec::of(scenario.process), scenario.file.duration_s);
+    // Only the seconds the frames need are machined; the camera stands where the full run puts it.
+    let machined_s = (needed_s + 0.5).min(scenario.file.duration_s);
+    progress.job(format!("simulating {} for {machined_s:.1} s", scenario.process.name()));
+    let cell = scenario.cell();
+    let mut config = MachiningConfig::new(ProcessSpec::of(scenario.process), machined_s);
     config.seed = scenario.file.seed;
     config.sample_rate_hz = 100.0f64.max(fps);
     let run = simulate(&cell, &config, &progress).context("simulating the machining run")?;
     progress.job_done();
 
-    let fb_from_camera = scenario.fb_from_camera(&run.samples)?;
+    let fb_from_camera = scenario.fb_from_camera(&cell)?;
     let mut rig =
         CameraRig::new(&scenario.camera, fb_from_camera, &scenario.target, &cell, &scenario.rig_config())
             .context("setting up the camera")?;

@@ -52,7 +52,7 @@ use millpose_core::target::Target;
 use millpose_core::target::five_face::FiveFaceConfig;
 
 use crate::cell::Cell;
-use crate::machining::MachiningSample;
+use crate::process::paths::ProcessSpec;
 use crate::render::geometry::{Background, BodyConfig};
 use crate::render::gpu::RenderSettings;
 use crate::render::rig::{RigConfig, look_at};
@@ -404,9 +404,11 @@ impl Scenario {
         Ok(Self { file, path: path.to_path_buf(), process, camera, target })
     }
 
-    /// The camera's pose in FB: explicit, or looking at the centre of the target body's travel over
-    /// `samples` from the configured direction and distance.
-    pub fn fb_from_camera(&self, samples: &[MachiningSample]) -> Result<Isometry3<f64>> {
+    /// The camera's pose in FB: explicit, or looking at the centre of the target body's travel from the
+    /// configured direction and distance. The travel is the nominal one of the scenario's whole toolpath
+    /// (`duration_s`, sampled at 10 Hz, without the robot's deflections), so that a shortened run or a few
+    /// rendered frames see the same cell as the full run.
+    pub fn fb_from_camera(&self, cell: &Cell) -> Result<Isometry3<f64>> {
         let c = &self.file.camera;
         if let (Some(p), Some(l)) = (c.position_mm, c.look_at_mm) {
             let (p, l) = (Vector3::from(p) / MM_PER_M, Point3::from(Vector3::from(l) / MM_PER_M));
@@ -414,14 +416,18 @@ impl Scenario {
             return look_at(&l, &d, d.norm());
         }
         let centre_in_target = self.body_centre();
+        let duration = self.file.duration_s;
+        let path = ProcessSpec::of(self.process).toolpath(duration);
+        let tool_from_target = cell.flange_from_tool.inverse() * cell.flange_from_target;
         let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
-        for s in samples {
-            let p = (s.fb_from_target * centre_in_target).coords;
+        let steps = (duration * 10.0).ceil() as usize;
+        for k in 0..=steps {
+            let t = (k as f64 / 10.0).min(duration);
+            let fb_from_target =
+                cell.fb_from_workpiece * path.sample(t).workpiece_from_tool * tool_from_target;
+            let p = (fb_from_target * centre_in_target).coords;
             lo = lo.inf(&p);
             hi = hi.sup(&p);
-        }
-        if samples.is_empty() {
-            return Err(Error::config("run", "no samples to place the camera by"));
         }
         let centre = Point3::from((lo + hi) / 2.0);
         let direction = Vector3::from(c.direction.unwrap_or([0.35, 1.0, 0.5]));

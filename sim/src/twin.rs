@@ -141,7 +141,7 @@ impl Twin {
         config.tracker.seed = scenario.file.seed ^ 0x0074_7261_636b_6572;
         config.sample_rate_hz = MACHINING_SAMPLE_RATE_HZ;
         let run = simulate(&cell, &config, progress)?;
-        let fb_from_camera = scenario.fb_from_camera(&run.samples)?;
+        let fb_from_camera = scenario.fb_from_camera(&cell)?;
 
         let e = scenario.file.errors;
         let mut rng = ChaCha8Rng::seed_from_u64(scenario.file.seed ^ 0x6572_726f_7273);

@@ -33,8 +33,8 @@ fn run(scenario: &Scenario) -> MachiningRun {
     simulate(&Cell::default(), &config, &NoProgress).unwrap()
 }
 
-fn rig(scenario: &Scenario, run: &MachiningRun) -> CameraRig {
-    let fb_from_camera = scenario.fb_from_camera(&run.samples).unwrap();
+fn rig(scenario: &Scenario) -> CameraRig {
+    let fb_from_camera = scenario.fb_from_camera(&Cell::default()).unwrap();
     CameraRig::new(
         &scenario.camera,
         fb_from_camera,
@@ -128,7 +128,7 @@ fn the_gpu_image_is_what_the_cpu_ray_caster_sees() {
 fn the_detector_finds_every_clear_marker_of_noise_free_frames_to_five_hundredths_of_a_pixel() {
     let scenario = scenario("");
     let run = run(&scenario);
-    let mut rig = rig(&scenario, &run);
+    let mut rig = rig(&scenario);
     let camera = scenario.camera;
     let mut detector = Detector::new(DetectorConfig::default(), 640, 480);
     let mut found = Vec::new();
@@ -233,14 +233,14 @@ fn same_scene_and_seed_give_the_same_bytes() {
     let run = run(&scenario);
     let png =
         |rig: &mut CameraRig| rig.capture(&run.samples, 3, 1.2, true).unwrap().image.encode_png().unwrap();
-    let a = png(&mut rig(&scenario, &run));
-    let b = png(&mut rig(&scenario, &run));
+    let a = png(&mut rig(&scenario));
+    let b = png(&mut rig(&scenario));
     assert_eq!(a, b);
     let other = Scenario {
         file: millpose_sim::scenario::ScenarioFile { seed: 4, ..scenario.file.clone() },
         ..scenario.clone()
     };
-    let c = png(&mut rig(&other, &run));
+    let c = png(&mut rig(&other));
     assert_ne!(a, c);
 }
 
@@ -251,8 +251,7 @@ fn the_frame_clock_has_its_rate_jitter_and_drops() {
     let scenario = scenario(
         "[sensor]\nframe_rate_hz = 50.0\ntimestamp_jitter_s = 1e-4\ndrop_rate = 0.25\nexposure_s = 0.001\n",
     );
-    let run = run(&scenario);
-    let rig = rig(&scenario, &run);
+    let rig = rig(&scenario);
     let clock: Vec<(f64, bool)> = (0..2000).map(|k| rig.clock(k, 0.0)).collect();
     let dropped = clock.iter().filter(|c| !c.1).count() as f64 / 2000.0;
     assert!((dropped - 0.25).abs() < 0.04, "dropped {dropped}");
