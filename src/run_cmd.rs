@@ -183,6 +183,23 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let written = dataset::write_suffix(&out, process.suffix(), &synced.recording)
         .with_context(|| format!("writing the streams to {}", out.display()))?;
     let cv = CrossValidationConfig { train_fractions: fractions.clone() };
+    // A short run may not give a method the rows its smallest split needs: it is left out, saying so.
+    let smallest = fractions.iter().copied().fold(1.0, f64::min);
+    let train_rows = (smallest * synced.recording.len() as f64).floor() as usize;
+    let (methods, skipped): (Vec<_>, Vec<_>) =
+        methods.into_iter().partition(|m| m.min_training_rows() <= train_rows);
+    let skipped: Vec<serde_json::Value> = skipped
+        .iter()
+        .map(|m| {
+            let reason = format!(
+                "needs {} training rows, the {:.0} % split has {train_rows}",
+                m.min_training_rows(),
+                smallest * 100.0
+            );
+            eprintln!("leaving out {}: {reason} (run longer or drop it with --method)", m.name());
+            json!({"method": m.name(), "reason": reason})
+        })
+        .collect();
     let report =
         evaluate_recording(&name, synced.recording.clone(), &methods, &cv, &progress, None, !args.json)?;
     let evaluate_s = clock.elapsed().as_secs_f64();
@@ -212,6 +229,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         "drawn_errors": twin.errors,
     });
     document["detection"] = detection_json(&synced.stats, &detection);
+    document["skipped_methods"] = json!(skipped);
     document["tracker"] = tracker_json(&twin);
     document["timings_s"] = json!({
         "simulate": simulate_s,

@@ -155,8 +155,11 @@ fn the_other_processes_meet_their_kpis() {
 fn same_scenario_and_seed_give_the_same_bits() {
     let dir = tempfile::tempdir().unwrap();
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
-    let doc_a = run("hole-milling", "15", "lm", &a, &["--no-recording"]);
+    let doc_a = run("hole-milling", "15", "lm,snfir", &a, &["--no-recording"]);
     let doc_b = run("hole-milling", "15", "lm", &b, &["--no-recording"]);
+    // A run too short for a method leaves it out and says so.
+    assert_eq!(doc_a["skipped_methods"][0]["method"], "snfir", "{}", doc_a["skipped_methods"]);
+    assert_eq!(doc_a["processes"][0]["methods"].as_array().unwrap().len(), 1);
     for file in ["Camera_LM_Milling_3.mat", "Ground_Truth_Milling_3.mat", "Torques_Milling_3.mat"] {
         let (x, y) = (std::fs::read(a.join(file)).unwrap(), std::fs::read(b.join(file)).unwrap());
         assert!(x == y, "{file} differs between two runs");
