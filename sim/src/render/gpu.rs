@@ -100,22 +100,30 @@ pub struct Renderer {
     errors: Arc<Mutex<Vec<String>>>,
     /// Points whose images bound the scene's (target frame): face corners, cylinder rims.
     hull: Vec<Point3<f64>>,
+    /// The region the last frame rendered (outside it the radiance is the background).
+    last_region: Option<Region>,
 }
 
 /// A rectangle of the image, pixels: columns `x0..x1`, rows `y0..y1`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-struct Region {
-    x0: u32,
-    y0: u32,
-    x1: u32,
-    y1: u32,
+pub struct Region {
+    /// First column.
+    pub x0: u32,
+    /// First row.
+    pub y0: u32,
+    /// One past the last column.
+    pub x1: u32,
+    /// One past the last row.
+    pub y1: u32,
 }
 
 impl Region {
-    fn width(&self) -> u32 {
+    /// Columns.
+    pub fn width(&self) -> u32 {
         self.x1 - self.x0
     }
-    fn height(&self) -> u32 {
+    /// Rows.
+    pub fn height(&self) -> u32 {
         self.y1 - self.y0
     }
 }
@@ -408,6 +416,7 @@ impl Renderer {
             uncovered: Vec::new(),
             errors,
             hull: scene_hull(scene),
+            last_region: None,
         })
     }
 
@@ -446,6 +455,17 @@ impl Renderer {
         (region.x1 > region.x0 && region.y1 > region.y0).then_some(region)
     }
 
+    /// The region of the last frame rendered: outside it the radiance is exactly the background (`None`:
+    /// nothing of the scene was in view).
+    pub fn last_region(&self) -> Option<Region> {
+        self.last_region
+    }
+
+    /// The background radiance, row-major.
+    pub fn background(&self) -> &[f32] {
+        &self.background
+    }
+
     /// The adapter in use (name, backend, driver).
     pub fn adapter(&self) -> &str {
         &self.adapter
@@ -472,7 +492,8 @@ impl Renderer {
         let (w, h) = (self.camera.width as usize, self.camera.height as usize);
         radiance.clear();
         radiance.extend_from_slice(&self.background);
-        let Some(region) = self.region(&passes) else {
+        self.last_region = self.region(&passes);
+        let Some(region) = self.last_region else {
             return Ok(());
         };
         // Only the region the scene can cover is copied back and averaged; the rest is background.

@@ -280,7 +280,16 @@ impl CameraRig {
         )?;
         let mut rng = self.frame_rng(index, 2);
         let distance = (mid * self.scene().bounding_sphere().0).coords.norm();
-        let image = self.sensor.expose(&self.radiance, distance, noise, &mut rng)?;
+        let region =
+            self.renderer.last_region().map(|r| (r.x0 as usize, r.y0 as usize, r.x1 as usize, r.y1 as usize));
+        let image = self.sensor.expose_in_region(
+            &self.radiance,
+            self.renderer.background(),
+            region,
+            distance,
+            noise,
+            &mut rng,
+        )?;
         let markers = self.truth(mid);
         Ok(CapturedFrame { index, time_s, image, camera_from_target: *mid, markers })
     }

@@ -231,6 +231,8 @@ pub struct Sensor {
     focal_px: f64,
     vignetting: Vec<f32>,
     scratch: Vec<f32>,
+    /// The background blurred with the sigma beside it (reused while the sigma stays).
+    blurred_background: Option<(f64, Vec<f32>)>,
 }
 
 impl Sensor {
@@ -264,6 +266,7 @@ impl Sensor {
             focal_px: 0.5 * (camera.fx + camera.fy),
             vignetting,
             scratch: Vec::new(),
+            blurred_background: None,
         })
     }
 
@@ -279,6 +282,60 @@ impl Sensor {
         let defocus =
             self.config.defocus.map_or(0.0, |d| d.blur_diameter_px(self.focal_px, distance_m) / 4.0);
         defocus.hypot(self.config.lens_blur_px)
+    }
+
+    /// [`expose`](Self::expose) for a radiance image that equals `background` outside `region` (what the
+    /// renderer gives): the blur runs only over the region and the kernel's reach around it, the rest comes
+    /// from the background blurred once. The result is the same as `expose`'s.
+    pub fn expose_in_region(
+        &mut self,
+        radiance: &[f32],
+        background: &[f32],
+        region: Option<(usize, usize, usize, usize)>,
+        distance_m: f64,
+        noise: bool,
+        rng: &mut ChaCha8Rng,
+    ) -> Result<SensorImage> {
+        let n = self.width * self.height;
+        let sigma = self.blur_sigma_px(distance_m);
+        if sigma <= 0.05 || background.len() != n || radiance.len() != n {
+            return self.expose(radiance, distance_m, noise, rng);
+        }
+        let (w, h) = (self.width, self.height);
+        if self.blurred_background.as_ref().is_none_or(|(s, _)| (s - sigma).abs() > 1e-9) {
+            let mut b = background.to_vec();
+            gaussian_blur(&mut b, w, h, sigma);
+            self.blurred_background = Some((sigma, b));
+        }
+        let Some((_, blurred)) = &self.blurred_background else {
+            return self.expose(radiance, distance_m, noise, rng);
+        };
+        self.scratch.clear();
+        self.scratch.extend_from_slice(blurred);
+        if let Some((x0, y0, x1, y1)) = region {
+            // The pixels within the kernel's reach of the region differ from the blurred background; their
+            // kernels reach the region's second margin, which the window holds.
+            let r = (3.0 * sigma).ceil() as usize;
+            let (ix0, iy0, ix1, iy1) =
+                (x0.saturating_sub(r), y0.saturating_sub(r), (x1 + r).min(w), (y1 + r).min(h));
+            let (wx0, wy0, wx1, wy1) = (
+                x0.saturating_sub(2 * r),
+                y0.saturating_sub(2 * r),
+                (x1 + 2 * r).min(w),
+                (y1 + 2 * r).min(h),
+            );
+            let ww = wx1 - wx0;
+            let mut window: Vec<f32> = Vec::with_capacity(ww * (wy1 - wy0));
+            for y in wy0..wy1 {
+                window.extend_from_slice(&radiance[y * w + wx0..y * w + wx1]);
+            }
+            gaussian_blur(&mut window, ww, wy1 - wy0, sigma);
+            for y in iy0..iy1 {
+                let src = &window[(y - wy0) * ww + (ix0 - wx0)..(y - wy0) * ww + (ix1 - wx0)];
+                self.scratch[y * w + ix0..y * w + ix1].copy_from_slice(src);
+            }
+        }
+        self.finish_exposure(noise, rng)
     }
 
     /// Exposes a radiance image (from the renderer) with the target at `distance_m` (for defocus); `noise`
@@ -303,6 +360,12 @@ impl Sensor {
         if sigma > 0.05 {
             gaussian_blur(&mut self.scratch, self.width, self.height, sigma);
         }
+        self.finish_exposure(noise, rng)
+    }
+
+    /// Vignetting, shot and read noise, gain and quantisation of the blurred radiance in `scratch`.
+    fn finish_exposure(&mut self, noise: bool, rng: &mut ChaCha8Rng) -> Result<SensorImage> {
+        let n = self.width * self.height;
         let c = &self.config;
         let k = c.dn_per_electron();
         let max = f64::from(c.max_dn());
@@ -321,7 +384,7 @@ impl Sensor {
             } else {
                 poisson(mean_e, rng) + c.read_noise_e * f64::from(normals.next(rng))
             };
-            data.push((e * k + c.black_level_dn).round().clamp(0.0, max) as u16);
+            data.push(((e * k + c.black_level_dn).clamp(0.0, max) + 0.5) as u16);
         }
         Ok(SensorImage { width: self.width, height: self.height, bit_depth: c.bit_depth, data })
     }
@@ -532,6 +595,32 @@ mod tests {
         assert!((var - 1.0).abs() < 0.01, "{var}");
         let tail = beyond2 as f64 / n as f64;
         assert!((tail - 0.0455).abs() < 0.002, "{tail}");
+    }
+
+    #[test]
+    fn exposing_only_the_region_gives_the_whole_image_result() {
+        let camera = Camera::pinhole(64, 48, 100.0, 100.0, 31.5, 23.5);
+        for blur in [0.5, 1.3] {
+            let config = SensorConfig { lens_blur_px: blur, ..SensorConfig::default() };
+            let mut sensor = Sensor::new(&camera, &config).unwrap();
+            let background: Vec<f32> =
+                (0..64 * 48).map(|i| 0.2 + 0.1 * ((i % 64) as f32 * 0.3).sin()).collect();
+            for (x0, y0, x1, y1) in [(10, 8, 30, 20), (0, 0, 12, 9), (50, 30, 64, 48)] {
+                let mut radiance = background.clone();
+                for y in y0..y1 {
+                    for x in x0..x1 {
+                        radiance[y * 64 + x] = if (x + y) % 3 == 0 { 0.9 } else { 0.05 };
+                    }
+                }
+                let mut rng = ChaCha8Rng::seed_from_u64(1);
+                let whole = sensor.expose(&radiance, 1.0, true, &mut rng).unwrap();
+                let mut rng = ChaCha8Rng::seed_from_u64(1);
+                let part = sensor
+                    .expose_in_region(&radiance, &background, Some((x0, y0, x1, y1)), 1.0, true, &mut rng)
+                    .unwrap();
+                assert_eq!(whole.data, part.data, "blur {blur}, region {x0} {y0} {x1} {y1}");
+            }
+        }
     }
 
     #[test]
