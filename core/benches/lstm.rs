@@ -16,30 +16,20 @@
     reason = "tests and benchmarks fail loudly"
 )]
 
+mod common;
+
 use std::hint::black_box;
-use std::path::PathBuf;
 use std::time::Duration;
 
 use criterion::{Criterion, SamplingMode, criterion_group, criterion_main};
 use millpose_core::correct::Corrector;
 use millpose_core::correct::lstm::Lstm;
-use millpose_core::dataset::{self, Process};
+use millpose_core::dataset::Process;
 use millpose_core::progress::NoProgress;
 
-fn dataset_dir() -> PathBuf {
-    std::env::var_os("MILLPOSE_DATASET")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/dataset"))
-}
-
 fn benches(c: &mut Criterion) {
-    let dir = dataset_dir();
-    let recording = match dataset::load_process(&dir, Process::HoleMilling) {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("skipping LSTM benchmarks: {e}");
-            return;
-        }
+    let Some(recording) = common::load(Process::HoleMilling, "LSTM") else {
+        return;
     };
     let train_rows = (0.7 * recording.len() as f64).floor() as usize;
     let training = &recording.samples[..train_rows];

@@ -16,28 +16,18 @@
     reason = "tests and benchmarks fail loudly"
 )]
 
+mod common;
+
 use std::hint::black_box;
-use std::path::PathBuf;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use millpose_core::correct::Corrector;
 use millpose_core::correct::snfir::{Snfir, SnfirConfig};
-use millpose_core::dataset::{self, Process};
-
-fn dataset_dir() -> PathBuf {
-    std::env::var_os("MILLPOSE_DATASET")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/dataset"))
-}
+use millpose_core::dataset::Process;
 
 fn benches(c: &mut Criterion) {
-    let dir = dataset_dir();
-    let recording = match dataset::load_process(&dir, Process::MillingRoll) {
-        Ok(r) => r,
-        Err(e) => {
-            eprintln!("skipping SNFIR benchmarks: {e}");
-            return;
-        }
+    let Some(recording) = common::load(Process::MillingRoll, "SNFIR") else {
+        return;
     };
     let train_rows = (0.7 * recording.len() as f64).floor() as usize;
     let training = &recording.samples[..train_rows];

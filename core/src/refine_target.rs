@@ -245,7 +245,6 @@ fn drop_disagreeing_markers(
     corners: &[Point3<f64>],
     bound_px: f64,
 ) -> usize {
-    let markers = sightings.len() / 4;
     let mut sums = std::collections::HashMap::<(usize, usize), (f64, usize)>::new();
     for (c, list) in sightings.iter().enumerate() {
         for (s, uv) in list {
@@ -265,7 +264,6 @@ fn drop_disagreeing_markers(
     for (c, list) in sightings.iter_mut().enumerate() {
         list.retain(|(s, _)| !bad.contains(&(*s, c / 4)));
     }
-    debug_assert!(bad.iter().all(|(_, m)| *m < markers));
     bad.len()
 }
 

@@ -23,6 +23,7 @@ use crate::Result;
 use crate::cell::Cell;
 use crate::machining::{MachiningConfig, MachiningRun, MachiningSample, simulate};
 use crate::process::paths::ProcessSpec;
+use crate::render::geometry::plane_groups;
 use crate::render::rig::{CameraRig, MarkerTruth};
 use crate::render::sensor::standard_normal;
 use crate::scenario::{ErrorsSection, Scenario};
@@ -107,22 +108,13 @@ fn size_of(p: &Isometry3<f64>) -> (f64, f64) {
 /// The target as built: each face (the markers of one plane) moved rigidly about its centre.
 pub fn build_target(design: &Target, errors: &ErrorsSection, rng: &mut ChaCha8Rng) -> Target {
     let mut built = design.clone();
-    let mut faces: Vec<(Vector3<f64>, f64, Vec<usize>)> = Vec::new();
-    for (i, m) in design.markers.iter().enumerate() {
-        let n = m.normal();
-        let d = n.dot(&m.centre().coords);
-        match faces.iter_mut().find(|(fn_, fd, _)| fn_.dot(&n) > 1.0 - 1e-6 && (fd - d).abs() < 1e-6) {
-            Some(face) => face.2.push(i),
-            None => faces.push((n, d, vec![i])),
-        }
-    }
-    for (_, _, members) in &faces {
+    for members in plane_groups(design) {
         let centre = members.iter().map(|&i| design.markers[i].centre().coords).sum::<Vector3<f64>>()
             / members.len() as f64;
         let motion = perturbation(rng, errors.target_face_position_mm, errors.target_face_rotation_deg);
         let about = Isometry3::from_parts(Translation3::from(centre), UnitQuaternion::identity());
         let moved = about * motion * about.inverse();
-        for &i in members {
+        for &i in &members {
             for c in &mut built.markers[i].corners_m {
                 *c = moved * *c;
             }

@@ -181,6 +181,23 @@ pub struct SceneGeometry {
 const COPLANAR_COS: f64 = 1.0 - 1e-9;
 const COPLANAR_DISTANCE_M: f64 = 1e-6;
 
+/// The target's markers grouped by plane: the faces the renderer draws. Groups are in the order of their
+/// first marker, each in index order; a marker joins the first group whose first marker's plane it lies in.
+pub fn plane_groups(target: &Target) -> Vec<Vec<usize>> {
+    let mut groups: Vec<(Vector3<f64>, Point3<f64>, Vec<usize>)> = Vec::new();
+    for (i, m) in target.markers.iter().enumerate() {
+        let (normal, tl) = (m.normal(), m.corners_m[0]);
+        match groups
+            .iter_mut()
+            .find(|(n, o, _)| n.dot(&normal) > COPLANAR_COS && (tl - *o).dot(n).abs() < COPLANAR_DISTANCE_M)
+        {
+            Some(group) => group.2.push(i),
+            None => groups.push((normal, tl, vec![i])),
+        }
+    }
+    groups.into_iter().map(|(_, _, members)| members).collect()
+}
+
 impl SceneGeometry {
     /// Builds the printed body of `target`: markers that share a plane share a face, whose rectangle covers
     /// them and any other marker corner lying in that plane (where a tilted marker's wedge meets the face),
@@ -189,6 +206,12 @@ impl SceneGeometry {
         let dictionary = Dictionary::default();
         let mut faces: Vec<Face> = Vec::new();
         let mut markers = Vec::with_capacity(target.markers.len());
+        let mut face_of = vec![0; target.markers.len()];
+        for (g, group) in plane_groups(target).iter().enumerate() {
+            for &i in group {
+                face_of[i] = g;
+            }
+        }
         for (index, m) in target.markers.iter().enumerate() {
             let normal = m.normal();
             if normal.norm() < 0.5 {
@@ -208,26 +231,21 @@ impl SceneGeometry {
                 }
             }
             let [tl, tr, _, bl] = m.corners_m;
-            let face_index = match faces.iter().position(|f| {
-                f.normal().dot(&normal) > COPLANAR_COS
-                    && (tl - f.origin).dot(&f.normal()).abs() < COPLANAR_DISTANCE_M
-            }) {
-                Some(i) => i,
-                None => {
-                    let u = (tr - tl).normalize();
-                    let v = normal.cross(&u);
-                    faces.push(Face {
-                        origin: tl,
-                        u,
-                        v,
-                        rect: [0.0; 4],
-                        white: body.white,
-                        black: body.black,
-                        markers: Vec::new(),
-                    });
-                    faces.len() - 1
-                }
-            };
+            let face_index = face_of[index];
+            if face_index == faces.len() {
+                // The group's first marker: its face starts here.
+                let u = (tr - tl).normalize();
+                let v = normal.cross(&u);
+                faces.push(Face {
+                    origin: tl,
+                    u,
+                    v,
+                    rect: [0.0; 4],
+                    white: body.white,
+                    black: body.black,
+                    markers: Vec::new(),
+                });
+            }
             let face = &mut faces[face_index];
             let c0 = face.uv(&tl);
             let x = face.uv(&tr) - c0;

@@ -302,16 +302,17 @@ impl Sensor {
             return self.expose(radiance, distance_m, noise, rng);
         }
         let (w, h) = (self.width, self.height);
-        if self.blurred_background.as_ref().is_none_or(|(s, _)| (s - sigma).abs() > 1e-9) {
-            let mut b = background.to_vec();
-            gaussian_blur(&mut b, w, h, sigma);
-            self.blurred_background = Some((sigma, b));
-        }
-        let Some((_, blurred)) = &self.blurred_background else {
-            return self.expose(radiance, distance_m, noise, rng);
+        let blurred = match self.blurred_background.take() {
+            Some((s, b)) if (s - sigma).abs() <= 1e-9 => b,
+            _ => {
+                let mut b = background.to_vec();
+                gaussian_blur(&mut b, w, h, sigma);
+                b
+            }
         };
         self.scratch.clear();
-        self.scratch.extend_from_slice(blurred);
+        self.scratch.extend_from_slice(&blurred);
+        self.blurred_background = Some((sigma, blurred));
         if let Some((x0, y0, x1, y1)) = region {
             // The pixels within the kernel's reach of the region differ from the blurred background; their
             // kernels reach the region's second margin, which the window holds.
