@@ -42,10 +42,10 @@ fn main() {
     let rows = &doc["processes"][0]["rows"];
     println!("scenario {scenario}: {rows} samples, {} frames", doc["detection"]["frames"]);
     println!(
-        "wall {wall:.1} s = simulate {:.1} s + frames {:.1} s ({:.1} frames/s) + evaluate {:.1} s + recording {:.1} s + setup and files",
-        t["simulate"].as_f64().unwrap_or(f64::NAN),
+        "wall {wall:.1} s = frames {:.1} s ({:.1} frames/s; the physics, {:.1} s, runs beside them) + evaluate {:.1} s + recording {:.1} s + setup and files",
         t["frames"].as_f64().unwrap_or(f64::NAN),
         t["frames_per_s"].as_f64().unwrap_or(f64::NAN),
+        t["simulate"].as_f64().unwrap_or(f64::NAN),
         t["evaluate"].as_f64().unwrap_or(f64::NAN),
         t["recording"].as_f64().unwrap_or(f64::NAN),
     );

@@ -49,7 +49,22 @@ enum Command {
     Render(render_cmd::RenderArgs),
 }
 
+/// Keeps candle's kernels on one thread unless the user chose otherwise: millpose parallelises at a
+/// coarser grain (the cross-validation splits train side by side, the camera frames render while earlier
+/// ones are detected), and the small LSTM's matrix products lose more to splitting than they gain (measured
+/// on 2 cores: three trainings side by side take 36 s of CPU with single-threaded kernels, 49 s with
+/// per-product threading). `RAYON_NUM_THREADS` set by the user is left as it is.
+#[allow(unsafe_code, reason = "setting an environment variable before any thread starts")]
+fn single_threaded_kernels() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        // SAFETY: called first thing in `main`, before any other thread exists, so nothing reads or writes
+        // the environment at the same time.
+        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
+    }
+}
+
 fn main() -> ExitCode {
+    single_threaded_kernels();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Run(args) => run_cmd::run(&args),

@@ -9,10 +9,11 @@ use millpose_core::dataset;
 use millpose_core::eval::CrossValidationConfig;
 use millpose_core::pipeline::{PipelineConfig, PosePipeline, StreamStats, synchronise};
 use millpose_core::pose::{MM_PER_M, XyzRpy, rotation_angle_between_rad};
+use millpose_core::progress::NoProgress;
 use millpose_sim::render::rig::PoseTruth;
 use millpose_sim::robot::{RobotModel, kr240};
 use millpose_sim::scenario::Scenario;
-use millpose_sim::twin::{FrameTruth, Twin};
+use millpose_sim::twin::{FedTorques, FedTracker, FrameTruth, SampleFeed, Twin};
 
 use crate::evaluate::{ProcessReport, evaluate_recording};
 use crate::progress::TerminalProgress;
@@ -68,6 +69,16 @@ pub struct RunArgs {
     /// Do not write the rerun recording.
     #[arg(long)]
     no_recording: bool,
+
+    /// Threads that render, expose and judge camera frames ahead of the detector, each with its own
+    /// renderer (default: the machine's cores). The frames are the same whatever the count.
+    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..=16))]
+    render_threads: Option<u16>,
+}
+
+/// The default of `--render-threads`: one per core.
+fn default_render_threads() -> u16 {
+    std::thread::available_parallelism().map_or(1, |n| n.get().min(16) as u16)
 }
 
 /// What the frames' truth says of detection.
@@ -120,15 +131,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let process = scenario.process;
     let fractions = scenario.file.evaluation.train_fractions.clone();
 
-    let progress = TerminalProgress::new(3 + methods.len() as u64);
+    let progress = TerminalProgress::new(2 + methods.len() as u64);
     let duration = args.duration.unwrap_or(scenario.file.duration_s);
-    progress.job(format!("simulating {} s of {}", duration, process.name()));
-    let clock = std::time::Instant::now();
-    let twin = Twin::build(scenario, args.duration, &progress).context("simulating the cell")?;
-    let simulate_s = clock.elapsed().as_secs_f64();
-    progress.job_done();
-
-    let (mut camera, mut torques, mut tracker) = twin.sources(!args.noise_free)?;
+    let mut twin = Twin::prepare(scenario, args.duration).context("setting up the cell")?;
     let mut pipeline = PosePipeline::new(twin.calibration.clone(), &PipelineConfig::default());
     let schedule = twin.schedule();
     let rrd = out.join(format!("{name}.rrd"));
@@ -145,39 +150,65 @@ pub fn run(args: &RunArgs) -> Result<()> {
             &twin.fb_from_camera,
         )?)
     };
-    progress.job(format!("camera frames on {}", camera.rig().adapter()));
+    // The physics runs on its own thread, ahead of the camera's renderers and the pose pipeline, which
+    // wait for the samples they need: the same streams as simulating first, sooner.
+    progress.job(format!("machining {duration} s of {} with the camera watching", process.name()));
     let clock = std::time::Instant::now();
     let image_every = twin.scenario.file.recording.image_every;
     let mut frame_results = Vec::new();
     let mut log_error: Option<anyhow::Error> = None;
-    let synced = synchronise(
-        &name,
-        &mut camera,
-        &mut torques,
-        &mut tracker,
-        &mut pipeline,
-        &schedule,
-        &progress,
-        &mut |frame, estimate, detections| {
-            frame_results.push((estimate.detected_ids.clone(), estimate.pose));
-            if let Some(log) = &log
-                && image_every > 0
-                && frame.index % image_every == 0
-                && log_error.is_none()
-                && let Err(e) = log.frame(frame, detections)
-            {
-                log_error = Some(e);
-            }
-            Ok(())
-        },
-    )
-    .context("running the camera, torque and tracker streams through the pipeline")?;
+    let workers = args.render_threads.unwrap_or_else(default_render_threads);
+    let mut adapter = String::new();
+    let feed = SampleFeed::default();
+    let (mut torques, mut tracker) = (FedTorques(&feed), FedTracker(&feed));
+    let (physics, frames) = std::thread::scope(|scope| {
+        let physics = scope.spawn(|| {
+            let started = std::time::Instant::now();
+            let run = feed.simulate(&twin, &NoProgress);
+            (run, started.elapsed().as_secs_f64())
+        });
+        let frames = twin.with_pipelined_camera(&feed, !args.noise_free, usize::from(workers), |camera| {
+            adapter = camera.adapter().to_string();
+            let synced = synchronise(
+                &name,
+                camera,
+                &mut torques,
+                &mut tracker,
+                &mut pipeline,
+                &schedule,
+                &progress,
+                &mut |frame, estimate, detections| {
+                    frame_results.push((estimate.detected_ids.clone(), estimate.pose));
+                    if let Some(log) = &log
+                        && image_every > 0
+                        && frame.index % image_every == 0
+                        && log_error.is_none()
+                        && let Err(e) = log.frame(frame, detections)
+                    {
+                        log_error = Some(e);
+                    }
+                    Ok(())
+                },
+            );
+            (synced, camera.take_truth())
+        });
+        if !matches!(frames, Ok((Ok(_), _))) {
+            feed.cancel();
+        }
+        (physics.join(), frames)
+    });
+    let (run, simulate_s) = physics.map_err(|_| anyhow::anyhow!("the physics thread panicked"))?;
+    // The frames' error first: a failed run reaches them too (with its reason), and when they fail
+    // first the run only says it was stopped.
+    let (synced, truth) = frames.context("starting the camera's renderers")?;
+    let synced = synced.context("running the camera, torque and tracker streams through the pipeline")?;
+    twin.run = run.context("simulating the cell")?;
     if let Some(e) = log_error {
         return Err(e);
     }
     progress.job_done();
     let frames_s = clock.elapsed().as_secs_f64();
-    let detection = detection_truth(&twin.calibration.target, camera.truth(), &frame_results);
+    let detection = detection_truth(&twin.calibration.target, &truth, &frame_results);
     let clock = std::time::Instant::now();
 
     let written = dataset::write_suffix(&out, process.suffix(), &synced.recording)
@@ -225,7 +256,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
         "duration_s": duration,
         "sample_rate_hz": twin.scenario.file.sample_rate_hz,
         "noise_free": args.noise_free,
-        "adapter": camera.rig().adapter(),
+        "adapter": adapter,
+        "render_threads": workers,
         "drawn_errors": twin.errors,
     });
     document["detection"] = detection_json(&synced.stats, &detection);
@@ -234,6 +266,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     document["timings_s"] = json!({
         "simulate": simulate_s,
         "frames": frames_s,
+        "simulate_overlaps_frames": true,
         "frames_per_s": synced.stats.frames as f64 / frames_s.max(1e-9),
         "evaluate": evaluate_s,
         "recording": recording_s,

@@ -155,8 +155,10 @@ fn the_other_processes_meet_their_kpis() {
 fn same_scenario_and_seed_give_the_same_bits() {
     let dir = tempfile::tempdir().unwrap();
     let (a, b) = (dir.path().join("a"), dir.path().join("b"));
-    let doc_a = run("hole-milling", "15", "lm,snfir", &a, &["--no-recording"]);
-    let doc_b = run("hole-milling", "15", "lm", &b, &["--no-recording"]);
+    // Frames rendered on one thread or on three (each with its own renderer) are the same frames.
+    let doc_a = run("hole-milling", "15", "lm,snfir", &a, &["--no-recording", "--render-threads", "3"]);
+    let doc_b = run("hole-milling", "15", "lm", &b, &["--no-recording", "--render-threads", "1"]);
+    assert_eq!(doc_a["scenario"]["render_threads"], 3);
     // A run too short for a method leaves it out and says so.
     assert_eq!(doc_a["skipped_methods"][0]["method"], "snfir", "{}", doc_a["skipped_methods"]);
     assert_eq!(doc_a["processes"][0]["methods"].as_array().unwrap().len(), 1);

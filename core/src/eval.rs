@@ -109,8 +109,13 @@ pub fn evaluate(
     evaluate_with(recording, method, config, progress, &mut |_, _| Ok(()))
 }
 
-/// [`evaluate`], handing each trained corrector to `on_trained(train_fraction, corrector)` (to save it)
-/// before it is used.
+/// [`evaluate`], handing each trained corrector to `on_trained(train_fraction, corrector)` (to save it),
+/// split by split in the order of `config.train_fractions`.
+///
+/// The splits are independent, so they train and validate at the same time, one thread each; every split
+/// runs its numerical kernels on a pool of one thread (on a small machine, three trainings side by side
+/// finish sooner than three in turn that share the cores, and the results do not depend on the thread
+/// count: the LSTM's kernels give the same bits whatever it is).
 pub fn evaluate_with(
     recording: &Recording,
     method: &dyn Method,
@@ -121,12 +126,10 @@ pub fn evaluate_with(
     let name = method.name();
     let split_rows = config.split_rows(recording.len(), method.min_training_rows(), &name)?;
     let truths: Vec<XyzRpy> = recording.samples.iter().map(|s| s.truth).collect();
-    let mut splits = Vec::with_capacity(split_rows.len());
-    for (&train_fraction, &train_rows) in config.train_fractions.iter().zip(&split_rows) {
+    let run_split = |train_fraction: f64, train_rows: usize| -> Result<(SplitResult, Box<dyn Corrector>)> {
         let started = Instant::now();
         let mut corrector = method.train(&recording.samples[..train_rows], progress)?;
         let train_secs = started.elapsed().as_secs_f64();
-        on_trained(train_fraction, corrector.as_ref())?;
         let started = Instant::now();
         let mut estimates = Vec::with_capacity(recording.len() - train_rows);
         for (row, sample) in recording.samples.iter().enumerate() {
@@ -143,7 +146,7 @@ pub fn evaluate_with(
         }
         let correct_secs = started.elapsed().as_secs_f64();
         let validation_truth = &truths[train_rows..];
-        splits.push(SplitResult {
+        let split = SplitResult {
             train_fraction,
             train_rows,
             metric: paper_metric(&estimates, validation_truth),
@@ -151,7 +154,35 @@ pub fn evaluate_with(
             train_secs,
             correct_secs,
             estimates,
-        });
+        };
+        Ok((split, corrector))
+    };
+    let in_own_pool = |train_fraction: f64, train_rows: usize| {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(1)
+            .build()
+            .map_err(|e| Error::config("evaluation threads", format!("cannot start a thread pool: {e}")))?;
+        pool.install(|| run_split(train_fraction, train_rows))
+    };
+    let in_own_pool = &in_own_pool;
+    let outcomes: Vec<Result<(SplitResult, Box<dyn Corrector>)>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = (config.train_fractions.iter().zip(&split_rows))
+            .map(|(&fraction, &rows)| scope.spawn(move || in_own_pool(fraction, rows)))
+            .collect();
+        handles
+            .into_iter()
+            .map(|handle| {
+                handle.join().unwrap_or_else(|_| {
+                    Err(Error::Numerical { what: name.clone(), reason: "a split's thread panicked".into() })
+                })
+            })
+            .collect()
+    });
+    let mut splits = Vec::with_capacity(outcomes.len());
+    for outcome in outcomes {
+        let (split, corrector) = outcome?;
+        on_trained(split.train_fraction, corrector.as_ref())?;
+        splits.push(split);
     }
     Ok(MethodResult {
         method: name,

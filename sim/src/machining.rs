@@ -152,6 +152,28 @@ pub fn start_configuration(
 
 /// Runs `config` in `cell`.
 pub fn simulate(cell: &Cell, config: &MachiningConfig, progress: &dyn Progress) -> Result<MachiningRun> {
+    simulate_with(cell, config, progress, &mut |_| true)
+}
+
+/// The time of the last sample a run of `config` keeps (what [`simulate`]'s last sample says, to the bit),
+/// `None` when it keeps none.
+pub fn last_sample_time(config: &MachiningConfig) -> Option<f64> {
+    let dt = config.plant.step_secs;
+    let steps = (config.duration_secs / dt).round() as usize;
+    let sample_every = ((1.0 / config.sample_rate_hz) / dt).round().max(1.0) as usize;
+    let kept = steps / sample_every;
+    // The sample of step s is stamped `s as f64 * dt + dt`, as the loop computes it.
+    (kept > 0).then(|| (kept * sample_every - 1) as f64 * dt + dt)
+}
+
+/// [`simulate`], handing each sample to `on_sample` as soon as it is taken (for consumers that run beside
+/// the physics); `on_sample` returning false stops the run with an error.
+pub fn simulate_with(
+    cell: &Cell,
+    config: &MachiningConfig,
+    progress: &dyn Progress,
+    on_sample: &mut dyn FnMut(&MachiningSample) -> bool,
+) -> Result<MachiningRun> {
     if !(config.duration_secs > 0.0 && config.duration_secs.is_finite()) {
         return Err(Error::config(
             "duration_secs",
@@ -244,7 +266,7 @@ pub fn simulate(cell: &Cell, config: &MachiningConfig, progress: &dyn Progress) 
             let fb_from_flange = cell.fb_from_base * base_from_flange;
             let fb_from_probe = fb_from_flange * cell.flange_from_probe;
             let measurement = tracker.measure(&fb_from_probe);
-            samples.push(MachiningSample {
+            let sample = MachiningSample {
                 time_secs: t + dt,
                 joints_rad: plant.joint_positions(),
                 torques_nm: controller.report(&plant.joint_torques(), &mut rng),
@@ -255,7 +277,11 @@ pub fn simulate(cell: &Cell, config: &MachiningConfig, progress: &dyn Progress) 
                 fb_from_target: fb_from_flange * cell.flange_from_target,
                 cutting_force_n: cell.fb_from_base.rotation * force,
                 cutting: here.cutting,
-            });
+            };
+            if !on_sample(&sample) {
+                return Err(Error::config("run", format!("stopped by its consumer at t = {:.3} s", t + dt)));
+            }
+            samples.push(sample);
         }
         if step % 1000 == 999 {
             progress.advance(1000);

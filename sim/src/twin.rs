@@ -21,10 +21,11 @@ use millpose_core::target::Target;
 
 use crate::Result;
 use crate::cell::Cell;
-use crate::machining::{MachiningConfig, MachiningRun, MachiningSample, simulate};
+use crate::machining::{MachiningConfig, MachiningRun, MachiningSample, last_sample_time, simulate};
 use crate::process::paths::ProcessSpec;
 use crate::render::geometry::plane_groups;
 use crate::render::rig::{CameraRig, MarkerTruth};
+use crate::render::sensor::SensorConfig;
 use crate::render::sensor::standard_normal;
 use crate::scenario::{ErrorsSection, Scenario};
 
@@ -69,8 +70,11 @@ pub struct Twin {
     pub scenario: Scenario,
     /// The true cell.
     pub cell: Cell,
-    /// The machining run (samples at [`MACHINING_SAMPLE_RATE_HZ`]).
+    /// The machining run (samples at [`MACHINING_SAMPLE_RATE_HZ`]; empty after [`Twin::prepare`] until
+    /// the run is simulated).
     pub run: MachiningRun,
+    /// The machining run's settings.
+    pub machining: MachiningConfig,
     /// The true camera (what the lens does).
     pub camera: Camera,
     /// The target as built.
@@ -126,13 +130,21 @@ pub fn build_target(design: &Target, errors: &ErrorsSection, rng: &mut ChaCha8Rn
 impl Twin {
     /// Simulates the scenario's machining (`duration_s` overrides the file's) and draws its errors.
     pub fn build(scenario: Scenario, duration_s: Option<f64>, progress: &dyn Progress) -> Result<Self> {
+        let mut twin = Self::prepare(scenario, duration_s)?;
+        twin.run = simulate(&twin.cell, &twin.machining, progress)?;
+        Ok(twin)
+    }
+
+    /// The cell with its drawn errors and the machining run's settings, the run not yet simulated (see
+    /// [`build`](Self::build), or [`SampleFeed`] to simulate beside the camera).
+    pub fn prepare(scenario: Scenario, duration_s: Option<f64>) -> Result<Self> {
         let duration = duration_s.unwrap_or(scenario.file.duration_s);
         let cell = scenario.cell();
         let mut config = MachiningConfig::new(ProcessSpec::of(scenario.process), duration);
         config.seed = scenario.file.seed;
         config.tracker.seed = scenario.file.seed ^ 0x0074_7261_636b_6572;
         config.sample_rate_hz = MACHINING_SAMPLE_RATE_HZ;
-        let run = simulate(&cell, &config, progress)?;
+        let run = MachiningRun { samples: Vec::new(), steps: 0 };
         let fb_from_camera = scenario.fb_from_camera(&cell)?;
 
         let e = scenario.file.errors;
@@ -175,7 +187,17 @@ impl Twin {
             target_to_tool_deg: td,
             target_corner_max_mm: corner_max * MM_PER_M,
         };
-        Ok(Self { scenario, cell, run, camera, target, fb_from_camera, calibration, errors })
+        Ok(Self {
+            scenario,
+            cell,
+            run,
+            machining: config,
+            camera,
+            target,
+            fb_from_camera,
+            calibration,
+            errors,
+        })
     }
 
     /// The paper's calibration motion (Fig. 9) as `count` poses of the target in FB: from the run's first
@@ -201,10 +223,11 @@ impl Twin {
             .collect()
     }
 
-    /// The synchronised samples: every `1 / sample_rate_hz` over the run, from its start.
+    /// The synchronised samples: every `1 / sample_rate_hz` over the run, from its start (known before
+    /// the run is simulated).
     pub fn schedule(&self) -> SampleSchedule {
         let period_s = 1.0 / self.scenario.file.sample_rate_hz;
-        let end = self.run.samples.last().map_or(0.0, |s| s.time_secs);
+        let end = last_sample_time(&self.machining).unwrap_or(0.0);
         let count = (end / period_s + 1e-9).floor() as usize + 1;
         SampleSchedule { start_s: 0.0, period_s, count }
     }
@@ -218,6 +241,70 @@ impl Twin {
             &self.cell,
             &self.scenario.rig_config(),
         )
+    }
+
+    /// The camera's frames rendered on `workers` threads (at least one) ahead of their consumer, from the
+    /// machining samples of `feed` (which may still be arriving): `consume` runs on this thread with a
+    /// camera that delivers the same frames, bit for bit and in the same order, as
+    /// [`sources`](Self::sources)' on the finished run (each frame's randomness depends on its index only,
+    /// and a frame waits for the samples its exposure needs), while the workers render, expose and judge the
+    /// next ones. Each worker has its own renderer and keeps at most two frames waiting. `consume`'s value
+    /// is returned; the workers stop when it returns.
+    pub fn with_pipelined_camera<T>(
+        &self,
+        feed: &SampleFeed,
+        noise: bool,
+        workers: usize,
+        consume: impl FnOnce(&mut PipelinedCamera) -> T,
+    ) -> Result<T> {
+        let workers = workers.max(1);
+        let rigs = (0..workers).map(|_| self.rig()).collect::<Result<Vec<_>>>()?;
+        let (adapter, sensor) = (rigs[0].adapter().to_string(), *rigs[0].sensor());
+        Ok(std::thread::scope(|scope| {
+            let mut receivers = Vec::with_capacity(workers);
+            for (first, mut rig) in rigs.into_iter().enumerate() {
+                let (sender, receiver) = std::sync::mpsc::sync_channel(2);
+                receivers.push(receiver);
+                scope.spawn(move || {
+                    let exposure = rig.sensor().exposure_s;
+                    for index in (first..).step_by(workers) {
+                        let (time_s, delivered) = rig.clock(index, 0.0);
+                        let mid = time_s.max(exposure / 2.0);
+                        let message = match feed.window(mid - exposure, mid + exposure) {
+                            Err(e) => Slot::Failed(e),
+                            Ok(window)
+                                if window.end_s.is_none_or(|end| time_s + exposure / 2.0 > end + 1e-9) =>
+                            {
+                                Slot::End
+                            }
+                            Ok(_) if !delivered => Slot::Dropped,
+                            Ok(window) => match rig.capture(&window.samples, index, mid, noise) {
+                                Ok(frame) => {
+                                    let image: GrayImage = frame.image.to_gray8();
+                                    let truth = FrameTruth {
+                                        index,
+                                        time_s: frame.time_s,
+                                        camera_from_target: frame.camera_from_target,
+                                        markers: frame.markers,
+                                    };
+                                    let delivered = CameraFrame { index, time_s: frame.time_s, image };
+                                    Slot::Frame(Box::new((delivered, truth)))
+                                }
+                                Err(e) => Slot::Failed(e.to_string()),
+                            },
+                        };
+                        let last = matches!(message, Slot::End | Slot::Failed(_));
+                        // A closed channel: the consumer is done.
+                        if sender.send(message).is_err() || last {
+                            break;
+                        }
+                    }
+                });
+            }
+            let mut camera =
+                PipelinedCamera { receivers, next: 0, finished: false, adapter, sensor, truth: Vec::new() };
+            consume(&mut camera)
+        }))
     }
 
     /// The three sources; `noise` false renders noise-free frames.
@@ -297,6 +384,219 @@ impl CameraSource for SimCamera<'_> {
             });
             return Ok(Some(CameraFrame { index, time_s: frame.time_s, image }));
         }
+    }
+}
+
+/// The machining samples as the physics takes them, shared between the thread that simulates and those
+/// that read (camera, torques, tracker): readers wait for the samples they need.
+#[derive(Debug, Default)]
+pub struct SampleFeed {
+    state: std::sync::Mutex<FeedState>,
+    grown: std::sync::Condvar,
+}
+
+#[derive(Debug, Default)]
+struct FeedState {
+    samples: Vec<MachiningSample>,
+    finished: bool,
+    failed: Option<String>,
+    cancelled: bool,
+}
+
+/// The samples around a span of time (see [`SampleFeed::window`]).
+#[derive(Debug)]
+pub struct SampleWindow {
+    /// The samples from the last one before the span to the first one after it.
+    pub samples: Vec<MachiningSample>,
+    /// The run's last sample time, once the run has finished (`None` before, or when it kept none).
+    pub end_s: Option<f64>,
+}
+
+impl SampleFeed {
+    /// A feed of a finished run.
+    pub fn finished(samples: Vec<MachiningSample>) -> Self {
+        let state = FeedState { samples, finished: true, failed: None, cancelled: false };
+        Self { state: std::sync::Mutex::new(state), grown: std::sync::Condvar::new() }
+    }
+
+    /// Simulates the twin's run into the feed (to call on its own thread while others read); returns the
+    /// finished run, whose samples the feed then holds too. Readers waiting when the run fails get its error.
+    pub fn simulate(&self, twin: &Twin, progress: &dyn Progress) -> Result<MachiningRun> {
+        let mut batch = Vec::with_capacity(16);
+        let mut on_sample = |sample: &MachiningSample| {
+            batch.push(*sample);
+            if batch.len() < 16 {
+                return true;
+            }
+            self.extend(&mut batch)
+        };
+        let result = crate::machining::simulate_with(&twin.cell, &twin.machining, progress, &mut on_sample);
+        let mut state = self.lock();
+        state.samples.append(&mut batch);
+        state.finished = true;
+        if let Err(e) = &result {
+            state.failed = Some(format!("the machining run failed: {e}"));
+        }
+        drop(state);
+        self.grown.notify_all();
+        result
+    }
+
+    /// Tells the simulating thread to stop (its run ends with an error), e.g. when the readers failed.
+    pub fn cancel(&self) {
+        self.lock().cancelled = true;
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, FeedState> {
+        // A reader that panicked holding the lock left the samples as they were: they are still valid.
+        self.state.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Appends `batch` (emptying it); false when the readers cancelled the run.
+    fn extend(&self, batch: &mut Vec<MachiningSample>) -> bool {
+        let mut state = self.lock();
+        state.samples.append(batch);
+        let go_on = !state.cancelled;
+        drop(state);
+        self.grown.notify_all();
+        go_on
+    }
+
+    /// Waits until a sample later than `after_s` exists or the run has finished, then runs `read` on the
+    /// samples so far and whether the run has finished.
+    fn when_past<T>(
+        &self,
+        after_s: f64,
+        read: impl FnOnce(&[MachiningSample], bool) -> T,
+    ) -> std::result::Result<T, String> {
+        let mut state = self.lock();
+        loop {
+            if let Some(e) = &state.failed {
+                return Err(e.clone());
+            }
+            if state.finished || state.samples.last().is_some_and(|s| s.time_secs > after_s) {
+                return Ok(read(&state.samples, state.finished));
+            }
+            state = self.grown.wait(state).unwrap_or_else(std::sync::PoisonError::into_inner);
+        }
+    }
+
+    /// The samples that bracket `[from_s, to_s]` (the last one before `from_s` to the first one after
+    /// `to_s`, as far as they exist), waiting for them: interpolating in them gives what interpolating in the
+    /// whole run gives inside the span.
+    pub fn window(&self, from_s: f64, to_s: f64) -> std::result::Result<SampleWindow, String> {
+        self.when_past(to_s, |samples, finished| {
+            let first = samples.partition_point(|s| s.time_secs < from_s).saturating_sub(1);
+            let last = (samples.partition_point(|s| s.time_secs <= to_s) + 1).min(samples.len());
+            SampleWindow {
+                samples: samples[first..last.max(first)].to_vec(),
+                end_s: if finished { samples.last().map(|s| s.time_secs) } else { Some(f64::INFINITY) },
+            }
+        })
+    }
+
+    /// The sample nearest `time_s` (waiting for the samples around it).
+    fn nearest(&self, time_s: f64) -> millpose_core::Result<MachiningSample> {
+        self.when_past(time_s, |samples, _| nearest(samples, time_s).copied())
+            .map_err(|e| millpose_core::Error::config("machining run", e))?
+    }
+}
+
+/// The controller's torque reports from a [`SampleFeed`] (as [`SimTorques`]).
+#[derive(Clone, Copy, Debug)]
+pub struct FedTorques<'a>(pub &'a SampleFeed);
+
+impl TorqueSource for FedTorques<'_> {
+    fn torques_at(&mut self, time_s: f64) -> millpose_core::Result<[f64; JOINTS]> {
+        Ok(self.0.nearest(time_s)?.torques_nm)
+    }
+}
+
+/// The AT960's tool poses from a [`SampleFeed`] (as [`SimTracker`]).
+#[derive(Clone, Copy, Debug)]
+pub struct FedTracker<'a>(pub &'a SampleFeed);
+
+impl TrackerSource for FedTracker<'_> {
+    fn fb_from_tool_at(&mut self, time_s: f64) -> millpose_core::Result<Isometry3<f64>> {
+        Ok(self.0.nearest(time_s)?.fb_from_tool_tracker * tool_from_reported())
+    }
+}
+
+/// What a worker of [`Twin::with_pipelined_camera`] says about one frame index.
+enum Slot {
+    Frame(Box<(CameraFrame, FrameTruth)>),
+    Dropped,
+    End,
+    Failed(String),
+}
+
+/// The camera of [`Twin::with_pipelined_camera`]: frames rendered on worker threads, delivered in order.
+#[derive(Debug)]
+pub struct PipelinedCamera {
+    receivers: Vec<std::sync::mpsc::Receiver<Slot>>,
+    next: usize,
+    finished: bool,
+    adapter: String,
+    sensor: SensorConfig,
+    truth: Vec<FrameTruth>,
+}
+
+impl std::fmt::Debug for Slot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Frame(frame) => write!(f, "Frame({})", frame.0.index),
+            Self::Dropped => write!(f, "Dropped"),
+            Self::End => write!(f, "End"),
+            Self::Failed(e) => write!(f, "Failed({e})"),
+        }
+    }
+}
+
+impl PipelinedCamera {
+    /// The renderer's adapter.
+    pub fn adapter(&self) -> &str {
+        &self.adapter
+    }
+
+    /// The sensor's configuration.
+    pub fn sensor(&self) -> &SensorConfig {
+        &self.sensor
+    }
+
+    /// The truth of every frame delivered so far.
+    pub fn truth(&self) -> &[FrameTruth] {
+        &self.truth
+    }
+
+    /// Takes the truth of the frames delivered so far (leaving none).
+    pub fn take_truth(&mut self) -> Vec<FrameTruth> {
+        std::mem::take(&mut self.truth)
+    }
+}
+
+impl CameraSource for PipelinedCamera {
+    fn next_frame(&mut self) -> millpose_core::Result<Option<CameraFrame>> {
+        while !self.finished {
+            let index = self.next;
+            let slot = self.receivers[index % self.receivers.len()].recv().unwrap_or_else(|_| {
+                Slot::Failed(format!("the renderer of frame {index} stopped without an answer"))
+            });
+            self.next += 1;
+            match slot {
+                Slot::Dropped => continue,
+                Slot::End => self.finished = true,
+                Slot::Failed(e) => {
+                    self.finished = true;
+                    return Err(millpose_core::Error::config("simulated camera", e));
+                }
+                Slot::Frame(frame) => {
+                    let (delivered, truth) = *frame;
+                    self.truth.push(truth);
+                    return Ok(Some(delivered));
+                }
+            }
+        }
+        Ok(None)
     }
 }
 

@@ -85,6 +85,8 @@ pub struct Renderer {
     scene: SceneGeometry,
     settings: RenderSettings,
     pipeline: wgpu::RenderPipeline,
+    /// Fills the region with the clear value before each pass.
+    cover: wgpu::RenderPipeline,
     group: wgpu::BindGroup,
     passes_buffer: wgpu::Buffer,
     vertices: wgpu::Buffer,
@@ -356,6 +358,36 @@ impl Renderer {
             multiview_mask: None,
             cache: None,
         });
+        let empty_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some("cover"),
+            bind_group_layouts: &[],
+            immediate_size: 0,
+        });
+        let cover = device.create_render_pipeline(&wgpu::RenderPipelineDescriptor {
+            label: Some("cover"),
+            layout: Some(&empty_layout),
+            vertex: wgpu::VertexState {
+                module: &module,
+                entry_point: Some("cover"),
+                compilation_options: wgpu::PipelineCompilationOptions::default(),
+                buffers: &[],
+            },
+            primitive: wgpu::PrimitiveState::default(),
+            depth_stencil: None,
+            multisample: wgpu::MultisampleState::default(),
+            fragment: Some(wgpu::FragmentState {
+                module: &module,
+                entry_point: Some("uncovered"),
+                compilation_options: wgpu::PipelineCompilationOptions::default(),
+                targets: &[Some(wgpu::ColorTargetState {
+                    format: COLOR_FORMAT,
+                    blend: None,
+                    write_mask: wgpu::ColorWrites::ALL,
+                })],
+            }),
+            multiview_mask: None,
+            cache: None,
+        });
 
         let vertices = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("vertices"),
@@ -404,6 +436,7 @@ impl Renderer {
             scene: scene.clone(),
             settings: *settings,
             pipeline,
+            cover,
             group,
             passes_buffer,
             vertices,
@@ -502,7 +535,7 @@ impl Renderer {
         let pass_bytes = u64::from(row_bytes) * u64::from(region.height());
         let mut encoder =
             self.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("frame") });
-        let order = self.draw_order(&passes[passes.len() / 2]);
+        let order = self.draw_order(&passes[passes.len() / 2], &region);
         for (k, _) in passes.iter().enumerate() {
             {
                 let mut pass = encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
@@ -512,12 +545,8 @@ impl Renderer {
                         depth_slice: None,
                         resolve_target: None,
                         ops: wgpu::Operations {
-                            load: wgpu::LoadOp::Clear(wgpu::Color {
-                                r: f64::from(UNCOVERED),
-                                g: 0.0,
-                                b: 0.0,
-                                a: 0.0,
-                            }),
+                            // The region is filled by the cover triangle below; the rest is never read.
+                            load: wgpu::LoadOp::Load,
                             store: wgpu::StoreOp::Store,
                         },
                     })],
@@ -526,8 +555,10 @@ impl Renderer {
                     occlusion_query_set: None,
                     multiview_mask: None,
                 });
-                pass.set_pipeline(&self.pipeline);
                 pass.set_scissor_rect(region.x0, region.y0, region.width(), region.height());
+                pass.set_pipeline(&self.cover);
+                pass.draw(0..3, 0..1);
+                pass.set_pipeline(&self.pipeline);
                 pass.set_bind_group(0, &self.group, &[(k * PASS_STRIDE) as u32]);
                 pass.set_vertex_buffer(0, self.vertices.slice(..));
                 pass.set_index_buffer(self.indices.slice(..), wgpu::IndexFormat::Uint32);
@@ -620,10 +651,11 @@ impl Renderer {
     }
 
     /// Painter's order for `camera_from_target`: every item that can be seen, each after everything it
-    /// covers. Rays on a 6-pixel grid over the target's image list what they pass through; each pair of
-    /// consecutive hits along a ray says which of the two comes first; a topological sort of those
-    /// constraints (ties and any cycle broken far to near by the items' centres) gives the order.
-    fn draw_order(&self, camera_from_target: &Isometry3<f64>) -> Vec<usize> {
+    /// covers. Rays on a 6-pixel grid over `region` (where the scene's hull projects, so the only place two
+    /// items can overlap) list what they pass through; each pair of consecutive hits along a ray says which
+    /// of the two comes first; a topological sort of those constraints (ties and any cycle broken far to
+    /// near by the items' centres) gives the order.
+    fn draw_order(&self, camera_from_target: &Isometry3<f64>, region: &Region) -> Vec<usize> {
         let n = self.items.len();
         let target_from_camera = camera_from_target.inverse();
         let camera_in_target = target_from_camera * Point3::origin();
@@ -637,20 +669,12 @@ impl Renderer {
                 })
             })
             .collect();
-        // Where the target can appear: the projection of its bounding sphere, with a margin.
-        let (centre, radius) = self.scene.bounding_sphere();
-        let centre_in_camera = camera_from_target * centre;
-        let window = (centre_in_camera.z > radius).then(|| {
-            let c = self.camera.project(&centre_in_camera).unwrap_or(Point2::origin());
-            let r = 1.5 * self.camera.fx.max(self.camera.fy) * radius / (centre_in_camera.z - radius) + 8.0;
-            (c.x - r, c.x + r, c.y - r, c.y + r)
-        });
+        let (x0, x1) = (f64::from(region.x0), f64::from(region.x1));
+        let (y0, y1) = (f64::from(region.y0), f64::from(region.y1));
         let mut before = vec![0u128; n]; // before[j]: the items that must be drawn before j
         let mut hits = Vec::new();
         for (pixel, ray) in &self.grid_rays {
-            if let Some((x0, x1, y0, y1)) = window
-                && !(pixel.x >= x0 && pixel.x <= x1 && pixel.y >= y0 && pixel.y <= y1)
-            {
+            if !(pixel.x >= x0 && pixel.x <= x1 && pixel.y >= y0 && pixel.y <= y1) {
                 continue;
             }
             self.scene.hits_along(&camera_in_target, &(target_from_camera.rotation * ray), &mut hits);

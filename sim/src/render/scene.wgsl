@@ -88,3 +88,18 @@ fn project(v: VertexIn) -> VertexOut {
 fn radiance(v: VertexOut) -> @location(0) u32 {
     return u32(clamp(v.radiance * 32768.0 + 0.5, 0.0, 65534.0));
 }
+
+// Before a pass draws the scene, one triangle over the whole target fills the pass's scissor rectangle (the
+// frame's region) with the "nothing here" value: on the CPU rasterisers that costs the region's pixels
+// only, where clearing the attachment would fill all of it.
+@vertex
+fn cover(@builtin(vertex_index) i: u32) -> @builtin(position) vec4<f32> {
+    let x = select(-1.0, 3.0, i == 1u);
+    let y = select(-1.0, 3.0, i == 2u);
+    return vec4<f32>(x, y, 0.5, 1.0);
+}
+
+@fragment
+fn uncovered() -> @location(0) u32 {
+    return 65535u;
+}

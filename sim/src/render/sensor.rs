@@ -365,46 +365,175 @@ impl Sensor {
     }
 
     /// Vignetting, shot and read noise, gain and quantisation of the blurred radiance in `scratch`.
+    ///
+    /// The noise is counter based: one 64-bit key per frame from `rng`, and each pixel's draws a hash of the
+    /// key and the pixel's index, so a pixel's noise depends on nothing else (no sequence to follow, which
+    /// keeps the loop short and lets any part of the image be exposed on its own with the same result).
     fn finish_exposure(&mut self, noise: bool, rng: &mut ChaCha8Rng) -> Result<SensorImage> {
         let n = self.width * self.height;
         let c = &self.config;
         let k = c.dn_per_electron();
         let max = f64::from(c.max_dn());
-        let noisy = noise && c.noise;
-        let read_var = c.read_noise_e * c.read_noise_e;
-        let mut normals = NormalPairs::default();
-        let mut data = Vec::with_capacity(n);
-        for (r, v) in self.scratch.iter().zip(&self.vignetting) {
-            let mean_e = (f64::from(*r) * f64::from(*v)).max(0.0) * c.full_well_e;
-            let e = if !noisy {
-                mean_e
-            } else if mean_e >= POISSON_NORMAL_ABOVE {
-                // Shot (Poisson, here in its normal limit) and read noise are independent: one normal draw
-                // with their summed variance.
-                mean_e + (mean_e + read_var).sqrt() * f64::from(normals.next(rng))
-            } else {
-                poisson(mean_e, rng) + c.read_noise_e * f64::from(normals.next(rng))
-            };
-            data.push(((e * k + c.black_level_dn).clamp(0.0, max) + 0.5) as u16);
+        let mut data = vec![0u16; n];
+        if !(noise && c.noise) {
+            for ((out, r), v) in data.iter_mut().zip(&self.scratch).zip(&self.vignetting) {
+                let mean_e = (f64::from(*r) * f64::from(*v)).max(0.0) * c.full_well_e;
+                *out = ((mean_e * k + c.black_level_dn).clamp(0.0, max) + 0.5) as u16;
+            }
+            return Ok(SensorImage { width: self.width, height: self.height, bit_depth: c.bit_depth, data });
+        }
+        let model = PixelModel {
+            full_well_e: c.full_well_e as f32,
+            read_var: (c.read_noise_e * c.read_noise_e) as f32,
+            read_e: c.read_noise_e as f32,
+            k: k as f32,
+            black: c.black_level_dn as f32,
+            max: max as f32,
+        };
+        let key: u64 = rng.random();
+        let table = normal_table();
+        let mut z = [0f32; NOISE_CHUNK];
+        let chunks = data
+            .chunks_mut(NOISE_CHUNK)
+            .zip(self.scratch.chunks(NOISE_CHUNK))
+            .zip(self.vignetting.chunks(NOISE_CHUNK));
+        for (index, ((out, r), v)) in chunks.enumerate() {
+            let first = (index * NOISE_CHUNK) as u32;
+            let z = &mut z[..out.len()];
+            chunk_normals(table, key, first, z);
+            let dark = expose_chunk(&model, r, v, z, out);
+            if dark {
+                // The few pixels below the normal limit take the exact Poisson draw.
+                for j in 0..out.len() {
+                    let mean_e = (r[j] * v[j]).max(0.0) * model.full_well_e;
+                    if mean_e < POISSON_NORMAL_ABOVE as f32 {
+                        let mut uniforms = SplitMix(mix64(key ^ DARK_KEY) ^ u64::from(first + j as u32));
+                        let e = poisson_small(f64::from(mean_e), &mut || uniforms.next_f64()) as f32
+                            + model.read_e * z[j];
+                        out[j] = model.dn(e);
+                    }
+                }
+            }
         }
         Ok(SensorImage { width: self.width, height: self.height, bit_depth: c.bit_depth, data })
     }
 }
 
+/// Pixels exposed at a time (the normals of a chunk are drawn first, then the arithmetic runs over it).
+const NOISE_CHUNK: usize = 512;
+/// Another stream of the frame's key, for the dark pixels' Poisson draws.
+const DARK_KEY: u64 = 0x6461_726b_2070_6978;
+
+/// The per-pixel constants of the noisy exposure, f32.
+struct PixelModel {
+    full_well_e: f32,
+    read_var: f32,
+    read_e: f32,
+    k: f32,
+    black: f32,
+    max: f32,
+}
+
+impl PixelModel {
+    /// Digital number of `e` electrons.
+    #[inline]
+    fn dn(&self, e: f32) -> u16 {
+        // Clamped first, so the conversion through i32 is exact (and vectorises).
+        ((e * self.k + self.black).clamp(0.0, self.max) + 0.5) as i32 as u16
+    }
+}
+
+/// The standard normals of the pixels `first..first + z.len()` of the frame with `key`.
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn chunk_normals(table: &[f32], key: u64, first: u32, z: &mut [f32]) {
+    let mut bits = [0u32; NOISE_CHUNK];
+    let bits = &mut bits[..z.len()];
+    for (j, b) in bits.iter_mut().enumerate() {
+        *b = pixel_bits(key, first + j as u32);
+    }
+    for (zj, &b) in z.iter_mut().zip(bits.iter()) {
+        *zj = table_normal(table, b);
+    }
+}
+
+/// Shot and read noise of one chunk with its standard normals `z` (the normal limit of the shot noise,
+/// one draw with the summed variance of shot and read noise); returns whether some pixel is darker than
+/// that limit holds for (those are redone by the caller).
+#[multiversion::multiversion(targets("x86_64+avx2+fma"))]
+fn expose_chunk(
+    model: &PixelModel,
+    radiance: &[f32],
+    vignetting: &[f32],
+    z: &[f32],
+    out: &mut [u16],
+) -> bool {
+    let mut dark = 0u32;
+    for (((o, r), v), z) in out.iter_mut().zip(radiance).zip(vignetting).zip(z) {
+        let mean_e = (r * v).max(0.0) * model.full_well_e;
+        dark |= u32::from(mean_e < POISSON_NORMAL_ABOVE as f32);
+        let e = mean_e + (mean_e + model.read_var).sqrt() * z;
+        *o = model.dn(e);
+    }
+    dark != 0
+}
+
 /// Mean electrons above which shot noise is drawn from the normal limit of the Poisson distribution.
 const POISSON_NORMAL_ABOVE: f64 = 30.0;
 
-/// Standard normals for the per-pixel noise, two per 64-bit draw: each 32-bit half indexes a table of the
-/// inverse normal distribution function at 2^16 equally spaced probabilities and interpolates linearly
-/// within the cell. Exact to about 1e-4 in the body; the tails are cut at the table's ends (|z| <= 4.42,
-/// the distribution's mass beyond is 1e-5), which lowers the variance by about 2e-4 of itself.
-#[derive(Default)]
-struct NormalPairs {
-    spare: Option<f32>,
+/// 32 well-mixed bits of the frame's `key` and a pixel's `counter`: two rounds of a 32-bit integer hash
+/// (Wellons' lowbias32: xor-shift, multiply, xor-shift, multiply, xor-shift), the key's halves mixed in
+/// before each, so each frame key gives its own permutation of the pixels' draws.
+#[inline]
+fn pixel_bits(key: u64, counter: u32) -> u32 {
+    let round = |mut x: u32| {
+        x ^= x >> 16;
+        x = x.wrapping_mul(0x7feb_352d);
+        x ^= x >> 15;
+        x = x.wrapping_mul(0x846c_a68b);
+        x ^ (x >> 16)
+    };
+    round(round(counter ^ key as u32) ^ (key >> 32) as u32)
+}
+
+/// SplitMix64's output function of `z`.
+#[inline]
+fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// A SplitMix64 stream (for the rare dark pixels that need several uniforms).
+struct SplitMix(u64);
+
+impl SplitMix {
+    fn next_f64(&mut self) -> f64 {
+        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
+        let z = mix64(self.0);
+        // 53 random bits in [0, 1).
+        (z >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+}
+
+/// A Poisson draw of a small `mean` (below [`POISSON_NORMAL_ABOVE`]) by multiplying uniforms.
+fn poisson_small(mean: f64, uniform: &mut dyn FnMut() -> f64) -> f64 {
+    if mean <= 0.0 {
+        return 0.0;
+    }
+    let limit = (-mean).exp();
+    let mut k = 0.0;
+    let mut p = uniform();
+    while p > limit {
+        k += 1.0;
+        p *= uniform();
+    }
+    k
 }
 
 const NORMAL_TABLE_BITS: u32 = 16;
 
+/// The inverse normal distribution function at 2^16 equally spaced probabilities (cell centres), for
+/// [`table_normal`].
 fn normal_table() -> &'static [f32] {
     static TABLE: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
     TABLE.get_or_init(|| {
@@ -416,22 +545,16 @@ fn normal_table() -> &'static [f32] {
     })
 }
 
-impl NormalPairs {
-    fn next(&mut self, rng: &mut ChaCha8Rng) -> f32 {
-        if let Some(z) = self.spare.take() {
-            return z;
-        }
-        let bits: u64 = rng.random();
-        let table = normal_table();
-        let lookup = |half: u32| {
-            let i = (half >> (32 - NORMAL_TABLE_BITS)) as usize;
-            let f = (half & ((1 << (32 - NORMAL_TABLE_BITS)) - 1)) as f32
-                / (1u32 << (32 - NORMAL_TABLE_BITS)) as f32;
-            table[i] + (table[i + 1] - table[i]) * f
-        };
-        self.spare = Some(lookup((bits >> 32) as u32));
-        lookup(bits as u32)
-    }
+/// A standard normal from 32 uniform bits: the top 16 index the table of the inverse distribution
+/// function, the low 16 interpolate linearly within the cell. Exact to about 1e-4 in the body; the tails
+/// are cut at the table's ends (|z| <= 4.42, the distribution's mass beyond is 1e-5), which lowers the
+/// variance by about 2e-4 of itself.
+#[inline]
+fn table_normal(table: &[f32], bits: u32) -> f32 {
+    let i = (bits >> (32 - NORMAL_TABLE_BITS)) as usize;
+    let f = (bits & ((1 << (32 - NORMAL_TABLE_BITS)) - 1)) as f32 / (1u32 << (32 - NORMAL_TABLE_BITS)) as f32;
+    let (a, b) = (table[i], table[(i + 1).min(table.len() - 1)]);
+    a + (b - a) * f
 }
 
 /// The standard normal quantile at probability `p` in (0, 1): Acklam's rational approximation refined by
@@ -512,14 +635,7 @@ pub fn poisson(mean: f64, rng: &mut ChaCha8Rng) -> f64 {
         return 0.0;
     }
     if mean < POISSON_NORMAL_ABOVE {
-        let limit = (-mean).exp();
-        let mut k = 0.0;
-        let mut p: f64 = rng.random::<f64>();
-        while p > limit {
-            k += 1.0;
-            p *= rng.random::<f64>();
-        }
-        return k;
+        return poisson_small(mean, &mut || rng.random::<f64>());
     }
     mean + mean.sqrt() * standard_normal(rng)
 }
@@ -580,12 +696,12 @@ mod tests {
         {
             assert!((inverse_normal_cdf(p) - z).abs() < 1e-6, "{p}: {}", inverse_normal_cdf(p));
         }
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let mut normals = NormalPairs::default();
+        let table = normal_table();
         let n = 400_000;
         let (mut sum, mut sum2, mut beyond2) = (0.0, 0.0, 0usize);
-        for _ in 0..n {
-            let z = f64::from(normals.next(&mut rng));
+        // Consecutive counters, as the pixels of a frame draw them.
+        for i in 0..n {
+            let z = f64::from(table_normal(table, pixel_bits(3, i)));
             sum += z;
             sum2 += z * z;
             beyond2 += usize::from(z.abs() > 2.0);
@@ -640,6 +756,52 @@ mod tests {
         let expect: Vec<u16> =
             radiance.iter().map(|r| (f64::from(*r) * 255.0).round().min(255.0) as u16).collect();
         assert_eq!(image.data, expect);
+    }
+
+    #[test]
+    fn pixel_noise_is_uncorrelated_between_neighbours_and_frames_and_right_when_dark() {
+        let (w, h) = (640usize, 480usize);
+        let camera = Camera::pinhole(w as u32, h as u32, 800.0, 800.0, 319.5, 239.5);
+        let config = SensorConfig {
+            bit_depth: 12,
+            vignetting_corner: 1.0,
+            lens_blur_px: 0.0,
+            ..SensorConfig::default()
+        };
+        let mut sensor = Sensor::new(&camera, &config).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let flat = vec![0.5f32; w * h];
+        let deviations = |data: &[u16]| -> Vec<f64> {
+            let mean = data.iter().map(|&v| f64::from(v)).sum::<f64>() / data.len() as f64;
+            data.iter().map(|&v| f64::from(v) - mean).collect()
+        };
+        let a = deviations(&sensor.expose(&flat, 1.0, true, &mut rng).unwrap().data);
+        let b = deviations(&sensor.expose(&flat, 1.0, true, &mut rng).unwrap().data);
+        let correlation = |x: &[f64], y: &[f64]| {
+            let xy: f64 = x.iter().zip(y).map(|(p, q)| p * q).sum();
+            let xx: f64 = x.iter().map(|p| p * p).sum();
+            let yy: f64 = y.iter().map(|q| q * q).sum();
+            xy / (xx * yy).sqrt()
+        };
+        // About 300 000 pairs each: an independent pair's correlation has a standard deviation of 0.002.
+        let along_x = correlation(&a[..w * h - 1], &a[1..]);
+        let along_y = correlation(&a[..w * (h - 1)], &a[w..]);
+        let between_frames = correlation(&a, &b);
+        for (what, rho) in [("x", along_x), ("y", along_y), ("frames", between_frames)] {
+            assert!(rho.abs() < 0.01, "correlation along {what}: {rho}");
+        }
+        // Dark pixels (10.5 electrons) take the exact Poisson draw: mean and variance in electrons.
+        let dark = vec![0.001f32; w * h];
+        let image = sensor.expose(&dark, 1.0, true, &mut rng).unwrap();
+        let k = config.dn_per_electron();
+        let dn: Vec<f64> = image.data.iter().map(|&v| f64::from(v)).collect();
+        let mean = dn.iter().sum::<f64>() / dn.len() as f64;
+        let var = dn.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (dn.len() - 1) as f64;
+        let electrons = 0.001 * config.full_well_e;
+        let expect_mean = k * electrons + config.black_level_dn;
+        let expect_var = k * k * (electrons + config.read_noise_e.powi(2)) + 1.0 / 12.0;
+        assert!((mean - expect_mean).abs() < 0.01 * expect_mean, "dark mean {mean} vs {expect_mean}");
+        assert!((var / expect_var - 1.0).abs() < 0.03, "dark variance {var} vs {expect_var}");
     }
 
     #[test]
