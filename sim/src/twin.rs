@@ -25,7 +25,6 @@ use crate::machining::{MachiningConfig, MachiningRun, MachiningSample, last_samp
 use crate::process::paths::ProcessSpec;
 use crate::render::geometry::plane_groups;
 use crate::render::rig::{CameraRig, MarkerTruth};
-use crate::render::sensor::SensorConfig;
 use crate::render::sensor::standard_normal;
 use crate::scenario::{ErrorsSection, Scenario};
 
@@ -245,9 +244,9 @@ impl Twin {
 
     /// The camera's frames rendered on `workers` threads (at least one) ahead of their consumer, from the
     /// machining samples of `feed` (which may still be arriving): `consume` runs on this thread with a
-    /// camera that delivers the same frames, bit for bit and in the same order, as
-    /// [`sources`](Self::sources)' on the finished run (each frame's randomness depends on its index only,
-    /// and a frame waits for the samples its exposure needs), while the workers render, expose and judge the
+    /// camera that delivers the frames of the camera's clock in order, the same bits whatever the number
+    /// of workers and however far the run has got (each frame's randomness depends on its index only, and
+    /// a frame waits for the samples its exposure needs), while the workers render, expose and judge the
     /// next ones. Each worker has its own renderer and keeps at most two frames waiting. `consume`'s value
     /// is returned; the workers stop when it returns.
     pub fn with_pipelined_camera<T>(
@@ -259,7 +258,7 @@ impl Twin {
     ) -> Result<T> {
         let workers = workers.max(1);
         let rigs = (0..workers).map(|_| self.rig()).collect::<Result<Vec<_>>>()?;
-        let (adapter, sensor) = (rigs[0].adapter().to_string(), *rigs[0].sensor());
+        let adapter = rigs[0].adapter().to_string();
         Ok(std::thread::scope(|scope| {
             let mut receivers = Vec::with_capacity(workers);
             for (first, mut rig) in rigs.into_iter().enumerate() {
@@ -302,23 +301,9 @@ impl Twin {
                 });
             }
             let mut camera =
-                PipelinedCamera { receivers, next: 0, finished: false, adapter, sensor, truth: Vec::new() };
+                PipelinedCamera { receivers, next: 0, finished: false, adapter, truth: Vec::new() };
             consume(&mut camera)
         }))
-    }
-
-    /// The three sources; `noise` false renders noise-free frames.
-    pub fn sources(&self, noise: bool) -> Result<(SimCamera<'_>, SimTorques<'_>, SimTracker<'_>)> {
-        let end_s = self.run.samples.last().map_or(0.0, |s| s.time_secs);
-        let camera = SimCamera {
-            rig: self.rig()?,
-            samples: &self.run.samples,
-            next: 0,
-            end_s,
-            noise,
-            truth: Vec::new(),
-        };
-        Ok((camera, SimTorques { samples: &self.run.samples }, SimTracker { samples: &self.run.samples }))
     }
 }
 
@@ -333,58 +318,6 @@ pub struct FrameTruth {
     pub camera_from_target: Isometry3<f64>,
     /// The visible markers.
     pub markers: Vec<MarkerTruth>,
-}
-
-/// The simulated camera: renders each frame of its clock from the true cell.
-#[derive(Debug)]
-pub struct SimCamera<'a> {
-    rig: CameraRig,
-    samples: &'a [MachiningSample],
-    next: usize,
-    end_s: f64,
-    noise: bool,
-    truth: Vec<FrameTruth>,
-}
-
-impl SimCamera<'_> {
-    /// The rig (adapter, sensor).
-    pub fn rig(&self) -> &CameraRig {
-        &self.rig
-    }
-
-    /// The truth of every frame delivered so far.
-    pub fn truth(&self) -> &[FrameTruth] {
-        &self.truth
-    }
-}
-
-impl CameraSource for SimCamera<'_> {
-    fn next_frame(&mut self) -> millpose_core::Result<Option<CameraFrame>> {
-        let exposure = self.rig.sensor().exposure_s;
-        loop {
-            let index = self.next;
-            let (time_s, delivered) = self.rig.clock(index, 0.0);
-            if time_s + exposure / 2.0 > self.end_s + 1e-9 {
-                return Ok(None);
-            }
-            self.next += 1;
-            if !delivered {
-                continue;
-            }
-            let frame = self
-                .rig
-                .capture(self.samples, index, time_s.max(exposure / 2.0), self.noise)
-                .map_err(|e| millpose_core::Error::config("simulated camera", e.to_string()))?;
-            let image: GrayImage = frame.image.to_gray8();
-            self.truth.push(FrameTruth {
-                index,
-                time_s: frame.time_s,
-                camera_from_target: frame.camera_from_target,
-                markers: frame.markers,
-            });
-            return Ok(Some(CameraFrame { index, time_s: frame.time_s, image }));
-        }
-    }
 }
 
 /// The machining samples as the physics takes them, shared between the thread that simulates and those
@@ -413,12 +346,6 @@ pub struct SampleWindow {
 }
 
 impl SampleFeed {
-    /// A feed of a finished run.
-    pub fn finished(samples: Vec<MachiningSample>) -> Self {
-        let state = FeedState { samples, finished: true, failed: None, cancelled: false };
-        Self { state: std::sync::Mutex::new(state), grown: std::sync::Condvar::new() }
-    }
-
     /// Simulates the twin's run into the feed (to call on its own thread while others read); returns the
     /// finished run, whose samples the feed then holds too. Readers waiting when the run fails get its error.
     pub fn simulate(&self, twin: &Twin, progress: &dyn Progress) -> Result<MachiningRun> {
@@ -502,7 +429,7 @@ impl SampleFeed {
     }
 }
 
-/// The controller's torque reports from a [`SampleFeed`] (as [`SimTorques`]).
+/// The controller's torque reports from a [`SampleFeed`] (at the machining samples, nearest in time).
 #[derive(Clone, Copy, Debug)]
 pub struct FedTorques<'a>(pub &'a SampleFeed);
 
@@ -512,7 +439,8 @@ impl TorqueSource for FedTorques<'_> {
     }
 }
 
-/// The AT960's tool poses from a [`SampleFeed`] (as [`SimTracker`]).
+/// The AT960's tool poses through the calibrated frame chain, from a [`SampleFeed`] (at the machining
+/// samples, nearest in time), in the reported tool frame ([`tool_from_reported`]).
 #[derive(Clone, Copy, Debug)]
 pub struct FedTracker<'a>(pub &'a SampleFeed);
 
@@ -537,7 +465,6 @@ pub struct PipelinedCamera {
     next: usize,
     finished: bool,
     adapter: String,
-    sensor: SensorConfig,
     truth: Vec<FrameTruth>,
 }
 
@@ -556,16 +483,6 @@ impl PipelinedCamera {
     /// The renderer's adapter.
     pub fn adapter(&self) -> &str {
         &self.adapter
-    }
-
-    /// The sensor's configuration.
-    pub fn sensor(&self) -> &SensorConfig {
-        &self.sensor
-    }
-
-    /// The truth of every frame delivered so far.
-    pub fn truth(&self) -> &[FrameTruth] {
-        &self.truth
     }
 
     /// Takes the truth of the frames delivered so far (leaving none).
@@ -609,29 +526,4 @@ fn nearest(samples: &[MachiningSample], time_s: f64) -> millpose_core::Result<&M
         .filter_map(|k| samples.get(k))
         .min_by(|a, b| (a.time_secs - time_s).abs().total_cmp(&(b.time_secs - time_s).abs()))
         .ok_or_else(|| millpose_core::Error::config("machining run", "no samples"))
-}
-
-/// The controller's torque reports (at the machining samples, nearest in time).
-#[derive(Clone, Copy, Debug)]
-pub struct SimTorques<'a> {
-    samples: &'a [MachiningSample],
-}
-
-impl TorqueSource for SimTorques<'_> {
-    fn torques_at(&mut self, time_s: f64) -> millpose_core::Result<[f64; JOINTS]> {
-        Ok(nearest(self.samples, time_s)?.torques_nm)
-    }
-}
-
-/// The AT960's tool poses through the calibrated frame chain (at the machining samples, nearest in time), in
-/// the reported tool frame ([`tool_from_reported`]).
-#[derive(Clone, Copy, Debug)]
-pub struct SimTracker<'a> {
-    samples: &'a [MachiningSample],
-}
-
-impl TrackerSource for SimTracker<'_> {
-    fn fb_from_tool_at(&mut self, time_s: f64) -> millpose_core::Result<Isometry3<f64>> {
-        Ok(nearest(self.samples, time_s)?.fb_from_tool_tracker * tool_from_reported())
-    }
 }

@@ -800,6 +800,8 @@ mod tests {
         let electrons = 0.001 * config.full_well_e;
         let expect_mean = k * electrons + config.black_level_dn;
         let expect_var = k * k * (electrons + config.read_noise_e.powi(2)) + 1.0 / 12.0;
+        // 307 200 pixels at 12 bits (variance about 2.5 DN^2, quantisation 3 % of it): the mean's standard
+        // error is 0.003 DN of about 6 DN, the variance's 0.3 %; the bounds are ten times those.
         assert!((mean - expect_mean).abs() < 0.01 * expect_mean, "dark mean {mean} vs {expect_mean}");
         assert!((var / expect_var - 1.0).abs() < 0.03, "dark variance {var} vs {expect_var}");
     }
