@@ -474,7 +474,8 @@ fn run_calibration(args: &RunArgs, scenario: Scenario) -> Result<()> {
     let mut rig = twin.rig()?;
     let camera_from_fb = twin.fb_from_camera.inverse();
     let calibrated_camera_from_fb = twin.calibration.fb_from_camera.inverse();
-    let poses = twin.calibration_poses(count, 30.0);
+    let motion = &twin.scenario.file.calibration;
+    let poses = twin.calibration_poses(count, motion.amplitude_deg, &motion.headings_deg);
     let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(twin.scenario.file.seed ^ 0x7472_6163);
     progress.job(format!("rendering {count} calibration frames on {}", rig.adapter()));
     progress.start("frames", count as u64);

@@ -107,6 +107,39 @@ pub struct ScenarioFile {
     /// What the rerun recording holds.
     #[serde(default)]
     pub recording: RecordingSection,
+    /// The calibration motion (`kind = "target-calibration"`).
+    #[serde(default)]
+    pub calibration: CalibrationSection,
+}
+
+/// `[calibration]`: the calibration motion of a `target-calibration` scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CalibrationSection {
+    /// How far each sweep turns the target about its x, y and z axes, degrees (the paper's 30).
+    pub amplitude_deg: f64,
+    /// The sweeps are repeated with the target first turned about its own z axis by each of these angles,
+    /// degrees, the frames shared out among them: `[0]` is the paper's motion; `[0, 90, 180, 270]` shows
+    /// every side face to the camera, so that every marker is seen over a wide range of directions.
+    pub headings_deg: Vec<f64>,
+}
+
+impl Default for CalibrationSection {
+    fn default() -> Self {
+        Self { amplitude_deg: 30.0, headings_deg: vec![0.0] }
+    }
+}
+
+impl CalibrationSection {
+    fn validate(&self) -> std::result::Result<(), String> {
+        if !(self.amplitude_deg.is_finite() && (0.0..=90.0).contains(&self.amplitude_deg)) {
+            return Err(format!("calibration.amplitude_deg = {} is outside [0, 90]", self.amplitude_deg));
+        }
+        if self.headings_deg.is_empty() || !self.headings_deg.iter().all(|h| h.is_finite()) {
+            return Err("calibration.headings_deg needs at least one finite angle".to_string());
+        }
+        Ok(())
+    }
 }
 
 fn default_kind() -> String {
@@ -374,6 +407,7 @@ impl Scenario {
         };
         file.sensor.validate()?;
         file.errors.validate().map_err(bad)?;
+        file.calibration.validate().map_err(bad)?;
         if !["machining", "target-calibration"].contains(&file.kind.as_str()) {
             return Err(bad(format!("kind = \"{}\" is not machining or target-calibration", file.kind)));
         }

@@ -317,6 +317,37 @@ impl SceneGeometry {
         Ok(Self { faces, markers, cylinders: Vec::new(), background: Background::default() })
     }
 
+    /// The printed body of `built`, a target built from `design` by moving each of the design's faces (the
+    /// markers of one plane, see [`plane_groups`]) rigidly: every face keeps the print outline it has in the
+    /// design, carried along with it. Where moved faces no longer meet (a wedge's low edge a fraction of a
+    /// millimetre off the face below it), outlines derived from the built corners would change shape (a
+    /// junction side would gain a quiet zone that pokes through the neighbouring face); a rigid print does
+    /// not. Errors when `built` does not have the design's faces (other ids, order or planes).
+    pub fn from_built(design: &Target, built: &Target, body: &BodyConfig) -> Result<Self> {
+        let outline = Self::from_target(design, body)?;
+        let mut scene = Self::from_target(built, body)?;
+        let same_ids = design.markers.len() == built.markers.len()
+            && design.markers.iter().zip(&built.markers).all(|(a, b)| a.id == b.id);
+        let same_faces = scene.faces.len() == outline.faces.len()
+            && scene.faces.iter().zip(&outline.faces).all(|(a, b)| a.markers == b.markers);
+        if !(same_ids && same_faces) {
+            return Err(Error::InvalidConfig {
+                field: "built target".into(),
+                reason: format!(
+                    "its {} markers on {} planes are not its design's {} markers on {} planes moved face by face",
+                    built.markers.len(),
+                    scene.faces.len(),
+                    design.markers.len(),
+                    outline.faces.len()
+                ),
+            });
+        }
+        for (face, design_face) in scene.faces.iter_mut().zip(&outline.faces) {
+            face.rect = design_face.rect;
+        }
+        Ok(scene)
+    }
+
     /// The target's bounding sphere (centre and radius, target frame) over faces and cylinders.
     pub fn bounding_sphere(&self) -> (Point3<f64>, f64) {
         let mut points = Vec::new();
@@ -562,6 +593,32 @@ mod tests {
         // From below (behind every face): nothing.
         let hit = scene.trace(&Point3::new(0.0, 0.0, 0.1), &Vector3::new(0.0, 0.0, -1.0));
         assert_eq!(hit.kind, HitKind::Background);
+    }
+
+    #[test]
+    fn built_faces_keep_the_design_outline() {
+        let design = FiveFaceConfig::default().build();
+        // Move one wedge (marker 13's plane) 0.4 mm along its normal: its low edge leaves the face below.
+        let mut built = design.clone();
+        let index = built.markers.iter().position(|m| m.id == 13).unwrap();
+        let shift = built.markers[index].normal() * 0.4e-3;
+        for c in &mut built.markers[index].corners_m {
+            *c += shift;
+        }
+        let body = BodyConfig::default();
+        let outline = SceneGeometry::from_target(&design, &body).unwrap();
+        let naive = SceneGeometry::from_target(&built, &body).unwrap();
+        let scene = SceneGeometry::from_built(&design, &built, &body).unwrap();
+        let face = scene.markers.iter().find(|m| m.id == 13).unwrap().face;
+        // Derived from the built corners, the wedge's print would grow a margin on its junction side.
+        assert_ne!(naive.faces[face].rect, outline.faces[face].rect);
+        assert_eq!(scene.faces[face].rect, outline.faces[face].rect);
+        assert_eq!(scene.faces[face].origin, outline.faces[face].origin + shift);
+        // A target that is not the design moved face by face is refused.
+        let mut other = design.clone();
+        other.markers.swap(0, 1);
+        let error = SceneGeometry::from_built(&design, &other, &body).unwrap_err().to_string();
+        assert!(error.contains("moved face by face"), "{error}");
     }
 
     #[test]

@@ -159,7 +159,20 @@ impl CameraRig {
         cell: &Cell,
         config: &RigConfig,
     ) -> Result<Self> {
-        let mut scene = SceneGeometry::from_target(target, &config.body)?;
+        Self::as_built(camera, fb_from_camera, target, target, cell, config)
+    }
+
+    /// The rig seeing `target`, built from `design` face by face (each face moved rigidly, its print
+    /// outline that of the design: [`SceneGeometry::from_built`]).
+    pub fn as_built(
+        camera: &Camera,
+        fb_from_camera: Isometry3<f64>,
+        design: &Target,
+        target: &Target,
+        cell: &Cell,
+        config: &RigConfig,
+    ) -> Result<Self> {
+        let mut scene = SceneGeometry::from_built(design, target, &config.body)?;
         scene.background = config.background;
         let target_from_flange = cell.flange_from_target.inverse();
         for shape in &cell.flange_shapes {
