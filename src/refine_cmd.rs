@@ -3,11 +3,11 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Point2, Rotation3, Translation3, UnitQuaternion, Vector3};
 use serde::Deserialize;
 use serde_json::json;
 
-use millpose_core::aruco::{Detector, DetectorConfig};
+use millpose_core::aruco::{Detection, Detector, DetectorConfig};
 use millpose_core::camera::Camera;
 use millpose_core::image::GrayImage;
 use millpose_core::pose::MM_PER_M;
@@ -19,12 +19,17 @@ use millpose_core::target::Target;
 /// Reads DIR/recording.json: `{"images": [{"path": "frame_000.png", "camera_from_target": {"rotation": 3x3
 /// rows, "translation_mm": [x, y, z]}}, ...]}`, each pose derived from the tracker through the calibrated
 /// chain (Eq. 30), the layout of `millpose render`'s truth.json (which it also reads when there is no
-/// recording.json). Detects the markers in each image and moves every corner seen in at least three images
+/// recording.json). Detects the markers in each image and moves every marker seen in at least three images
 /// to where the tracker-posed reprojections put it. Images that cannot be read, have no pose or too few
 /// corners are skipped and counted.
 ///
-/// Methods: `lm` (default; per-corner Levenberg-Marquardt over all images at once, Huber-weighted) or
+/// Methods: `lm` (default; per-marker Levenberg-Marquardt over all images at once, Huber-weighted: a rigid
+/// motion of the CAD square plus an offset per corner) or
 /// `adam` (the paper's: Adam steps one image at a time, several passes).
+///
+/// With `--detections DET.json` (the output of `millpose detect --json`, or any file of that shape:
+/// `{"images": [{"path": .., "markers": [{"id": .., "corners_px": [[x, y] x 4]}]}]}`) the markers are read
+/// from there instead of detected again; its images are matched to the recording's by file name.
 ///
 /// Example: millpose refine-target --camera cal/camera.toml --target cal/target.toml --recording cal --out
 /// refined.toml --truth cal/true_target.toml --json
@@ -45,12 +50,97 @@ pub struct RefineArgs {
     /// Optimiser: lm or adam.
     #[arg(long, default_value = "lm", value_parser = ["lm", "adam"])]
     method: String,
-    /// The true target (twin recordings): reports the corners' RMS error before and after.
+    /// The true target (twin recordings): reports the corners' RMS error before and after, over the refined
+    /// corners (`before`, `after`) and over all (`all_before`, `all_after`).
     #[arg(long, value_name = "FILE")]
     truth: Option<PathBuf>,
+    /// Markers already detected (`millpose detect --json` output) instead of detecting in the images.
+    #[arg(long, value_name = "DET.json")]
+    detections: Option<PathBuf>,
+    /// Leave out detections of a marker seen further than this from its normal, degrees. With `--min-gap 1`,
+    /// 60 recovers the printed corners of the markers seen well more closely (and refines fewer); the
+    /// default keeps every detection, whose consistent errors the refined corners then absorb, which gives
+    /// the better pose from images of the same camera.
+    #[arg(long, value_name = "DEG", default_value_t = RefineConfig::default().max_view_angle_deg)]
+    max_view_angle: f64,
+    /// Leave out detections of a marker with another marker's print nearer its outline in the image than
+    /// this many of its cells (0: keep them).
+    #[arg(long, value_name = "CELLS", default_value_t = RefineConfig::default().min_gap_cells)]
+    min_gap: f64,
+    /// How far a corner may lie from its marker's square moved rigidly, mm (1 sigma per axis; lm): the
+    /// print's own distortion. Small values keep the markers seen in few images square.
+    #[arg(long, value_name = "MM", default_value_t = RefineConfig::default().shape_prior_mm)]
+    shape_prior: f64,
     /// Print one JSON document on stdout.
     #[arg(long)]
     json: bool,
+}
+
+#[derive(Deserialize)]
+struct DetectedMarker {
+    id: u32,
+    corners_px: [[f64; 2]; 4],
+}
+
+#[derive(Deserialize)]
+struct DetectedImage {
+    path: String,
+    #[serde(default)]
+    error: Option<String>,
+    markers: Vec<DetectedMarker>,
+}
+
+#[derive(Deserialize)]
+struct DetectionsFile {
+    images: Vec<DetectedImage>,
+}
+
+/// The markers of `file` by image file name; `None` for an image whose detection failed.
+fn read_detections(file: &Path) -> Result<std::collections::HashMap<String, Option<Vec<Detection>>>> {
+    let text =
+        std::fs::read_to_string(file).with_context(|| format!("reading --detections {}", file.display()))?;
+    let parsed: DetectionsFile = serde_json::from_str(&text).with_context(|| {
+        format!("--detections {}: not the JSON of `millpose detect --json`", file.display())
+    })?;
+    let mut by_name = std::collections::HashMap::new();
+    for (k, image) in parsed.images.into_iter().enumerate() {
+        let name = file_name(&image.path);
+        let mut markers = Vec::with_capacity(image.markers.len());
+        for m in &image.markers {
+            if !m.corners_px.iter().flatten().all(|v| v.is_finite()) {
+                bail!(
+                    "--detections {}: image {k} ({}): marker {} has non-finite corners",
+                    file.display(),
+                    image.path,
+                    m.id
+                );
+            }
+            markers.push(Detection {
+                id: m.id,
+                corners_px: m.corners_px.map(|[x, y]| Point2::new(x, y)),
+                bit_errors: 0,
+                edge_rms_px: None,
+            });
+        }
+        let entry = image.error.is_none().then_some(markers);
+        if by_name.insert(name.clone(), entry).is_some() {
+            bail!("--detections {}: two images are named {name}; cannot tell which is which", file.display());
+        }
+    }
+    Ok(by_name)
+}
+
+/// Corner RMS errors against the true target, mm.
+#[derive(Clone, Copy)]
+struct CornerRms {
+    before: f64,
+    after: f64,
+    all_before: f64,
+    all_after: f64,
+}
+
+fn file_name(path: &str) -> String {
+    Path::new(path).file_name().map_or_else(|| path.to_string(), |n| n.to_string_lossy().into_owned())
 }
 
 #[derive(Deserialize)]
@@ -98,6 +188,7 @@ pub fn run(args: &RefineArgs) -> Result<()> {
     let (path, recording) = read_recording(&args.recording)?;
     let mut detector =
         Detector::new(DetectorConfig::default(), camera.width as usize, camera.height as usize);
+    let known = args.detections.as_deref().map(read_detections).transpose()?;
     let mut observations = Vec::new();
     let (mut no_pose, mut unreadable) = (0, 0);
     for (k, image) in recording.images.iter().enumerate() {
@@ -107,20 +198,39 @@ pub fn run(args: &RefineArgs) -> Result<()> {
         };
         let pose =
             pose_of(entry).with_context(|| format!("{}: image {k} ({})", path.display(), image.path))?;
-        let gray = match GrayImage::load(&args.recording.join(&image.path)) {
-            Ok(g) => g,
-            Err(e) => {
-                eprintln!("skipping {}: {e}", image.path);
-                unreadable += 1;
-                continue;
+        let detections = if let Some(known) = &known {
+            match known.get(&file_name(&image.path)) {
+                Some(Some(d)) => d.clone(),
+                Some(None) => {
+                    unreadable += 1;
+                    continue;
+                }
+                None => bail!(
+                    "--detections has no image named {} (image {k} of {})",
+                    file_name(&image.path),
+                    path.display()
+                ),
             }
+        } else {
+            let gray = match GrayImage::load(&args.recording.join(&image.path)) {
+                Ok(g) => g,
+                Err(e) => {
+                    eprintln!("skipping {}: {e}", image.path);
+                    unreadable += 1;
+                    continue;
+                }
+            };
+            let mut detections = Vec::new();
+            detector.detect(&gray.view(), Some(&camera), &mut detections);
+            detections
         };
-        let mut detections = Vec::new();
-        detector.detect(&gray.view(), Some(&camera), &mut detections);
         observations.push(Observation { camera_from_target: pose, detections });
     }
     let config = RefineConfig {
         method: if args.method == "adam" { RefineMethod::Adam } else { RefineMethod::Lm },
+        max_view_angle_deg: args.max_view_angle,
+        min_gap_cells: args.min_gap,
+        shape_prior_mm: args.shape_prior,
         ..RefineConfig::default()
     };
     let clock = std::time::Instant::now();
@@ -128,10 +238,23 @@ pub fn run(args: &RefineArgs) -> Result<()> {
         .with_context(|| format!("refining {} with {}", args.target.display(), path.display()))?;
     let secs = clock.elapsed().as_secs_f64();
     refined.save(&args.out)?;
+    // Against the truth: over the refined markers' corners (the others keep their CAD position), and over
+    // every corner.
     let corner_rms = match &args.truth {
         Some(t) => {
             let truth = Target::load(t)?;
-            Some((corner_rms_m(&target, &truth)? * MM_PER_M, corner_rms_m(&refined, &truth)? * MM_PER_M))
+            let only_refined = |t: &Target| {
+                let mut t = t.clone();
+                t.markers.retain(|m| report.refined_markers.contains(&m.id));
+                t
+            };
+            let rms = |a: &Target| corner_rms_m(a, &truth).map(|r| r * MM_PER_M);
+            Some(CornerRms {
+                before: rms(&only_refined(&target))?,
+                after: rms(&only_refined(&refined))?,
+                all_before: rms(&target)?,
+                all_after: rms(&refined)?,
+            })
         }
         None => None,
     };
@@ -144,14 +267,22 @@ pub fn run(args: &RefineArgs) -> Result<()> {
         },
         "unknown_detections": report.unknown_detections,
         "outlier_detections": report.outlier_detections,
+        "masked_detections": report.masked_detections,
         "corners_refined": report.corners_refined,
+        "markers": report.markers,
         "method": args.method,
         "reprojection_mse_px": {"before": report.before, "after": report.after},
         "optimise_secs": secs,
         "out": args.out,
     });
-    if let Some((before, after)) = corner_rms {
-        doc["corner_rms_mm"] = json!({"before": before, "after": after});
+    if let Some(c) = corner_rms {
+        doc["corner_rms_mm"] = json!({
+            "before": c.before,
+            "after": c.after,
+            "corners": report.corners_refined,
+            "all_before": c.all_before,
+            "all_after": c.all_after,
+        });
     }
     if args.json {
         crate::output::line(&serde_json::to_string_pretty(&doc)?)?;
@@ -176,8 +307,12 @@ pub fn run(args: &RefineArgs) -> Result<()> {
             a.min,
             100.0 * (a.mean - b.mean) / b.mean.max(f64::MIN_POSITIVE),
         );
-        if let Some((before, after)) = corner_rms {
-            text.push_str(&format!("corner RMS against the truth: {before:.4} mm -> {after:.4} mm\n"));
+        if let Some(c) = corner_rms {
+            text.push_str(&format!(
+                "corner RMS against the truth: {:.4} mm -> {:.4} mm over the {} refined corners ({:.4} -> {:.4} \
+                 mm over all)\n",
+                c.before, c.after, report.corners_refined, c.all_before, c.all_after
+            ));
         }
         text.push_str(&format!("wrote {}\n", args.out.display()));
         crate::output::stdout(&text)?;

@@ -99,6 +99,59 @@ fn calibration_recording_refines_the_target() {
         results.push(after);
     }
     assert!(results[0] < results[1], "LM's MSE {} should beat Adam's {}", results[0], results[1]);
+    // The same from the markers `millpose detect --json` found, instead of detecting again.
+    let frames: Vec<String> = (0..120).map(|k| file(&format!("frame_{k:04}.png"))).collect();
+    let mut args = vec!["detect", "--json", "--camera"];
+    let camera = file("camera.toml");
+    args.push(&camera);
+    args.extend(frames.iter().map(String::as_str));
+    let detections = file("detections.json");
+    std::fs::write(&detections, &millpose(&args).stdout).unwrap();
+    let refine = |extra: &[&str]| {
+        let mut args = vec![
+            "refine-target".to_string(),
+            "--camera".into(),
+            file("camera.toml"),
+            "--target".into(),
+            file("target.toml"),
+            "--recording".into(),
+            cal_s.clone(),
+            "--out".into(),
+            file("refined_again.toml"),
+            "--truth".into(),
+            file("true_target.toml"),
+            "--json".into(),
+        ];
+        args.extend(extra.iter().map(|s| s.to_string()));
+        json(&millpose(&args.iter().map(String::as_str).collect::<Vec<_>>()))
+    };
+    let from_file = refine(&["--detections", &detections]);
+    let again = from_file["reprojection_mse_px"]["after"]["mean"].as_f64().unwrap();
+    assert!((again - results[0]).abs() < 1e-9 * results[0], "{again} vs {}: {from_file}", results[0]);
+    assert_eq!(
+        from_file["markers"].as_array().unwrap().len() * 4,
+        from_file["corners_refined"].as_u64().unwrap() as usize
+    );
+    // The view masks leave detections out and refine fewer corners, each nearer its truth.
+    let masked = refine(&["--detections", &detections, "--max-view-angle", "60", "--min-gap", "1"]);
+    assert!(masked["masked_detections"].as_u64().unwrap() > 0, "{masked}");
+    assert!(masked["corners_refined"].as_u64().unwrap() < from_file["corners_refined"].as_u64().unwrap());
+    let rms = &masked["corner_rms_mm"];
+    assert!(rms["after"].as_f64().unwrap() < 0.5 * rms["before"].as_f64().unwrap(), "{masked}");
+    // A detections file that lacks the recording's images is refused, naming the image.
+    std::fs::write(&detections, r#"{"images": [{"path": "other.png", "markers": []}]}"#).unwrap();
+    let mut args =
+        vec!["refine-target", "--camera", &camera, "--recording", &cal_s, "--detections", &detections];
+    let target = file("target.toml");
+    let out = file("r.toml");
+    args.extend(["--target", &target, "--out", &out]);
+    let output = millpose(&args);
+    assert!(!output.status.success());
+    assert!(
+        String::from_utf8_lossy(&output.stderr).contains("frame_0000.png"),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
     // The pose with the refined target is nearer the truth than with the CAD one.
     let (cad, refined) = (pose_error_mm(&cal, "target.toml"), pose_error_mm(&cal, "refined_lm.toml"));
     assert!(refined < 0.8 * cad, "pose error {cad} mm with CAD, {refined} mm refined");

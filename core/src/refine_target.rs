@@ -6,15 +6,29 @@
 //! masked to the corners it saw, Eq. 28):
 //! - [`RefineMethod::Adam`], the paper's: Adam steps on all corners, one sample at a time, over several
 //!   passes through the samples;
-//! - [`RefineMethod::Lm`]: with the poses fixed by the tracker the corners decouple, so each corner is a small
-//!   3-parameter least-squares problem over every sample that saw it, solved by Levenberg-Marquardt with
-//!   Huber weights (corners wrongly detected in a few images do not pull it). The tracker fixes the gauge;
-//!   no planarity is imposed, so a bent or tilted print is recovered as it is. Converges in a few
-//!   iterations to the least-squares optimum.
+//! - [`RefineMethod::Lm`]: with the poses fixed by the tracker the markers decouple, so each marker is a small
+//!   least-squares problem over every sample that saw it, solved by Levenberg-Marquardt with Huber weights
+//!   (corners wrongly detected in a few images do not pull it). A marker is a printed square placed with
+//!   some error: its parameters are a rigid motion of its CAD square (6) plus an offset of each corner (12)
+//!   with a prior of [`RefineConfig::shape_prior_mm`]. A marker seen in many images moves every corner
+//!   where the images put it (a bent or stretched print is recovered as it is); one seen in a few, from a
+//!   narrow range of directions, keeps its square shape, whose size in the image fixes the depth a single
+//!   corner's rays hardly do. The tracker fixes the gauge. Converges in a few iterations.
 //!
-//! Corners seen in fewer than [`RefineConfig::min_views`] samples keep their CAD position.
+//! Optionally, detections that the target's own geometry makes unreliable are left out before either
+//! optimiser sees them (with the CAD target posed by the tracker): a marker seen at more than
+//! [`RefineConfig::max_view_angle_deg`] from its normal, or with another marker's print nearer its outline
+//! in the image than [`RefineConfig::min_gap_cells`] of its cells (the quiet zone a detector needs to place
+//! the border: on the five-face target the wedges' markers meet their neighbours' across a corner with a
+//! fraction of a cell between, and such detections are off by a third of a pixel and more, always the same
+//! way). That recovers the printed geometry more closely for the markers seen well, but refines fewer of
+//! them; keeping every detection (the default) lets the refined corners absorb the detector's consistent
+//! errors too, which is what the pose solved from such images needs (on the twin the LM pose with a target
+//! refined from every detection comes out nearer the truth than with the true target itself).
+//!
+//! Markers seen in fewer than [`RefineConfig::min_views`] samples keep their CAD corners.
 
-use nalgebra::{Isometry3, Matrix3, Point3, Vector2, Vector3};
+use nalgebra::{Isometry3, Point3, Vector2, Vector3};
 use serde::Serialize;
 
 use crate::aruco::Detection;
@@ -54,7 +68,7 @@ pub struct RefineConfig {
     pub adam_epochs: usize,
     /// Adam: step size, metres.
     pub adam_learning_rate_m: f64,
-    /// LM: iterations per corner.
+    /// LM: iterations per marker.
     pub lm_iterations: usize,
     /// LM: Huber threshold of the reprojection error, pixels.
     pub huber_px: f64,
@@ -62,8 +76,17 @@ pub struct RefineConfig {
     /// prior that keeps corners seen from a narrow range of directions, whose depth the images hardly fix,
     /// near the design instead of letting noise move them.
     pub prior_mm: f64,
-    /// LM: the corners' detection noise (pixels), weighing the prior against the images.
+    /// LM: how far a corner is expected to lie from its marker's square moved rigidly (standard deviation
+    /// per axis, mm): the print's own distortion.
+    pub shape_prior_mm: f64,
+    /// LM: the corners' detection noise (pixels), weighing the priors against the images.
     pub corner_noise_px: f64,
+    /// Detections of a marker seen further than this from its normal (degrees) are left out (90: none;
+    /// 60 recovers the printed corners more closely, see the module's doc).
+    pub max_view_angle_deg: f64,
+    /// Detections of a marker with another marker's print nearer its outline in the image than this many
+    /// of its cells (the side over 6) are left out (0: none; 1 with a 60 degree view bound).
+    pub min_gap_cells: f64,
     /// A detected marker whose corners lie further than this (RMS, pixels) from the CAD corners posed by the
     /// tracker is wrong (partly hidden, misread) and left out: construction errors move corners by a
     /// fraction of that.
@@ -84,7 +107,10 @@ impl Default for RefineConfig {
             lm_iterations: 15,
             huber_px: 2.0,
             prior_mm: 0.5,
+            shape_prior_mm: 0.3,
             corner_noise_px: 0.2,
+            max_view_angle_deg: 90.0,
+            min_gap_cells: 0.0,
             outlier_px: 1.5,
             final_outlier_px: 0.5,
         }
@@ -114,12 +140,38 @@ pub struct RefineReport {
     /// Detections left out as wrong (further than `outlier_px` from the posed CAD corners, or than
     /// `final_outlier_px` from the first solve's).
     pub outlier_detections: usize,
+    /// Detections left out for the view (further than `max_view_angle_deg` from the marker's normal, or
+    /// another marker within `min_gap_cells` in the image).
+    pub masked_detections: usize,
     /// Corners moved (seen often enough).
     pub corners_refined: usize,
+    /// Ids of the markers whose corners moved, in the target's order.
+    pub refined_markers: Vec<u32>,
+    /// LM: how well the images fix each refined marker.
+    pub markers: Vec<MarkerFit>,
     /// Per-sample reprojection MSE with the CAD corners.
     pub before: MseStats,
     /// The same with the refined corners.
     pub after: MseStats,
+}
+
+/// How well the images fix one refined marker (LM).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct MarkerFit {
+    /// Dictionary id.
+    pub id: u32,
+    /// Samples whose detection of it was used.
+    pub views: usize,
+    /// RMS reprojection error of its refined corners over those samples, pixels.
+    pub residual_px: f64,
+    /// The largest of its corners' position uncertainty (1 sigma, RMS over the three axes) given that
+    /// residual, mm: large where the views span too narrow a range of directions to fix the depth.
+    pub sigma_mm: f64,
+}
+
+/// The corners of marker `i` in the flat corner lists.
+fn span_views(i: usize) -> std::ops::Range<usize> {
+    4 * i..4 * i + 4
 }
 
 /// One corner's sightings: (sample, observed pixel).
@@ -134,17 +186,30 @@ pub fn refine_target(
 ) -> Result<(Target, RefineReport)> {
     if config.min_views == 0
         || config.min_corners == 0
-        || !(config.huber_px > 0.0 && config.prior_mm > 0.0 && config.corner_noise_px > 0.0)
+        || !(config.huber_px > 0.0
+            && config.prior_mm > 0.0
+            && config.shape_prior_mm > 0.0
+            && config.corner_noise_px > 0.0)
     {
         return Err(Error::config(
             "refine",
-            "min_views, min_corners, huber_px, prior_mm and corner_noise_px must be positive",
+            "min_views, min_corners, huber_px, prior_mm, shape_prior_mm and corner_noise_px must be positive",
+        ));
+    }
+    if !(config.max_view_angle_deg > 0.0 && config.max_view_angle_deg <= 90.0 && config.min_gap_cells >= 0.0)
+    {
+        return Err(Error::config(
+            "refine",
+            format!(
+                "max_view_angle_deg must be in (0, 90] and min_gap_cells at least 0 (got {} and {})",
+                config.max_view_angle_deg, config.min_gap_cells
+            ),
         ));
     }
     let corners = target.markers.len() * 4;
     let mut sightings: Vec<Sightings> = vec![Vec::new(); corners];
     let mut poses = Vec::new();
-    let (mut skipped, mut unknown, mut outliers) = (0, 0, 0);
+    let (mut skipped, mut unknown, mut outliers, mut masked) = (0, 0, 0, 0);
     for o in observations {
         let known: Vec<(usize, &Detection)> = o
             .detections
@@ -177,7 +242,12 @@ pub fn refine_target(
         }
         let sample = poses.len();
         poses.push(o.camera_from_target);
+        let views = MarkerViews::new(camera, target, &o.camera_from_target);
         for (i, d) in known {
+            if !views.usable(i, config) {
+                masked += 1;
+                continue;
+            }
             for (k, uv) in d.corners_px.iter().enumerate() {
                 sightings[4 * i + k].push((sample, uv.coords));
             }
@@ -194,28 +264,56 @@ pub fn refine_target(
             ),
         ));
     }
+    if sightings.iter().all(Vec::is_empty) {
+        return Err(Error::config(
+            "refine-target recording",
+            format!(
+                "no usable detection in {} samples: {} left out for the view, {} too far from the CAD corners, \
+                 {} samples with fewer than {} target corners",
+                observations.len(),
+                masked,
+                outliers,
+                skipped,
+                config.min_corners
+            ),
+        ));
+    }
     let cad: Vec<Point3<f64>> = target.markers.iter().flat_map(|m| m.corners_m).collect();
-    let optimise = |sightings: &[Sightings]| -> (Vec<Point3<f64>>, Vec<bool>) {
+    let optimise = |sightings: &[Sightings]| -> (Vec<Point3<f64>>, Vec<bool>, Vec<MarkerFit>) {
         let mut refined = cad.clone();
-        let movable: Vec<bool> = sightings.iter().map(|s| s.len() >= config.min_views).collect();
+        // A marker moves as a whole, when its best-seen corner was seen often enough.
+        let movable: Vec<bool> = (0..corners)
+            .map(|c| sightings[span_views(c / 4)].iter().any(|s| s.len() >= config.min_views))
+            .collect();
+        let mut fits = Vec::new();
         match config.method {
             RefineMethod::Lm => {
-                for c in 0..corners {
-                    if movable[c] {
-                        refined[c] = refine_corner(camera, &poses, &sightings[c], cad[c], config);
+                for (i, m) in target.markers.iter().enumerate() {
+                    if movable[4 * i] {
+                        let span = 4 * i..4 * i + 4;
+                        let (found, residual_px, sigma_mm) = refine_marker(
+                            camera,
+                            &poses,
+                            &sightings[span.clone()],
+                            &cad[span.clone()],
+                            config,
+                        );
+                        refined[span].copy_from_slice(&found);
+                        let views = sightings[span_views(i)].iter().map(Vec::len).max().unwrap_or(0);
+                        fits.push(MarkerFit { id: m.id, views, residual_px, sigma_mm });
                     }
                 }
             }
             RefineMethod::Adam => adam(camera, &poses, sightings, &movable, &mut refined, config),
         }
-        (refined, movable)
+        (refined, movable, fits)
     };
     // Round one against the CAD corners' loose bound; round two drops the markers the refined corners
     // still miss by more than the tight bound (a marker cut by the face in front of it keeps corners off
     // by a pixel that round one's bound lets through) and solves again from the design.
-    let (first, _) = optimise(&sightings);
+    let (first, _, _) = optimise(&sightings);
     outliers += drop_disagreeing_markers(camera, &poses, &mut sightings, &first, config.final_outlier_px);
-    let (refined, movable) = optimise(&sightings);
+    let (refined, movable, fits) = optimise(&sightings);
     let before = mse_stats(camera, &poses, &sightings, &cad);
     let after = mse_stats(camera, &poses, &sightings, &refined);
     let mut out = target.clone();
@@ -229,7 +327,13 @@ pub fn refine_target(
         samples_skipped_few_corners: skipped,
         unknown_detections: unknown,
         outlier_detections: outliers,
+        masked_detections: masked,
         corners_refined: movable.iter().filter(|m| **m).count(),
+        refined_markers: (target.markers.iter().enumerate())
+            .filter(|(i, _)| movable[4 * i])
+            .map(|(_, m)| m.id)
+            .collect(),
+        markers: fits,
         before,
         after,
     };
@@ -289,45 +393,175 @@ fn residual_and_jacobian(
     Some((r, j))
 }
 
-/// Levenberg-Marquardt with Huber weights on one corner.
-fn refine_corner(
+/// The markers of a target as one view sees them: each marker's outline in the image and its view angle,
+/// with the CAD corners posed by the tracker.
+struct MarkerViews {
+    /// Per marker: the projected corners (if all are in front of the camera) and the cosine of the angle
+    /// between its normal and the direction to the camera.
+    markers: Vec<(Option<[Vector2<f64>; 4]>, f64)>,
+}
+
+impl MarkerViews {
+    fn new(camera: &Camera, target: &Target, camera_from_target: &Isometry3<f64>) -> Self {
+        let eye = camera_from_target.inverse() * Point3::origin();
+        let markers = target
+            .markers
+            .iter()
+            .map(|m| {
+                let to_eye = eye - m.centre();
+                let cos = m.normal().dot(&to_eye) / to_eye.norm().max(f64::MIN_POSITIVE);
+                let mut outline = [Vector2::zeros(); 4];
+                let mut whole = cos > 0.0;
+                for (q, c) in outline.iter_mut().zip(&m.corners_m) {
+                    match camera.project(&(camera_from_target * c)) {
+                        Some(p) => *q = p.coords,
+                        None => whole = false,
+                    }
+                }
+                (whole.then_some(outline), cos)
+            })
+            .collect();
+        Self { markers }
+    }
+
+    /// Whether marker `i`'s detection can be trusted in this view: seen within the view-angle bound, and no
+    /// other marker that faces the camera within `min_gap_cells` of its outline in the image.
+    fn usable(&self, i: usize, config: &RefineConfig) -> bool {
+        let (Some(outline), cos) = self.markers[i] else { return false };
+        if cos < config.max_view_angle_deg.to_radians().cos() {
+            return false;
+        }
+        let side = (0..4).map(|k| (outline[(k + 1) % 4] - outline[k]).norm()).sum::<f64>() / 4.0;
+        let gap = config.min_gap_cells * side / 6.0;
+        self.markers.iter().enumerate().all(|(j, (other, _))| {
+            j == i || other.as_ref().is_none_or(|other| quad_gap(&outline, other) >= gap)
+        })
+    }
+}
+
+/// The distance between two convex quadrilaterals in the plane (0 where they overlap).
+fn quad_gap(a: &[Vector2<f64>; 4], b: &[Vector2<f64>; 4]) -> f64 {
+    let inside = |p: &Vector2<f64>, q: &[Vector2<f64>; 4]| {
+        let sides: Vec<f64> = (0..4).map(|k| (q[(k + 1) % 4] - q[k]).perp(&(p - q[k]))).collect();
+        sides.iter().all(|&s| s >= 0.0) || sides.iter().all(|&s| s <= 0.0)
+    };
+    if a.iter().any(|p| inside(p, b)) || b.iter().any(|p| inside(p, a)) {
+        return 0.0;
+    }
+    let to_segment = |p: &Vector2<f64>, s: &Vector2<f64>, e: &Vector2<f64>| {
+        let d = e - s;
+        let t = ((p - s).dot(&d) / d.norm_squared().max(f64::MIN_POSITIVE)).clamp(0.0, 1.0);
+        (p - (s + t * d)).norm()
+    };
+    let mut gap = f64::INFINITY;
+    for (x, y) in [(a, b), (b, a)] {
+        for p in x {
+            for k in 0..4 {
+                gap = gap.min(to_segment(p, &y[k], &y[(k + 1) % 4]));
+            }
+        }
+    }
+    gap
+}
+
+/// The corners of a marker for parameters `x`: its CAD square `cad` turned by `x[0..3]` (rotation vector)
+/// about its centre and moved by `x[3..6]`, then each corner `k` by `x[6 + 3 k..9 + 3 k]` (metres).
+fn marker_corners(cad: &[Point3<f64>], x: &nalgebra::SVector<f64, 18>) -> [Point3<f64>; 4] {
+    let centre = Point3::from(cad.iter().map(|p| p.coords).sum::<Vector3<f64>>() / 4.0);
+    let turn = nalgebra::UnitQuaternion::from_scaled_axis(Vector3::new(x[0], x[1], x[2]));
+    let shift = Vector3::new(x[3], x[4], x[5]);
+    std::array::from_fn(|k| {
+        let offset = Vector3::new(x[6 + 3 * k], x[7 + 3 * k], x[8 + 3 * k]);
+        centre + turn * (cad[k] - centre) + shift + offset
+    })
+}
+
+/// Levenberg-Marquardt with Huber weights on one marker: a rigid motion of its CAD square and an offset
+/// per corner (see the module's doc), from `sightings` (one list per corner, the same samples in the same
+/// order). Returns the corners, their RMS reprojection error (pixels) and the largest corner uncertainty
+/// (mm, see [`MarkerFit::sigma_mm`]).
+fn refine_marker(
     camera: &Camera,
     poses: &[Isometry3<f64>],
-    sightings: &Sightings,
-    start: Point3<f64>,
+    sightings: &[Sightings],
+    cad: &[Point3<f64>],
     config: &RefineConfig,
-) -> Point3<f64> {
-    let prior = (config.corner_noise_px / (config.prior_mm / 1000.0)).powi(2);
-    let cost = |p: &Point3<f64>| -> f64 {
-        let images: f64 = sightings
-            .iter()
-            .map(|(s, uv)| match camera.project(&(poses[*s] * p)) {
-                Some(q) => huber((q.coords - uv).norm(), config.huber_px),
-                None => f64::INFINITY,
-            })
-            .sum();
-        images + 0.5 * prior * (p - start).norm_squared()
+) -> ([Point3<f64>; 4], f64, f64) {
+    type Vec18 = nalgebra::SVector<f64, 18>;
+    type Mat18 = nalgebra::SMatrix<f64, 18, 18>;
+    let centre = Point3::from(cad.iter().map(|p| p.coords).sum::<Vector3<f64>>() / 4.0);
+    let radius = cad.iter().map(|p| (p - centre).norm()).fold(0.0, f64::max).max(1e-6);
+    // Prior weights (pixels^2 per parameter^2): the placement within prior_mm (a turn that moves the
+    // corners as far), each corner within shape_prior_mm of the moved square.
+    let weight = |sigma_m: f64| (config.corner_noise_px / sigma_m).powi(2);
+    let mut prior = Vec18::zeros();
+    for a in 0..3 {
+        prior[a] = weight(config.prior_mm / 1000.0 / radius);
+        prior[3 + a] = weight(config.prior_mm / 1000.0);
+    }
+    for a in 6..18 {
+        prior[a] = weight(config.shape_prior_mm / 1000.0);
+    }
+    let cost = |x: &Vec18| -> f64 {
+        let corners = marker_corners(cad, x);
+        let mut images = 0.0;
+        for (k, list) in sightings.iter().enumerate() {
+            for (s, uv) in list {
+                images += match camera.project(&(poses[*s] * corners[k])) {
+                    Some(q) => huber((q.coords - uv).norm(), config.huber_px),
+                    None => f64::INFINITY,
+                };
+            }
+        }
+        images + 0.5 * x.component_mul(x).dot(&prior)
     };
-    let mut x = start;
+    // The Gauss-Newton normal equations at `x` (Huber-weighted), with the turn's Jacobian of each corner.
+    let normal_equations = |x: &Vec18| -> (Mat18, Vec18, [nalgebra::Matrix3<f64>; 4]) {
+        let corners = marker_corners(cad, x);
+        // d corner / d rotation vector, by central differences of the turn (the motion is small).
+        let h = 1e-7;
+        let mut turn_jacobian = [nalgebra::Matrix3::zeros(); 4];
+        for a in 0..3 {
+            let (mut plus, mut minus) = (*x, *x);
+            plus[a] += h;
+            minus[a] -= h;
+            let (p, m) = (marker_corners(cad, &plus), marker_corners(cad, &minus));
+            for k in 0..4 {
+                turn_jacobian[k].set_column(a, &((p[k] - m[k]) / (2.0 * h)));
+            }
+        }
+        let mut hessian = Mat18::from_diagonal(&prior);
+        let mut gradient = prior.component_mul(x);
+        for (k, list) in sightings.iter().enumerate() {
+            for (s, uv) in list {
+                let in_camera = poses[*s] * corners[k];
+                let Some((q, j_camera)) = camera.project_with_jacobian(&in_camera) else { continue };
+                let r = q.coords - uv;
+                let j_point = j_camera * poses[*s].rotation.to_rotation_matrix().matrix();
+                let mut j = nalgebra::SMatrix::<f64, 2, 18>::zeros();
+                j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(j_point * turn_jacobian[k]));
+                j.fixed_view_mut::<2, 3>(0, 3).copy_from(&j_point);
+                j.fixed_view_mut::<2, 3>(0, 6 + 3 * k).copy_from(&j_point);
+                let n = r.norm();
+                let w = if n <= config.huber_px { 1.0 } else { config.huber_px / n };
+                hessian += w * j.transpose() * j;
+                gradient += w * j.transpose() * r;
+            }
+        }
+        (hessian, gradient, turn_jacobian)
+    };
+    let mut x = Vec18::zeros();
     let mut current = cost(&x);
     let mut lambda = 1e-3;
     for _ in 0..config.lm_iterations {
-        let mut h = Matrix3::identity() * prior;
-        let mut g = (x - start) * prior;
-        for (s, uv) in sightings {
-            let Some((r, j)) = residual_and_jacobian(camera, &poses[*s], &x, uv) else { continue };
-            let n = r.norm();
-            let w = if n <= config.huber_px { 1.0 } else { config.huber_px / n };
-            h += w * j.transpose() * j;
-            g += w * j.transpose() * r;
-        }
+        let (hessian, gradient, _) = normal_equations(&x);
         let mut improved = false;
         for _ in 0..8 {
-            let mut damped = h;
-            for a in 0..3 {
-                damped[(a, a)] += lambda * h[(a, a)].max(1e-9);
+            let mut damped = hessian;
+            for a in 0..18 {
+                damped[(a, a)] += lambda * hessian[(a, a)].max(1e-9);
             }
-            let Some(step) = damped.lu().solve(&(-g)) else { break };
+            let Some(step) = damped.cholesky().map(|c| c.solve(&(-gradient))) else { break };
             let candidate = x + step;
             let c = cost(&candidate);
             if c < current {
@@ -335,9 +569,6 @@ fn refine_corner(
                 current = c;
                 lambda = (lambda / 3.0).max(1e-9);
                 improved = true;
-                if step.norm() < 1e-9 {
-                    return x;
-                }
                 break;
             }
             lambda *= 4.0;
@@ -346,7 +577,33 @@ fn refine_corner(
             break;
         }
     }
-    x
+    let corners = marker_corners(cad, &x);
+    // The corners' covariance: the measured residual's variance times the inverse normal matrix, carried
+    // to each corner (d corner / d parameters = [turn | I | I at the corner's offset]).
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (k, list) in sightings.iter().enumerate() {
+        for (s, uv) in list {
+            if let Some(q) = camera.project(&(poses[*s] * corners[k])) {
+                sum += (q.coords - uv).norm_squared();
+                n += 2;
+            }
+        }
+    }
+    let residual_px = (sum / n.max(1) as f64).sqrt();
+    let (hessian, _, turn_jacobian) = normal_equations(&x);
+    let sigma_mm = hessian.try_inverse().map_or(f64::INFINITY, |inverse| {
+        let variance = residual_px.max(1e-3).powi(2);
+        (0..4)
+            .map(|k| {
+                let mut a = nalgebra::SMatrix::<f64, 3, 18>::zeros();
+                a.fixed_view_mut::<3, 3>(0, 0).copy_from(&turn_jacobian[k]);
+                a.fixed_view_mut::<3, 3>(0, 3).copy_from(&nalgebra::Matrix3::identity());
+                a.fixed_view_mut::<3, 3>(0, 6 + 3 * k).copy_from(&nalgebra::Matrix3::identity());
+                (variance * (a * inverse * a.transpose()).trace()).sqrt() * 1000.0
+            })
+            .fold(0.0, f64::max)
+    });
+    (corners, residual_px, sigma_mm)
 }
 
 /// The Huber cost of a residual of length `r`.
@@ -526,6 +783,46 @@ mod tests {
         assert!(adam_after < 0.8 * before, "Adam: {before} -> {adam_after} m");
         assert!(adam_report.after.mean < adam_report.before.mean);
         assert!(after < adam_after, "LM {after} should beat Adam {adam_after}");
+    }
+
+    #[test]
+    fn view_masks_leave_out_grazing_and_crowded_detections() {
+        let square = |x: f64, y: f64, s: f64| {
+            [Vector2::new(x, y), Vector2::new(x + s, y), Vector2::new(x + s, y + s), Vector2::new(x, y + s)]
+        };
+        assert_eq!(quad_gap(&square(0.0, 0.0, 10.0), &square(5.0, 5.0, 10.0)), 0.0);
+        assert!((quad_gap(&square(0.0, 0.0, 10.0), &square(13.0, 0.0, 10.0)) - 3.0).abs() < 1e-12);
+        assert!((quad_gap(&square(0.0, 0.0, 10.0), &square(13.0, 14.0, 10.0)) - 5.0).abs() < 1e-12);
+
+        let (camera, cad, built, observations) = setup(0.1);
+        let plain = refine_target(&camera, &cad, &observations, &RefineConfig::default()).unwrap().1;
+        assert_eq!(plain.masked_detections, 0);
+        let config = RefineConfig { max_view_angle_deg: 60.0, min_gap_cells: 1.0, ..RefineConfig::default() };
+        let (refined, masked) = refine_target(&camera, &cad, &observations, &config).unwrap();
+        assert!(masked.masked_detections > 0, "{masked:?}");
+        assert!(masked.corners_refined < plain.corners_refined);
+        // The markers still refined come nearer the truth (those seen in few views only partly).
+        let only = |t: &Target| {
+            let mut t = t.clone();
+            t.markers.retain(|m| masked.refined_markers.contains(&m.id));
+            t
+        };
+        let before = corner_rms_m(&only(&cad), &only(&built)).unwrap();
+        let after = corner_rms_m(&only(&refined), &only(&built)).unwrap();
+        assert!(after < 0.5 * before, "{before} -> {after} m");
+        // Each refined marker says how well it is fixed.
+        assert_eq!(masked.markers.len() * 4, masked.corners_refined);
+        assert!(
+            masked.markers.iter().all(|f| f.views >= 3 && f.sigma_mm > 0.0 && f.sigma_mm < 1.0),
+            "{masked:?}"
+        );
+        let fewest = masked.markers.iter().min_by_key(|f| f.views).unwrap();
+        let most = masked.markers.iter().max_by_key(|f| f.views).unwrap();
+        assert!(fewest.sigma_mm > 2.0 * most.sigma_mm, "{fewest:?} vs {most:?}");
+        // A mask that leaves nothing is an error that says why.
+        let config = RefineConfig { min_gap_cells: 1e6, ..RefineConfig::default() };
+        let error = refine_target(&camera, &cad, &observations, &config).unwrap_err().to_string();
+        assert!(error.contains("left out for the view"), "{error}");
     }
 
     #[test]
