@@ -431,6 +431,9 @@ impl MarkerViews {
         if cos < config.max_view_angle_deg.to_radians().cos() {
             return false;
         }
+        if config.min_gap_cells <= 0.0 {
+            return true;
+        }
         let side = (0..4).map(|k| (outline[(k + 1) % 4] - outline[k]).norm()).sum::<f64>() / 4.0;
         let gap = config.min_gap_cells * side / 6.0;
         self.markers.iter().enumerate().all(|(j, (other, _))| {

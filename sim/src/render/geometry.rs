@@ -325,6 +325,9 @@ impl SceneGeometry {
     /// not. Errors when `built` does not have the design's faces (other ids, order or planes).
     pub fn from_built(design: &Target, built: &Target, body: &BodyConfig) -> Result<Self> {
         let outline = Self::from_target(design, body)?;
+        if built == design {
+            return Ok(outline);
+        }
         let mut scene = Self::from_target(built, body)?;
         let same_ids = design.markers.len() == built.markers.len()
             && design.markers.iter().zip(&built.markers).all(|(a, b)| a.id == b.id);
