@@ -169,8 +169,8 @@ pub struct MarkerFit {
     pub sigma_mm: f64,
 }
 
-/// The corners of marker `i` in the flat corner lists.
-fn span_views(i: usize) -> std::ops::Range<usize> {
+/// The indices of marker `i`'s corners in the flat corner lists.
+fn corners_of(i: usize) -> std::ops::Range<usize> {
     4 * i..4 * i + 4
 }
 
@@ -283,14 +283,14 @@ pub fn refine_target(
         let mut refined = cad.clone();
         // A marker moves as a whole, when its best-seen corner was seen often enough.
         let movable: Vec<bool> = (0..corners)
-            .map(|c| sightings[span_views(c / 4)].iter().any(|s| s.len() >= config.min_views))
+            .map(|c| sightings[corners_of(c / 4)].iter().any(|s| s.len() >= config.min_views))
             .collect();
         let mut fits = Vec::new();
         match config.method {
             RefineMethod::Lm => {
                 for (i, m) in target.markers.iter().enumerate() {
                     if movable[4 * i] {
-                        let span = 4 * i..4 * i + 4;
+                        let span = corners_of(i);
                         let (found, residual_px, sigma_mm) = refine_marker(
                             camera,
                             &poses,
@@ -298,8 +298,8 @@ pub fn refine_target(
                             &cad[span.clone()],
                             config,
                         );
-                        refined[span].copy_from_slice(&found);
-                        let views = sightings[span_views(i)].iter().map(Vec::len).max().unwrap_or(0);
+                        refined[span.clone()].copy_from_slice(&found);
+                        let views = sightings[span.clone()].iter().map(Vec::len).max().unwrap_or(0);
                         fits.push(MarkerFit { id: m.id, views, residual_px, sigma_mm });
                     }
                 }
@@ -372,25 +372,15 @@ fn drop_disagreeing_markers(
 }
 
 /// The residual (projected minus observed, pixels) and its Jacobian with respect to the corner (pixels per
-/// metre, by central differences through the full camera model).
+/// metre, the camera model's analytic one carried through the pose's rotation).
 fn residual_and_jacobian(
     camera: &Camera,
     pose: &Isometry3<f64>,
     point: &Point3<f64>,
     observed: &Vector2<f64>,
 ) -> Option<(Vector2<f64>, nalgebra::Matrix2x3<f64>)> {
-    let project = |p: &Point3<f64>| camera.project(&(pose * p)).map(|q| q.coords);
-    let r = project(point)? - observed;
-    let h = 1e-6;
-    let mut j = nalgebra::Matrix2x3::zeros();
-    for a in 0..3 {
-        let mut e = Vector3::zeros();
-        e[a] = h;
-        let plus = project(&(point + e))?;
-        let minus = project(&(point - e))?;
-        j.set_column(a, &((plus - minus) / (2.0 * h)));
-    }
-    Some((r, j))
+    let (q, j_camera) = camera.project_with_jacobian(&(pose * point))?;
+    Some((q.coords - observed, j_camera * pose.rotation.to_rotation_matrix().matrix()))
 }
 
 /// The markers of a target as one view sees them: each marker's outline in the image and its view angle,
@@ -537,10 +527,9 @@ fn refine_marker(
         let mut gradient = prior.component_mul(x);
         for (k, list) in sightings.iter().enumerate() {
             for (s, uv) in list {
-                let in_camera = poses[*s] * corners[k];
-                let Some((q, j_camera)) = camera.project_with_jacobian(&in_camera) else { continue };
-                let r = q.coords - uv;
-                let j_point = j_camera * poses[*s].rotation.to_rotation_matrix().matrix();
+                let Some((r, j_point)) = residual_and_jacobian(camera, &poses[*s], &corners[k], uv) else {
+                    continue;
+                };
                 let mut j = nalgebra::SMatrix::<f64, 2, 18>::zeros();
                 j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(j_point * turn_jacobian[k]));
                 j.fixed_view_mut::<2, 3>(0, 3).copy_from(&j_point);

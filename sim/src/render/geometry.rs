@@ -42,6 +42,24 @@ impl Face {
         self.u.cross(&self.v)
     }
 
+    /// Where a ray (origin, direction) meets the printed rectangle from the front: its parameter and the
+    /// in-plane coordinates.
+    #[inline]
+    pub fn hit(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Option<(f64, Vector2<f64>)> {
+        let n = self.normal();
+        let denom = n.dot(d);
+        if denom >= 0.0 {
+            return None;
+        }
+        let t = n.dot(&(self.origin - o)) / denom;
+        if t <= 0.0 {
+            return None;
+        }
+        let uv = self.uv(&(o + t * d));
+        let [u0, u1, v0, v1] = self.rect;
+        (uv.x >= u0 && uv.x <= u1 && uv.y >= v0 && uv.y <= v1).then_some((t, uv))
+    }
+
     /// In-plane coordinates of a point of the plane.
     pub fn uv(&self, p: &Point3<f64>) -> Vector2<f64> {
         let d = p - self.origin;
@@ -381,17 +399,7 @@ impl SceneGeometry {
     pub fn hits_along(&self, o: &Point3<f64>, d: &Vector3<f64>, out: &mut Vec<(f64, usize)>) {
         out.clear();
         for (fi, f) in self.faces.iter().enumerate() {
-            let n = f.normal();
-            let denom = n.dot(d);
-            if denom >= 0.0 {
-                continue;
-            }
-            let t = n.dot(&(f.origin - o)) / denom;
-            if t <= 0.0 {
-                continue;
-            }
-            let uv = f.uv(&(o + t * d));
-            if uv.x >= f.rect[0] && uv.x <= f.rect[1] && uv.y >= f.rect[2] && uv.y <= f.rect[3] {
+            if let Some((t, _)) = f.hit(o, d) {
                 out.push((t, fi));
             }
         }
@@ -406,17 +414,8 @@ impl SceneGeometry {
     pub fn trace(&self, o: &Point3<f64>, d: &Vector3<f64>) -> Hit {
         let mut best = Hit { kind: HitKind::Background, t: f64::INFINITY };
         for (fi, f) in self.faces.iter().enumerate() {
-            let n = f.normal();
-            let denom = n.dot(d);
-            if denom >= 0.0 {
-                continue;
-            }
-            let t = n.dot(&(f.origin - o)) / denom;
-            if t <= 0.0 || t >= best.t {
-                continue;
-            }
-            let uv = f.uv(&(o + t * d));
-            if uv.x < f.rect[0] || uv.x > f.rect[1] || uv.y < f.rect[2] || uv.y > f.rect[3] {
+            let Some((t, uv)) = f.hit(o, d) else { continue };
+            if t >= best.t {
                 continue;
             }
             best = Hit { kind: HitKind::Face(fi), t };
