@@ -19,7 +19,10 @@ import cv2
 import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-MILLPOSE = os.path.join(HERE, "..", "target", "release", "millpose")
+# The release binary where cargo puts it (CARGO_TARGET_DIR when set, as in CI), or $MILLPOSE.
+MILLPOSE = os.environ.get("MILLPOSE") or os.path.join(
+    os.environ.get("CARGO_TARGET_DIR") or os.path.join(HERE, "..", "target"), "release", "millpose"
+)
 
 
 def score(truth, found):

@@ -191,9 +191,10 @@ impl Detector {
                 let side = (0..4).map(|k| (quad[(k + 1) % 4] - quad[k]).norm()).sum::<f64>() / 4.0;
                 let worth_retrying = first != Reject::NotMarker && side < RETRY_BELOW_SIDE_PX;
                 let retry = self.config.refine.filter(|_| worth_retrying).and_then(|config| {
-                    // Marginal markers: the local mid-level crossings only (the area estimate's window can
-                    // reach the next cell there).
-                    let config = RefineConfig { area_estimate: false, ..config };
+                    // Marginal markers: the mid-level crossings only (the area estimate's window can reach
+                    // the next cell there), refined twice (the coarse quad can be a pixel off a border that
+                    // is hardly wider), whatever the configuration says.
+                    let config = RefineConfig { area_estimate: false, repeat: true, ..config };
                     let r = self.refiner.refine(image, quad, CELLS as f64, camera, &config)?;
                     let decoded = self.read(image, &r.corners).ok()?;
                     Some((decoded, r.corners, Some(r)))

@@ -1,13 +1,24 @@
 //! Subpixel corners from the marker's four outer edges.
 //!
-//! Along each edge (away from the corners) the grey profile across the edge is sampled; the edge point is
-//! where it crosses the level halfway between the dark side (the marker's black border) and the light side
-//! (the white margin), with both levels taken symmetrically about the current estimate and the estimate
-//! re-centred once. For a symmetric blur this crossing is the true edge whatever the blur, where a corner
+//! Along each edge (away from the corners) the grey profile across the edge is sampled, as wide as a
+//! fraction of the cell across that edge (on an oblique marker the border is narrower across some edges than
+//! along others). In each profile the dark-to-light rise is followed from its steepest part down to its
+//! trough and up to its peak. The edge point is where the profile crosses the level halfway between the
+//! dark side (the marker's black border) and the light side (the white margin), refined by the area under
+//! the profile within the rise; for a symmetric blur that is the true edge whatever the blur, where a corner
 //! detector on the blurred corner is pulled inwards (OpenCV's SUBPIX is biased about 0.26 px towards the
-//! marker centre). A line is fitted to each edge's points by total least squares with one round of outlier
-//! rejection, and the corners are the intersections of adjacent lines. With a camera model the lines are
-//! fitted in undistorted pixel coordinates (where edges are straight) and the corners distorted back.
+//! marker centre).
+//!
+//! The levels are read only where the profile shows them: from the profiles whose trough (peak) stays flat
+//! to the profile's end, on this edge if it has a few, else on the marker's other edges. Where another
+//! marker's print lies just beyond the white margin, or a white data cell just inside a narrow border, the
+//! profile turns before it reaches the plateau; a level taken from it (or from a window at a fixed
+//! distance) sits short of the true one and moves the crossing by a tenth of a pixel or more, always the
+//! same way.
+//!
+//! A line is fitted to each edge's points by total least squares with one round of outlier rejection, and
+//! the corners are the intersections of adjacent lines. With a camera model the lines are fitted in
+//! undistorted pixel coordinates (where edges are straight) and the corners distorted back.
 
 use nalgebra::{Point2, Vector2};
 
@@ -17,7 +28,7 @@ use crate::image::GrayView;
 /// Settings of the refinement.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RefineConfig {
-    /// Half-width of the profile across an edge, in cells of the marker (the black border is one cell).
+    /// Half-width of the profile across an edge, in cells across that edge (the black border is one cell).
     pub search_cells: f64,
     /// ... but at least this, pixels...
     pub min_search_px: f64,
@@ -36,6 +47,11 @@ pub struct RefineConfig {
     /// Refine each edge point by the area under its profile (exact for any symmetric blur, independent of
     /// where the edge falls between pixels) after the mid-level crossing; off: the crossing only.
     pub area_estimate: bool,
+    /// Refine again from the refined corners where they moved by more than [`REPEAT_ABOVE_PX`]: on the
+    /// shared marker cases the corner RMS falls from 0.133 to 0.113 px (blurred) and 0.045 to 0.043 px
+    /// (sharp) for about a third more detection time; needed by marginal markers, whose border is hardly
+    /// wider than the coarse quad is off.
+    pub repeat: bool,
 }
 
 impl Default for RefineConfig {
@@ -50,6 +66,7 @@ impl Default for RefineConfig {
             min_contrast: 12.0,
             max_shift_cells: 0.6,
             area_estimate: true,
+            repeat: true,
         }
     }
 }
@@ -58,6 +75,10 @@ impl Default for RefineConfig {
 const MAX_POINTS_PER_EDGE: usize = 200;
 /// Profile samples at most.
 const MAX_PROFILE: usize = 512;
+/// A corner moved further than this (pixels) by a refinement is refined once more.
+const REPEAT_ABOVE_PX: f64 = 0.3;
+/// Grey levels a profile may dip (noise) and still count as rising towards its plateau.
+const PLATEAU_TOLERANCE: f64 = 3.0;
 
 /// The refined corners and the RMS distance of the edge points from their lines (pixels).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -72,7 +93,8 @@ pub struct Refined {
 #[derive(Debug, Default)]
 pub struct Refiner {
     points: Vec<Point2<f64>>,
-    profile: Vec<f64>,
+    profiles: Vec<f64>,
+    edge_points: Vec<EdgePoint>,
     residuals: Vec<f64>,
 }
 
@@ -83,9 +105,29 @@ struct Line {
     direction: Vector2<f64>,
 }
 
+/// One edge point of the first pass: its profile (in `Refiner::profiles` from `offset`), where it rises
+/// most steeply, and the dark and light levels at the ends of the rise.
+#[derive(Clone, Copy, Debug)]
+struct EdgePoint {
+    edge: usize,
+    base: Point2<f64>,
+    offset: usize,
+    rise: usize,
+    trough: usize,
+    peak: usize,
+    /// The profile stays at the trough's level to its inner end: the dark level is the border's own.
+    open_dark: bool,
+    /// The profile stays at the peak's level to its outer end: the light level is the margin's own.
+    open_light: bool,
+}
+
 impl Refiner {
     /// Refines `quad` (clockwise on the screen, dark marker inside) of a marker with `cells` cells per side;
-    /// `None` if an edge has too few usable points or a corner would move too far.
+    /// `None` if an edge has too few usable points or a corner would move too far. With
+    /// [`RefineConfig::repeat`], where a corner moves by more than [`REPEAT_ABOVE_PX`] the refinement runs
+    /// again from the refined corners: the profiles are then centred on the edges and sized by the true
+    /// cells (which matters on oblique markers, whose narrow border a profile a pixel off centre partly
+    /// misses).
     pub fn refine(
         &mut self,
         image: &GrayView<'_>,
@@ -94,27 +136,74 @@ impl Refiner {
         camera: Option<&Camera>,
         config: &RefineConfig,
     ) -> Option<Refined> {
-        let side = (0..4).map(|k| (quad[(k + 1) % 4] - quad[k]).norm()).sum::<f64>() / 4.0;
-        let cell = side / cells;
-        let half_width = (config.search_cells * cell)
-            .clamp(config.min_search_px, config.max_search_px.max(config.min_search_px));
+        let first = self.refine_once(image, quad, cells, camera, config)?;
+        let moved = quad.iter().zip(&first.corners).map(|(a, b)| (a - b).norm()).fold(0.0, f64::max);
+        if !config.repeat || moved <= REPEAT_ABOVE_PX {
+            return Some(first);
+        }
+        let again = self.refine_once(image, &first.corners, cells, camera, config)?;
+        let lengths: [f64; 4] = std::array::from_fn(|k| (quad[(k + 1) % 4] - quad[k]).norm());
+        let cell = lengths.iter().sum::<f64>() / 4.0 / cells;
+        let within = quad
+            .iter()
+            .zip(&again.corners)
+            .all(|(a, b)| (a - b).norm() <= config.max_shift_cells * cell + 1.0);
+        Some(if within { again } else { first })
+    }
+
+    fn refine_once(
+        &mut self,
+        image: &GrayView<'_>,
+        quad: &[Point2<f64>; 4],
+        cells: f64,
+        camera: Option<&Camera>,
+        config: &RefineConfig,
+    ) -> Option<Refined> {
+        let lengths: [f64; 4] = std::array::from_fn(|k| (quad[(k + 1) % 4] - quad[k]).norm());
+        let cell = lengths.iter().sum::<f64>() / 4.0 / cells;
+        // Across an edge a cell is as long as the neighbouring edges' cells: on an oblique marker the
+        // border is narrower across some edges than the mean cell.
+        let half_widths: [f64; 4] = std::array::from_fn(|k| {
+            let across = 0.5 * (lengths[(k + 3) % 4] + lengths[(k + 1) % 4]) / cells;
+            (config.search_cells * across)
+                .clamp(config.min_search_px, config.max_search_px.max(config.min_search_px))
+        });
+        let normals: [Vector2<f64>; 4] = std::array::from_fn(|k| {
+            let direction = (quad[(k + 1) % 4] - quad[k]) / lengths[k];
+            // Outward normal of a clockwise-on-screen polygon (y down).
+            Vector2::new(direction.y, -direction.x)
+        });
+        let counts: [usize; 4] = std::array::from_fn(|k| {
+            ((lengths[k] * (1.0 - 2.0 * config.end_margin)) as usize)
+                .clamp(3, config.points_per_edge.clamp(3, MAX_POINTS_PER_EDGE))
+        });
+        self.profiles.clear();
+        self.edge_points.clear();
+        for k in 0..4 {
+            self.scan_edge(
+                image,
+                k,
+                (quad[k], quad[(k + 1) % 4]),
+                normals[k],
+                half_widths[k],
+                counts[k],
+                config,
+            );
+        }
+        let levels = self.levels()?;
         let mut lines = [Line { point: Point2::origin(), direction: Vector2::x() }; 4];
         let mut squared = 0.0;
         let mut count = 0usize;
         for k in 0..4 {
-            let (a, b) = (quad[k], quad[(k + 1) % 4]);
-            let length = (b - a).norm();
-            let direction = (b - a) / length;
-            // Outward normal of a clockwise-on-screen polygon (y down).
-            let normal = Vector2::new(direction.y, -direction.x);
-            let n = ((length * (1.0 - 2.0 * config.end_margin)) as usize)
-                .clamp(3, config.points_per_edge.clamp(3, MAX_POINTS_PER_EDGE));
             self.points.clear();
-            for i in 0..n {
-                let t = config.end_margin + (1.0 - 2.0 * config.end_margin) * (i as f64 + 0.5) / n as f64;
-                let base = a + (b - a) * t;
-                if let Some(offset) = self.edge_offset(image, base, normal, half_width, config) {
-                    let p = base + normal * offset;
+            for i in 0..self.edge_points.len() {
+                let point = self.edge_points[i];
+                if point.edge != k {
+                    continue;
+                }
+                let (dark, light) = levels[k];
+                if let Some(offset) = self.edge_offset(&point, half_widths[k], dark, light, config) {
+                    let p = point.base + normals[k] * offset;
                     let p = match camera {
                         Some(c) => c.undistort_pixel(&p)?,
                         None => p,
@@ -122,7 +211,7 @@ impl Refiner {
                     self.points.push(p);
                 }
             }
-            if self.points.len() < 3.max(n / 3) {
+            if self.points.len() < 3.max(counts[k] / 3) {
                 return None;
             }
             let (line, rms) = fit_line(&mut self.points, &mut self.residuals)?;
@@ -145,77 +234,184 @@ impl Refiner {
         Some(Refined { corners, edge_rms_px: (squared / count.max(1) as f64).sqrt() })
     }
 
-    /// Offset along `normal` from `base` of the dark-to-light mid-level crossing: one profile across the
-    /// edge, levels from its two ends, then levels again from windows placed symmetrically about the first
-    /// crossing (so an off-centre start does not bias the mid-level), and the crossing of that level.
-    fn edge_offset(
+    /// First pass over an edge: `n` profiles across it, each with its steepest dark-to-light rise and the
+    /// extent of that rise (the profile climbs from the trough to the peak, dips of less than
+    /// [`PLATEAU_TOLERANCE`] aside). A neighbouring marker's print just beyond the white margin, or a white
+    /// data cell just inside a narrow border, ends the rise early instead of pulling a level window.
+    #[allow(clippy::too_many_arguments, reason = "one edge of the marker being refined")]
+    fn scan_edge(
         &mut self,
         image: &GrayView<'_>,
-        base: Point2<f64>,
+        edge: usize,
+        (a, b): (Point2<f64>, Point2<f64>),
         normal: Vector2<f64>,
         half_width: f64,
+        n: usize,
         config: &RefineConfig,
-    ) -> Option<f64> {
+    ) {
         let step = config.step_px;
         let samples = ((2.0 * half_width / step) as usize + 1).min(MAX_PROFILE);
-        let start = -half_width;
-        self.profile.clear();
-        for j in 0..samples {
-            let p = base + normal * (start + j as f64 * step);
-            self.profile.push(image.sample(p.x, p.y)?);
-        }
-        let profile = &self.profile;
-        // (x + 0.5) truncated rounds the non-negative index without a libm call on baseline x86-64.
-        let at = |s: f64| (((s - start) / step).max(0.0) + 0.5).min((samples - 1) as f64) as usize;
-        let mean = |from: f64, to: f64| {
-            let (a, b) = (at(from), at(to));
-            profile[a..=b].iter().sum::<f64>() / (b - a + 1) as f64
-        };
-        let mut centre: f64 = 0.0;
-        for _ in 0..2 {
-            // Level windows [c - w, c - w/2] and [c + w/2, c + w], as wide as the profile allows.
-            let w = half_width - centre.abs();
-            if w < 2.0 * step {
-                return None;
-            }
-            let (dark, light) = (mean(centre - w, centre - w / 2.0), mean(centre + w / 2.0, centre + w));
-            if light - dark < config.min_contrast {
-                return None;
-            }
-            let mid = 0.5 * (dark + light);
-            // The upward crossing closest to the current centre.
-            let mut best: Option<f64> = None;
-            for j in 0..samples - 1 {
-                let (v0, v1) = (profile[j], profile[j + 1]);
-                if v0 < mid && v1 >= mid {
-                    let s = start + (j as f64 + (mid - v0) / (v1 - v0)) * step;
-                    if best.is_none_or(|b| (s - centre).abs() < (b - centre).abs()) {
-                        best = Some(s);
+        'points: for i in 0..n {
+            let t = config.end_margin + (1.0 - 2.0 * config.end_margin) * (i as f64 + 0.5) / n as f64;
+            let base = a + (b - a) * t;
+            let offset = self.profiles.len();
+            for j in 0..samples {
+                let p = base + normal * (j as f64 * step - half_width);
+                match image.sample(p.x, p.y) {
+                    Some(v) => self.profiles.push(v),
+                    None => {
+                        self.profiles.truncate(offset);
+                        continue 'points;
                     }
                 }
             }
-            centre = best?;
-        }
-        // Area estimate on a window symmetric about the crossing: for a step blurred by any symmetric
-        // kernel, the edge lies at b - integral over [a, b] of (I - dark) / (light - dark). Unlike the
-        // mid-level crossing it does not depend on where the edge falls between pixels.
-        let w = half_width - centre.abs();
-        let (dark, light) = (mean(centre - w, centre - w / 2.0), mean(centre + w / 2.0, centre + w));
-        let (a, b) = (at(centre - w), at(centre + w));
-        if config.area_estimate && b > a && light - dark >= config.min_contrast {
-            let level = |v: f64| ((v - dark) / (light - dark)).clamp(0.0, 1.0);
-            let mut area = 0.0;
-            for j in a..b {
-                area += 0.5 * (level(profile[j]) + level(profile[j + 1])) * step;
+            let profile = &self.profiles[offset..];
+            // The steepest rise, in the inner part of the profile (the coarse quad is within a pixel or so
+            // of the edge; farther out lie other edges).
+            let reach = ((0.75 * half_width / step) as usize).max(1);
+            let centre = samples / 2;
+            let (lo, hi) = (centre.saturating_sub(reach), (centre + reach).min(samples - 1));
+            let mut rise = lo;
+            for j in lo..hi {
+                if profile[j + 1] - profile[j] > profile[rise + 1] - profile[rise] {
+                    rise = j;
+                }
             }
-            let end = start + b as f64 * step;
-            let estimate = end - area;
-            if (estimate - centre).abs() <= 0.25 {
-                return Some(estimate);
+            if profile[rise + 1] <= profile[rise] {
+                continue;
             }
+            let mut peak = rise + 1;
+            let mut j = peak;
+            while j + 1 < samples && profile[j + 1] >= profile[peak] - PLATEAU_TOLERANCE {
+                j += 1;
+                if profile[j] > profile[peak] {
+                    peak = j;
+                }
+            }
+            let open_light = j + 1 == samples;
+            let mut trough = rise;
+            let mut j = trough;
+            while j > 0 && profile[j - 1] <= profile[trough] + PLATEAU_TOLERANCE {
+                j -= 1;
+                if profile[j] < profile[trough] {
+                    trough = j;
+                }
+            }
+            let open_dark = j == 0;
+            if profile[peak] - profile[trough] < config.min_contrast {
+                continue;
+            }
+            self.edge_points.push(EdgePoint {
+                edge,
+                base,
+                offset,
+                rise,
+                trough,
+                peak,
+                open_dark,
+                open_light,
+            });
         }
-        Some(centre)
     }
+
+    /// Each edge's dark and light levels. A level is read where the profile shows it: from the points whose
+    /// profile stays at its trough (peak) to the profile's end, the median of this edge's if it has a few,
+    /// else of the marker's (where one edge is crowded all along, e.g. a wedge meeting the next face, or a
+    /// narrow border has white cells behind it); with no such points, the lower (upper) quartile of the
+    /// marker's troughs (peaks).
+    fn levels(&mut self) -> Option<[(f64, f64); 4]> {
+        if self.edge_points.is_empty() {
+            return None;
+        }
+        let mut levels = [(0.0, 0.0); 4];
+        for (dark_side, quantile) in [(true, 0.25), (false, 0.75)] {
+            let value = |p: &EdgePoint| self.profiles[p.offset + if dark_side { p.trough } else { p.peak }];
+            let open = |p: &EdgePoint| if dark_side { p.open_dark } else { p.open_light };
+            self.residuals.clear();
+            self.residuals.extend(self.edge_points.iter().filter(|p| open(p)).map(value));
+            let marker_open = median(&mut self.residuals);
+            self.residuals.clear();
+            self.residuals.extend(self.edge_points.iter().map(value));
+            let marker_any = quantile_of(&mut self.residuals, quantile);
+            for (k, level) in levels.iter_mut().enumerate() {
+                self.residuals.clear();
+                self.residuals.extend(self.edge_points.iter().filter(|p| p.edge == k && open(p)).map(value));
+                let edge_open = median(&mut self.residuals);
+                let chosen = edge_open.or(marker_open).or(marker_any)?;
+                if dark_side {
+                    level.0 = chosen;
+                } else {
+                    level.1 = chosen;
+                }
+            }
+        }
+        Some(levels)
+    }
+
+    /// Offset along the normal of an edge point: the crossing of the edge's mid-level within the point's
+    /// rise, refined by the area under the profile on a window symmetric about it that stays within the
+    /// rise (for a step blurred by any symmetric kernel the edge lies at b minus the integral over [a, b] of
+    /// (I - dark) / (light - dark), whatever the edge's phase between pixels).
+    fn edge_offset(
+        &self,
+        point: &EdgePoint,
+        half_width: f64,
+        dark: f64,
+        light: f64,
+        config: &RefineConfig,
+    ) -> Option<f64> {
+        let step = config.step_px;
+        let start = -half_width;
+        let samples = ((2.0 * half_width / step) as usize + 1).min(MAX_PROFILE);
+        let profile = &self.profiles[point.offset..point.offset + samples];
+        let mid = 0.5 * (dark + light);
+        // The upward crossing within the rise closest to its steepest part.
+        let mut best: Option<f64> = None;
+        for j in point.trough..point.peak {
+            let (v0, v1) = (profile[j], profile[j + 1]);
+            if v0 < mid && v1 >= mid {
+                let s = j as f64 + (mid - v0) / (v1 - v0);
+                if best.is_none_or(|b| (s - point.rise as f64).abs() < (b - point.rise as f64).abs()) {
+                    best = Some(s);
+                }
+            }
+        }
+        let crossing = best?;
+        let centre = start + crossing * step;
+        if !config.area_estimate {
+            return Some(centre);
+        }
+        let w = (crossing - point.trough as f64).min(point.peak as f64 - crossing);
+        // (x + 0.5) truncated rounds the non-negative index without a libm call on baseline x86-64.
+        let (a, b) = ((crossing - w + 0.5) as usize, ((crossing + w + 0.5) as usize).min(samples - 1));
+        if b < a + 2 {
+            return Some(centre);
+        }
+        let level = |v: f64| ((v - dark) / (light - dark)).clamp(0.0, 1.0);
+        let mut area = 0.0;
+        for j in a..b {
+            area += 0.5 * (level(profile[j]) + level(profile[j + 1])) * step;
+        }
+        let estimate = start + b as f64 * step - area;
+        Some(if (estimate - centre).abs() <= 0.25 { estimate } else { centre })
+    }
+}
+
+/// Fewest points from which a level is read.
+const MIN_LEVEL_POINTS: usize = 3;
+
+/// The median of `values` (reordered), if there are at least [`MIN_LEVEL_POINTS`].
+fn median(values: &mut [f64]) -> Option<f64> {
+    (values.len() >= MIN_LEVEL_POINTS).then(|| quantile_of(values, 0.5)).flatten()
+}
+
+/// The `q` quantile (nearest rank) of `values` (reordered); `None` if empty.
+fn quantile_of(values: &mut [f64], q: f64) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    values.sort_unstable_by(f64::total_cmp);
+    Some(values[((values.len() - 1) as f64 * q + 0.5) as usize])
 }
 
 /// Total-least-squares line through `points`, refitted once without points farther than 3 robust sigmas
@@ -283,6 +479,80 @@ mod tests {
             }
         }
         img
+    }
+
+    /// Dark axis-aligned rectangles `(x0, y0, x1, y1)` area-sampled on a light background, then blurred by a
+    /// Gaussian of `sigma` pixels (the lens).
+    fn blurred_rectangles(rects: &[(f64, f64, f64, f64)], sigma: f64) -> GrayImage {
+        let (w, h) = (80usize, 80usize);
+        let coverage = |a: f64, b: f64, lo: f64, hi: f64| (b.min(hi) - a.max(lo)).max(0.0);
+        let mut level = vec![0.0f64; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let (px, py) = (x as f64 - 0.5, y as f64 - 0.5);
+                let dark: f64 = rects
+                    .iter()
+                    .map(|&(x0, y0, x1, y1)| coverage(px, px + 1.0, x0, x1) * coverage(py, py + 1.0, y0, y1))
+                    .sum();
+                level[y * w + x] = 220.0 - 190.0 * dark.min(1.0);
+            }
+        }
+        let radius = (3.0 * sigma).ceil() as isize;
+        let kernel: Vec<f64> =
+            (-radius..=radius).map(|i| (-0.5 * (i as f64 / sigma).powi(2)).exp()).collect();
+        let total: f64 = kernel.iter().sum();
+        let blur = |src: &[f64], dx: isize, dy: isize| -> Vec<f64> {
+            let mut out = vec![0.0; w * h];
+            for y in 0..h as isize {
+                for x in 0..w as isize {
+                    let mut acc = 0.0;
+                    for (i, k) in (-radius..=radius).zip(&kernel) {
+                        let (sx, sy) =
+                            ((x + i * dx).clamp(0, w as isize - 1), (y + i * dy).clamp(0, h as isize - 1));
+                        acc += k * src[sy as usize * w + sx as usize];
+                    }
+                    out[y as usize * w + x as usize] = acc / total;
+                }
+            }
+            out
+        };
+        let blurred = blur(&blur(&level, 1, 0), 0, 1);
+        let mut img = GrayImage::new(w, h);
+        for (p, v) in img.data.iter_mut().zip(&blurred) {
+            *p = v.round().clamp(0.0, 255.0) as u8;
+        }
+        img
+    }
+
+    #[test]
+    fn a_print_just_beyond_the_margin_does_not_pull_the_edge() {
+        // A marker (cells of 6 px) whose lower margin is half a cell wide before another print begins, as
+        // where the target's wedges meet; the lens blurs by 0.6 px. A level window at a fixed distance
+        // from the edge falls on that print.
+        let (x0, y0, side) = (20.3, 14.7, 36.0);
+        let gap = 3.0;
+        let square = (x0, y0, x0 + side, y0 + side);
+        let neighbour = (x0 - 4.0, y0 + side + gap, x0 + side + 4.0, y0 + side + gap + 12.0);
+        let coarse = [
+            Point2::new(x0 + 0.6, y0 + 0.5),
+            Point2::new(x0 + side - 0.6, y0 + 0.7),
+            Point2::new(x0 + side - 0.5, y0 + side - 0.6),
+            Point2::new(x0 + 0.5, y0 + side - 0.5),
+        ];
+        let truth = [
+            Point2::new(x0, y0),
+            Point2::new(x0 + side, y0),
+            Point2::new(x0 + side, y0 + side),
+            Point2::new(x0, y0 + side),
+        ];
+        for rects in [vec![square], vec![square, neighbour]] {
+            let img = blurred_rectangles(&rects, 0.6);
+            let refined =
+                Refiner::default().refine(&img.view(), &coarse, 6.0, None, &RefineConfig::default()).unwrap();
+            for (got, want) in refined.corners.iter().zip(&truth) {
+                assert!((got - want).norm() < 0.06, "{} rectangles: {got} vs {want}", rects.len());
+            }
+        }
     }
 
     #[test]
