@@ -67,6 +67,11 @@ pub struct RefineArgs {
     /// this many of its cells (0: keep them).
     #[arg(long, value_name = "CELLS", default_value_t = RefineConfig::default().min_gap_cells)]
     min_gap: f64,
+    /// With --max-view-angle or --min-gap: a marker with fewer detections than this that pass them keeps
+    /// all its detections (0: the masks apply to every marker, and those seen cleanly too seldom keep
+    /// their CAD corners).
+    #[arg(long, value_name = "N", default_value_t = RefineConfig::default().min_clean_views)]
+    min_clean_views: usize,
     /// How far a corner may lie from its marker's square moved rigidly, mm (1 sigma per axis; lm): the
     /// print's own distortion. Small values keep the markers seen in few images square.
     #[arg(long, value_name = "MM", default_value_t = RefineConfig::default().shape_prior_mm)]
@@ -230,6 +235,7 @@ pub fn run(args: &RefineArgs) -> Result<()> {
         method: if args.method == "adam" { RefineMethod::Adam } else { RefineMethod::Lm },
         max_view_angle_deg: args.max_view_angle,
         min_gap_cells: args.min_gap,
+        min_clean_views: args.min_clean_views,
         shape_prior_mm: args.shape_prior,
         ..RefineConfig::default()
     };

@@ -20,8 +20,8 @@
 //! [`RefineConfig::max_view_angle_deg`] from its normal, or with another marker's print nearer its outline
 //! in the image than [`RefineConfig::min_gap_cells`] of its cells (the quiet zone a detector needs to place
 //! the border: on the five-face target the wedges' markers meet their neighbours' across a corner with a
-//! fraction of a cell between, and such detections are off by a third of a pixel and more, always the same
-//! way). That recovers the printed geometry more closely for the markers seen well, but refines fewer of
+//! fraction of a cell between, and such detections are off by a tenth of a pixel and more, always the
+//! same way). With [`RefineConfig::min_clean_views`] a marker seen cleanly too seldom keeps all its detections. That recovers the printed geometry more closely for the markers seen well, but refines fewer of
 //! them; keeping every detection (the default) lets the refined corners absorb the detector's consistent
 //! errors too, which is what the pose solved from such images needs (on the twin the LM pose with a target
 //! refined from every detection comes out nearer the truth than with the true target itself).
@@ -87,6 +87,9 @@ pub struct RefineConfig {
     /// Detections of a marker with another marker's print nearer its outline in the image than this many
     /// of its cells (the side over 6) are left out (0: none; 1 with a 60 degree view bound).
     pub min_gap_cells: f64,
+    /// With a view mask: a marker with fewer detections than this that pass it keeps all its detections
+    /// (0: the mask applies to every marker, which then refines only those seen cleanly in `min_views`).
+    pub min_clean_views: usize,
     /// A detected marker whose corners lie further than this (RMS, pixels) from the CAD corners posed by the
     /// tracker is wrong (partly hidden, misread) and left out: construction errors move corners by a
     /// fraction of that.
@@ -111,6 +114,7 @@ impl Default for RefineConfig {
             corner_noise_px: 0.2,
             max_view_angle_deg: 90.0,
             min_gap_cells: 0.0,
+            min_clean_views: 0,
             outlier_px: 1.5,
             final_outlier_px: 0.5,
         }
@@ -208,6 +212,8 @@ pub fn refine_target(
     }
     let corners = target.markers.len() * 4;
     let mut sightings: Vec<Sightings> = vec![Vec::new(); corners];
+    // The sightings that the view mask leaves out, per corner, for markers seen cleanly too seldom.
+    let mut crowded: Vec<Sightings> = vec![Vec::new(); corners];
     let mut poses = Vec::new();
     let (mut skipped, mut unknown, mut outliers, mut masked) = (0, 0, 0, 0);
     for o in observations {
@@ -244,13 +250,24 @@ pub fn refine_target(
         poses.push(o.camera_from_target);
         let views = MarkerViews::new(camera, target, &o.camera_from_target);
         for (i, d) in known {
-            if !views.usable(i, config) {
-                masked += 1;
-                continue;
-            }
+            let list = if views.usable(i, config) { &mut sightings } else { &mut crowded };
             for (k, uv) in d.corners_px.iter().enumerate() {
-                sightings[4 * i + k].push((sample, uv.coords));
+                list[4 * i + k].push((sample, uv.coords));
             }
+        }
+    }
+    for i in 0..target.markers.len() {
+        let span = corners_of(i);
+        let clean = sightings[span.clone()].iter().map(Vec::len).max().unwrap_or(0);
+        if clean < config.min_clean_views {
+            for c in span {
+                let mut all = std::mem::take(&mut crowded[c]);
+                all.append(&mut sightings[c]);
+                all.sort_unstable_by_key(|(s, _)| *s);
+                sightings[c] = all;
+            }
+        } else {
+            masked += crowded[4 * i].len();
         }
     }
     if poses.is_empty() {
@@ -811,6 +828,18 @@ mod tests {
         let fewest = masked.markers.iter().min_by_key(|f| f.views).unwrap();
         let most = masked.markers.iter().max_by_key(|f| f.views).unwrap();
         assert!(fewest.sigma_mm > 2.0 * most.sigma_mm, "{fewest:?} vs {most:?}");
+        // Markers seen cleanly too seldom keep all their detections with min_clean_views: every marker of
+        // the plain run is refined again, and only the well-seen ones' crowded views are left out.
+        let fallback = RefineConfig { min_clean_views: 20, ..config };
+        let (_, mixed) = refine_target(&camera, &cad, &observations, &fallback).unwrap();
+        assert_eq!(mixed.corners_refined, plain.corners_refined, "{mixed:?}");
+        assert!(
+            mixed.masked_detections > 0 && mixed.masked_detections < masked.masked_detections,
+            "{mixed:?}"
+        );
+        let everyone = RefineConfig { min_clean_views: usize::MAX, ..config };
+        let (_, all) = refine_target(&camera, &cad, &observations, &everyone).unwrap();
+        assert_eq!((all.masked_detections, all.corners_refined), (0, plain.corners_refined));
         // A mask that leaves nothing is an error that says why.
         let config = RefineConfig { min_gap_cells: 1e6, ..RefineConfig::default() };
         let error = refine_target(&camera, &cad, &observations, &config).unwrap_err().to_string();
