@@ -141,9 +141,10 @@ impl Refiner {
         if !config.repeat || moved <= REPEAT_ABOVE_PX {
             return Some(first);
         }
-        let again = self.refine_once(image, &first.corners, cells, camera, config)?;
-        let lengths: [f64; 4] = std::array::from_fn(|k| (quad[(k + 1) % 4] - quad[k]).norm());
-        let cell = lengths.iter().sum::<f64>() / 4.0 / cells;
+        let Some(again) = self.refine_once(image, &first.corners, cells, camera, config) else {
+            return Some(first);
+        };
+        let cell = side_lengths(quad).iter().sum::<f64>() / 4.0 / cells;
         let within = quad
             .iter()
             .zip(&again.corners)
@@ -159,7 +160,7 @@ impl Refiner {
         camera: Option<&Camera>,
         config: &RefineConfig,
     ) -> Option<Refined> {
-        let lengths: [f64; 4] = std::array::from_fn(|k| (quad[(k + 1) % 4] - quad[k]).norm());
+        let lengths = side_lengths(quad);
         let cell = lengths.iter().sum::<f64>() / 4.0 / cells;
         // Across an edge a cell is as long as the neighbouring edges' cells: on an oblique marker the
         // border is narrower across some edges than the mean cell.
@@ -395,6 +396,11 @@ impl Refiner {
         let estimate = start + b as f64 * step - area;
         Some(if (estimate - centre).abs() <= 0.25 { estimate } else { centre })
     }
+}
+
+/// The lengths of a quad's sides, side `k` from corner `k` to corner `k + 1`.
+fn side_lengths(quad: &[Point2<f64>; 4]) -> [f64; 4] {
+    std::array::from_fn(|k| (quad[(k + 1) % 4] - quad[k]).norm())
 }
 
 /// Fewest points from which a level is read.
