@@ -21,10 +21,11 @@
 //! in the image than [`RefineConfig::min_gap_cells`] of its cells (the quiet zone a detector needs to place
 //! the border: on the five-face target the wedges' markers meet their neighbours' across a corner with a
 //! fraction of a cell between, and such detections are off by a tenth of a pixel and more, always the
-//! same way). With [`RefineConfig::min_clean_views`] a marker seen cleanly too seldom keeps all its detections. That recovers the printed geometry more closely for the markers seen well, but refines fewer of
-//! them; keeping every detection (the default) lets the refined corners absorb the detector's consistent
-//! errors too, which is what the pose solved from such images needs (on the twin the LM pose with a target
-//! refined from every detection comes out nearer the truth than with the true target itself).
+//! same way). That recovers the printed geometry more closely for the markers seen well, but refines fewer
+//! of them; with [`RefineConfig::min_clean_views`] a marker seen cleanly too seldom keeps all its
+//! detections instead. Keeping every detection (the default) lets the refined corners absorb the detector's
+//! consistent errors too, which is what the pose solved from such images needs (on the twin the validation
+//! pose is better with a target refined from every detection than from the clean ones alone).
 //!
 //! Markers seen in fewer than [`RefineConfig::min_views`] samples keep their CAD corners.
 
