@@ -3,7 +3,9 @@
 //! Corner order is OpenCV's ArUco order: top-left, top-right, bottom-right, bottom-left of the marker image
 //! as seen from outside; with `right = TR - TL` and `up = TL - BL`, the outward normal is `right x up`.
 //!
-//! `target.toml` (millimetres in the file, metres inside):
+//! `target.toml` (millimetres in the file, metres inside; the optional `junction = [false, false, true,
+//! true]` names a marker's junction corners where a built or refined target's faces no longer meet exactly,
+//! see [`Target::junction_corners`]):
 //! ```toml
 //! name = "five-face camera target"
 //! dictionary = "DICT_4X4_100"
@@ -62,6 +64,10 @@ pub struct Target {
     pub dictionary: String,
     /// The markers, in file order.
     pub markers: Vec<TargetMarker>,
+    /// The junction corners of each marker as the design has them, where they are given (a target built
+    /// or refined from a design no longer has its faces meet exactly); `None`: found from the corners
+    /// (see [`junction_corners`](Self::junction_corners)).
+    pub junctions: Option<Vec<[bool; 4]>>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -77,15 +83,71 @@ struct TargetFile {
 struct MarkerFile {
     id: u32,
     corners_mm: [[f64; 3]; 4],
+    /// Which corners are junction corners (written where the target carries its design's).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    junction: Option<[bool; 4]>,
 }
 
 /// Smallest marker side accepted, metres (a degenerate marker has no pose information).
 const MIN_SIDE_M: f64 = 1e-3;
 
+/// Two markers' normals this close (cosine) are parallel...
+pub const COPLANAR_COS: f64 = 1.0 - 1e-9;
+/// ... and with a corner this near the other's plane (metres), they share a plane.
+pub const COPLANAR_DISTANCE_M: f64 = 1e-6;
+/// A corner this near (metres) another plane of the target stands on it: a junction corner.
+pub const JUNCTION_DISTANCE_M: f64 = 1e-5;
+
 impl Target {
     /// The marker with `id`.
     pub fn marker(&self, id: u32) -> Option<&TargetMarker> {
         self.markers.iter().find(|m| m.id == id)
+    }
+
+    /// The markers grouped by plane (the faces of a printed body): groups in the order of their first
+    /// marker, each in index order; a marker joins the first group whose first marker's plane it lies in.
+    pub fn plane_groups(&self) -> Vec<Vec<usize>> {
+        let mut groups: Vec<(Vector3<f64>, Point3<f64>, Vec<usize>)> = Vec::new();
+        for (i, m) in self.markers.iter().enumerate() {
+            let (normal, tl) = (m.normal(), m.corners_m[0]);
+            match groups.iter_mut().find(|(n, o, _)| {
+                n.dot(&normal) > COPLANAR_COS && (tl - *o).dot(n).abs() < COPLANAR_DISTANCE_M
+            }) {
+                Some(group) => group.2.push(i),
+                None => groups.push((normal, tl, vec![i])),
+            }
+        }
+        groups.into_iter().map(|(_, _, members)| members).collect()
+    }
+
+    /// Per marker, which corners are junction corners: they stand (within [`JUNCTION_DISTANCE_M`]) on the
+    /// plane of another of the target's faces ([`plane_groups`](Self::plane_groups)), as the low edge of a
+    /// tilted marker's wedge stands on the face below it. There the print ends where two surfaces meet, and
+    /// in an image the edge between the two corners is where they meet: a face in front cuts it, a gap or
+    /// the other face's shading moves it, so the corners the detector finds there slide along the marker's
+    /// side edges (on the twin by a few tenths of a pixel to 2 px, the same way in every view). A target
+    /// with [`junctions`](Self::junctions) (a built or refined one, whose faces no longer meet exactly)
+    /// answers with those.
+    pub fn junction_corners(&self) -> Vec<[bool; 4]> {
+        if let Some(given) = &self.junctions {
+            return (0..self.markers.len()).map(|i| given.get(i).copied().unwrap_or_default()).collect();
+        }
+        let planes: Vec<(Vector3<f64>, Point3<f64>)> = self
+            .plane_groups()
+            .iter()
+            .map(|g| (self.markers[g[0]].normal(), self.markers[g[0]].corners_m[0]))
+            .collect();
+        self.markers
+            .iter()
+            .map(|m| {
+                let own = m.normal();
+                std::array::from_fn(|k| {
+                    planes.iter().any(|(n, o)| {
+                        n.dot(&own) <= COPLANAR_COS && (m.corners_m[k] - o).dot(n).abs() < JUNCTION_DISTANCE_M
+                    })
+                })
+            })
+            .collect()
     }
 
     /// Reads `target.toml`.
@@ -124,7 +186,10 @@ impl Target {
             }
             markers.push(marker);
         }
-        Ok(Self { name: file.name, dictionary: file.dictionary, markers })
+        // Given for one marker, junctions are given for all (the others have none).
+        let junctions = (file.markers.iter().any(|m| m.junction.is_some()))
+            .then(|| file.markers.iter().map(|m| m.junction.unwrap_or_default()).collect());
+        Ok(Self { name: file.name, dictionary: file.dictionary, markers, junctions })
     }
 
     /// The `target.toml` text.
@@ -135,9 +200,13 @@ impl Target {
             markers: self
                 .markers
                 .iter()
-                .map(|m| MarkerFile {
+                .enumerate()
+                .map(|(i, m)| MarkerFile {
                     id: m.id,
                     corners_mm: m.corners_m.map(|c| (c.coords * MM_PER_M).into()),
+                    junction: (self.junctions.as_ref())
+                        .map(|j| j.get(i).copied().unwrap_or_default())
+                        .filter(|j| j.iter().any(|on| *on)),
                 })
                 .collect(),
         };

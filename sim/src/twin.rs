@@ -23,7 +23,6 @@ use crate::Result;
 use crate::cell::Cell;
 use crate::machining::{MachiningConfig, MachiningRun, MachiningSample, last_sample_time, simulate};
 use crate::process::paths::ProcessSpec;
-use crate::render::geometry::plane_groups;
 use crate::render::rig::{CameraRig, MarkerTruth};
 use crate::render::sensor::standard_normal;
 use crate::scenario::{ErrorsSection, Scenario};
@@ -111,7 +110,9 @@ fn size_of(p: &Isometry3<f64>) -> (f64, f64) {
 /// The target as built: each face (the markers of one plane) moved rigidly about its centre.
 pub fn build_target(design: &Target, errors: &ErrorsSection, rng: &mut ChaCha8Rng) -> Target {
     let mut built = design.clone();
-    for members in plane_groups(design) {
+    // Moved faces no longer meet exactly: the built target keeps the design's junction corners.
+    built.junctions = Some(design.junction_corners());
+    for members in design.plane_groups() {
         let centre = members.iter().map(|&i| design.markers[i].centre().coords).sum::<Vector3<f64>>()
             / members.len() as f64;
         let motion = perturbation(rng, errors.target_face_position_mm, errors.target_face_rotation_deg);

@@ -10,7 +10,7 @@
 use nalgebra::{Isometry3, Point2, Point3, Vector2, Vector3};
 
 use millpose_core::aruco::dictionary::Dictionary;
-use millpose_core::target::Target;
+use millpose_core::target::{COPLANAR_DISTANCE_M, Target};
 
 use crate::{Error, Result};
 
@@ -196,26 +196,6 @@ pub struct SceneGeometry {
     pub background: Background,
 }
 
-const COPLANAR_COS: f64 = 1.0 - 1e-9;
-const COPLANAR_DISTANCE_M: f64 = 1e-6;
-
-/// The target's markers grouped by plane: the faces the renderer draws. Groups are in the order of their
-/// first marker, each in index order; a marker joins the first group whose first marker's plane it lies in.
-pub fn plane_groups(target: &Target) -> Vec<Vec<usize>> {
-    let mut groups: Vec<(Vector3<f64>, Point3<f64>, Vec<usize>)> = Vec::new();
-    for (i, m) in target.markers.iter().enumerate() {
-        let (normal, tl) = (m.normal(), m.corners_m[0]);
-        match groups
-            .iter_mut()
-            .find(|(n, o, _)| n.dot(&normal) > COPLANAR_COS && (tl - *o).dot(n).abs() < COPLANAR_DISTANCE_M)
-        {
-            Some(group) => group.2.push(i),
-            None => groups.push((normal, tl, vec![i])),
-        }
-    }
-    groups.into_iter().map(|(_, _, members)| members).collect()
-}
-
 impl SceneGeometry {
     /// Builds the printed body of `target`: markers that share a plane share a face, whose rectangle covers
     /// them and any other marker corner lying in that plane (where a tilted marker's wedge meets the face),
@@ -225,7 +205,7 @@ impl SceneGeometry {
         let mut faces: Vec<Face> = Vec::new();
         let mut markers = Vec::with_capacity(target.markers.len());
         let mut face_of = vec![0; target.markers.len()];
-        for (g, group) in plane_groups(target).iter().enumerate() {
+        for (g, group) in target.plane_groups().iter().enumerate() {
             for &i in group {
                 face_of[i] = g;
             }
@@ -336,8 +316,8 @@ impl SceneGeometry {
     }
 
     /// The printed body of `built`, a target built from `design` by moving each of the design's faces (the
-    /// markers of one plane, see [`plane_groups`]) rigidly: every face keeps the print outline it has in the
-    /// design, carried along with it. Where moved faces no longer meet (a wedge's low edge a fraction of a
+    /// markers of one plane, see [`Target::plane_groups`]) rigidly: every face keeps the print outline it
+    /// has in the design, carried along with it. Where moved faces no longer meet (a wedge's low edge a fraction of a
     /// millimetre off the face below it), outlines derived from the built corners would change shape (a
     /// junction side would gain a quiet zone that pokes through the neighbouring face); a rigid print does
     /// not. Errors when `built` does not have the design's faces (other ids, order or planes).
