@@ -11,7 +11,9 @@ use millpose_core::aruco::{Detection, Detector, DetectorConfig};
 use millpose_core::camera::Camera;
 use millpose_core::image::GrayImage;
 use millpose_core::pose::MM_PER_M;
-use millpose_core::refine_target::{Observation, RefineConfig, RefineMethod, corner_rms_m, refine_target};
+use millpose_core::refine_target::{
+    JunctionResiduals, Observation, RefineConfig, RefineMethod, corner_rms_m, refine_target,
+};
 use millpose_core::target::Target;
 
 /// Refine a marker target's corner positions with poses from the laser tracker (paper Section 2.5).
@@ -24,7 +26,8 @@ use millpose_core::target::Target;
 /// corners are skipped and counted.
 ///
 /// Methods: `lm` (default; per-marker Levenberg-Marquardt over all images at once, Huber-weighted: a rigid
-/// motion of the CAD square plus an offset per corner) or
+/// motion of the CAD square plus an offset per corner; at junction corners, where a marker's print meets
+/// another face, only the residual across the side edge, see --junctions) or
 /// `adam` (the paper's: Adam steps one image at a time, several passes).
 ///
 /// With `--detections DET.json` (the output of `millpose detect --json`, or any file of that shape:
@@ -73,9 +76,20 @@ pub struct RefineArgs {
     #[arg(long, value_name = "N", default_value_t = RefineConfig::default().min_clean_views)]
     min_clean_views: usize,
     /// How far a corner may lie from its marker's square moved rigidly, mm (1 sigma per axis; lm): the
-    /// print's own distortion. Small values keep the markers seen in few images square.
+    /// print's own distortion (0.05: true to about 0.1 % of a 40 mm marker). It keeps the markers seen in
+    /// few images square and places junction corners along their side edges; raise it for a print that
+    /// is stretched or bent.
     #[arg(long, value_name = "MM", default_value_t = RefineConfig::default().shape_prior_mm)]
     shape_prior: f64,
+    /// How a junction corner's detections count (lm): `across` (only across the marker's side edge through
+    /// it) or `point` (all of the residual). A junction corner stands on another face of the target (the
+    /// low edge of a tilted marker's wedge on the face below): the edge between two such corners is where
+    /// the surfaces meet, which a face in front cuts or a gap moves, so its corners slide along the side
+    /// edges; across them the image still fixes the corner, and the printed square fixes where along.
+    /// With `across` the refined target names its junction corners (`junction = [..]` in the file), and
+    /// `millpose pose` counts them across too.
+    #[arg(long, value_name = "MODE", default_value = "across", value_parser = ["across", "point"])]
+    junctions: String,
     /// Print one JSON document on stdout.
     #[arg(long)]
     json: bool,
@@ -237,6 +251,11 @@ pub fn run(args: &RefineArgs) -> Result<()> {
         min_gap_cells: args.min_gap,
         min_clean_views: args.min_clean_views,
         shape_prior_mm: args.shape_prior,
+        junctions: if args.junctions == "point" {
+            JunctionResiduals::Point
+        } else {
+            JunctionResiduals::Across
+        },
         ..RefineConfig::default()
     };
     let clock = std::time::Instant::now();

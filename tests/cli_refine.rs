@@ -69,8 +69,9 @@ fn calibration_recording_refines_the_target() {
     }
     let file = |name: &str| cal.join(name).display().to_string();
     let mut results = Vec::new();
-    for method in ["lm", "adam"] {
-        let out = file(&format!("refined_{method}.toml"));
+    let mut corners = Vec::new();
+    for (method, junctions) in [("lm", "across"), ("adam", "across"), ("lm", "point")] {
+        let out = file(&format!("refined_{method}_{junctions}.toml"));
         let doc = json(&millpose(&[
             "refine-target",
             "--camera",
@@ -83,6 +84,8 @@ fn calibration_recording_refines_the_target() {
             &out,
             "--method",
             method,
+            "--junctions",
+            junctions,
             "--truth",
             &file("true_target.toml"),
             "--json",
@@ -97,8 +100,24 @@ fn calibration_recording_refines_the_target() {
         assert!(after < 0.8 * before, "{method}: MSE {before} -> {after}");
         assert!(doc["corner_rms_mm"]["before"].as_f64().unwrap() > 0.2, "{doc}");
         results.push(after);
+        corners.push(doc["corner_rms_mm"]["after"].as_f64().unwrap());
     }
-    assert!(results[0] < results[1], "LM's MSE {} should beat Adam's {}", results[0], results[1]);
+    // LM brings the corners nearer the truth than Adam; on the paper's cost alone (every corner's whole
+    // residual, which by default LM does not fit at the junction corners) it also ends lower.
+    assert!(
+        corners[0] < 0.8 * corners[1],
+        "LM's corners {} mm should beat Adam's {} mm",
+        corners[0],
+        corners[1]
+    );
+    assert!(results[2] < results[1], "LM's MSE {} should beat Adam's {}", results[2], results[1]);
+    // Refined across, the target keeps the design's junction corners, which its moved faces no longer
+    // show (and the pose counts them across too); fitted whole, they are plain corners.
+    let refined = std::fs::read_to_string(file("refined_lm_across.toml")).unwrap();
+    assert_eq!(refined.matches("junction = [false, false, true, true]").count(), 20, "{refined}");
+    for whole in ["refined_lm_point.toml", "refined_adam_across.toml"] {
+        assert!(!std::fs::read_to_string(file(whole)).unwrap().contains("junction"), "{whole}");
+    }
     // The same from the markers `millpose detect --json` found, instead of detecting again.
     let frames: Vec<String> = (0..120).map(|k| file(&format!("frame_{k:04}.png"))).collect();
     let mut args = vec!["detect", "--json", "--camera"];
@@ -127,7 +146,7 @@ fn calibration_recording_refines_the_target() {
     };
     let from_file = refine(&["--detections", &detections]);
     let again = from_file["reprojection_mse_px"]["after"]["mean"].as_f64().unwrap();
-    assert!((again - results[0]).abs() < 1e-9 * results[0], "{again} vs {}: {from_file}", results[0]);
+    assert!((again - results[0]).abs() < 1e-12 * results[0], "{again} vs {}: {from_file}", results[0]);
     assert_eq!(
         from_file["markers"].as_array().unwrap().len() * 4,
         from_file["corners_refined"].as_u64().unwrap() as usize
@@ -153,7 +172,7 @@ fn calibration_recording_refines_the_target() {
         String::from_utf8_lossy(&output.stderr)
     );
     // The pose with the refined target is nearer the truth than with the CAD one.
-    let (cad, refined) = (pose_error_mm(&cal, "target.toml"), pose_error_mm(&cal, "refined_lm.toml"));
+    let (cad, refined) = (pose_error_mm(&cal, "target.toml"), pose_error_mm(&cal, "refined_lm_across.toml"));
     assert!(refined < 0.8 * cad, "pose error {cad} mm with CAD, {refined} mm refined");
 }
 

@@ -2,8 +2,8 @@
 //! the laser tracker (the paper's Section 2.5, Eqs. 28-30): the printed target never matches its CAD model,
 //! and the reprojection error of the tracker-posed corners says where each corner really is.
 //!
-//! Two optimisers of the same cost (the squared reprojection error of every detected corner, each sample
-//! masked to the corners it saw, Eq. 28):
+//! Two optimisers of the cost of Eq. 28 (the squared reprojection error of every detected corner, each
+//! sample masked to the corners it saw):
 //! - [`RefineMethod::Adam`], the paper's: Adam steps on all corners, one sample at a time, over several
 //!   passes through the samples;
 //! - [`RefineMethod::Lm`]: with the poses fixed by the tracker the markers decouple, so each marker is a small
@@ -13,7 +13,13 @@
 //!   with a prior of [`RefineConfig::shape_prior_mm`]. A marker seen in many images moves every corner
 //!   where the images put it (a bent or stretched print is recovered as it is); one seen in a few, from a
 //!   narrow range of directions, keeps its square shape, whose size in the image fixes the depth a single
-//!   corner's rays hardly do. The tracker fixes the gauge. Converges in a few iterations.
+//!   corner's rays hardly do. The tracker fixes the gauge. Converges in a few iterations. At a junction
+//!   corner (one that stands on another face, [`Target::junction_corners`]: the low edge of a wedge) only
+//!   the residual across the marker's side edge counts ([`RefineConfig::junctions`]): where the print
+//!   meets the other surface the detected edge is where the two meet (a face in front cuts it, a gap or the
+//!   other face's shading moves it), so the corner slides along the side edges by the same amount in every
+//!   view, and a fit of the whole residual moves the corner there. Across the side edge the image still
+//!   fixes it; along it the printed square does.
 //!
 //! Optionally, detections that the target's own geometry makes unreliable are left out before either
 //! optimiser sees them (with the CAD target posed by the tracker): a marker seen at more than
@@ -44,6 +50,18 @@ pub struct Observation {
     pub camera_from_target: Isometry3<f64>,
     /// The markers detected in the image.
     pub detections: Vec<Detection>,
+}
+
+/// How the detected position of a junction corner (see [`Target::junction_corners`]) counts in the LM cost.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JunctionResiduals {
+    /// Only the residual across the marker's side edge through the corner (the edge that runs from it to a
+    /// corner clear of the junction): the image says which line the corner lies on, the printed square says
+    /// where along it.
+    Across,
+    /// The whole residual, as at any other corner.
+    Point,
 }
 
 /// Which optimiser.
@@ -78,7 +96,8 @@ pub struct RefineConfig {
     /// near the design instead of letting noise move them.
     pub prior_mm: f64,
     /// LM: how far a corner is expected to lie from its marker's square moved rigidly (standard deviation
-    /// per axis, mm): the print's own distortion.
+    /// per axis, mm): the print's own distortion. 0.05 is a print true to about 0.1 % of its size; it also
+    /// says where along its side edges a junction corner lies (see [`JunctionResiduals::Across`]).
     pub shape_prior_mm: f64,
     /// LM: the corners' detection noise (pixels), weighing the priors against the images.
     pub corner_noise_px: f64,
@@ -98,6 +117,9 @@ pub struct RefineConfig {
     /// After a first solve, markers further than this (RMS, pixels) from the refined corners are left out
     /// too and the corners solved again.
     pub final_outlier_px: f64,
+    /// LM: how junction corners' detections count. With [`JunctionResiduals::Across`] the refined target
+    /// names its junctions ([`Target::junctions`]), so that the pose counts them the same way.
+    pub junctions: JunctionResiduals,
 }
 
 impl Default for RefineConfig {
@@ -111,13 +133,14 @@ impl Default for RefineConfig {
             lm_iterations: 15,
             huber_px: 2.0,
             prior_mm: 0.5,
-            shape_prior_mm: 0.3,
+            shape_prior_mm: 0.05,
             corner_noise_px: 0.2,
             max_view_angle_deg: 90.0,
             min_gap_cells: 0.0,
             min_clean_views: 0,
             outlier_px: 1.5,
             final_outlier_px: 0.5,
+            junctions: JunctionResiduals::Across,
         }
     }
 }
@@ -181,6 +204,39 @@ fn corners_of(i: usize) -> std::ops::Range<usize> {
 
 /// One corner's sightings: (sample, observed pixel).
 type Sightings = Vec<(usize, Vector2<f64>)>;
+
+/// Per corner, the corner whose side edge a junction corner's residual is measured across (`None`: the
+/// whole residual counts): its one neighbour clear of the junction.
+fn junction_partners(target: &Target, mode: JunctionResiduals) -> Vec<Option<usize>> {
+    let junctions = target.junction_corners();
+    (0..4 * target.markers.len())
+        .map(|c| {
+            let (i, k) = (c / 4, c % 4);
+            let on = &junctions[i];
+            let clear: Vec<usize> = [(k + 3) % 4, (k + 1) % 4].into_iter().filter(|&n| !on[n]).collect();
+            (mode == JunctionResiduals::Across && on[k] && clear.len() == 1).then(|| 4 * i + clear[0])
+        })
+        .collect()
+}
+
+/// The unit normal, in the image, of the side edge from `corner` to `partner` (CAD positions) posed by
+/// `pose`: the direction across which a junction corner's residual counts.
+fn across_side(
+    camera: &Camera,
+    pose: &Isometry3<f64>,
+    corner: &Point3<f64>,
+    partner: &Point3<f64>,
+) -> Option<Vector2<f64>> {
+    let a = camera.project(&(pose * corner))?;
+    let b = camera.project(&(pose * partner))?;
+    let d = (b - a).try_normalize(1e-12)?;
+    Some(Vector2::new(-d.y, d.x))
+}
+
+/// The squared length of a residual as the cost counts it: across `normal` only, or all of it.
+fn counted_squared(r: &Vector2<f64>, normal: Option<&Vector2<f64>>) -> f64 {
+    normal.map_or_else(|| r.norm_squared(), |n| n.dot(r).powi(2))
+}
 
 /// Refines `target`'s corners from `observations`; returns the refined target and the report.
 pub fn refine_target(
@@ -297,6 +353,17 @@ pub fn refine_target(
         ));
     }
     let cad: Vec<Point3<f64>> = target.markers.iter().flat_map(|m| m.corners_m).collect();
+    let partners = junction_partners(target, config.junctions);
+    // Per sighting of a junction corner, the image direction across its side edge.
+    let across = |sightings: &[Sightings]| -> Vec<Vec<Option<Vector2<f64>>>> {
+        (sightings.iter().enumerate())
+            .map(|(c, list)| {
+                list.iter()
+                    .map(|(s, _)| partners[c].and_then(|p| across_side(camera, &poses[*s], &cad[c], &cad[p])))
+                    .collect()
+            })
+            .collect()
+    };
     let optimise = |sightings: &[Sightings]| -> (Vec<Point3<f64>>, Vec<bool>, Vec<MarkerFit>) {
         let mut refined = cad.clone();
         // A marker moves as a whole, when its best-seen corner was seen often enough.
@@ -306,6 +373,7 @@ pub fn refine_target(
         let mut fits = Vec::new();
         match config.method {
             RefineMethod::Lm => {
+                let across = across(sightings);
                 for (i, m) in target.markers.iter().enumerate() {
                     if movable[4 * i] {
                         let span = corners_of(i);
@@ -313,6 +381,7 @@ pub fn refine_target(
                             camera,
                             &poses,
                             &sightings[span.clone()],
+                            &across[span.clone()],
                             &cad[span.clone()],
                             config,
                         );
@@ -330,11 +399,19 @@ pub fn refine_target(
     // still miss by more than the tight bound (a marker cut by the face in front of it keeps corners off
     // by a pixel that round one's bound lets through) and solves again from the design.
     let (first, _, _) = optimise(&sightings);
-    outliers += drop_disagreeing_markers(camera, &poses, &mut sightings, &first, config.final_outlier_px);
+    let bound = config.final_outlier_px;
+    let first_across = across(&sightings);
+    outliers += drop_disagreeing_markers(camera, &poses, &mut sightings, &first_across, &first, bound);
     let (refined, movable, fits) = optimise(&sightings);
     let before = mse_stats(camera, &poses, &sightings, &cad);
     let after = mse_stats(camera, &poses, &sightings, &refined);
     let mut out = target.clone();
+    // Refined across their side edges, the junction corners are the prints' own, which no longer meet the
+    // face below exactly: the design's junctions go with them, and a pose counts them across too. Fitted
+    // whole (Adam, or `Point`), they are where the images show the junction, and stay plain corners.
+    if config.method == RefineMethod::Lm && config.junctions == JunctionResiduals::Across {
+        out.junctions = Some(target.junction_corners());
+    }
     for (i, m) in out.markers.iter_mut().enumerate() {
         for k in 0..4 {
             m.corners_m[k] = refined[4 * i + k];
@@ -359,20 +436,22 @@ pub fn refine_target(
 }
 
 /// Removes the sightings of every (sample, marker) whose corners reproject further than `bound_px` (RMS)
-/// from `corners`; returns how many markers' sightings went.
+/// from `corners`, a junction corner's residual counted across its side edge (`across`, per sighting);
+/// returns how many markers' sightings went.
 fn drop_disagreeing_markers(
     camera: &Camera,
     poses: &[Isometry3<f64>],
     sightings: &mut [Sightings],
+    across: &[Vec<Option<Vector2<f64>>>],
     corners: &[Point3<f64>],
     bound_px: f64,
 ) -> usize {
     let mut sums = std::collections::HashMap::<(usize, usize), (f64, usize)>::new();
     for (c, list) in sightings.iter().enumerate() {
-        for (s, uv) in list {
+        for ((s, uv), normal) in list.iter().zip(&across[c]) {
             let e = camera
                 .project(&(poses[*s] * corners[c]))
-                .map_or(f64::INFINITY, |q| (q.coords - uv).norm_squared());
+                .map_or(f64::INFINITY, |q| counted_squared(&(q.coords - uv), normal.as_ref()));
             let entry = sums.entry((*s, c / 4)).or_insert((0.0, 0));
             entry.0 += e;
             entry.1 += 1;
@@ -489,12 +568,14 @@ fn marker_corners(cad: &[Point3<f64>], x: &nalgebra::SVector<f64, 18>) -> [Point
 
 /// Levenberg-Marquardt with Huber weights on one marker: a rigid motion of its CAD square and an offset
 /// per corner (see the module's doc), from `sightings` (one list per corner, the same samples in the same
-/// order). Returns the corners, their RMS reprojection error (pixels) and the largest corner uncertainty
-/// (mm, see [`MarkerFit::sigma_mm`]).
+/// order); a sighting with a direction in `across` counts only across it (a junction corner, see
+/// [`JunctionResiduals`]). Returns the corners, their RMS reprojection error (pixels, per counted component)
+/// and the largest corner uncertainty (mm, see [`MarkerFit::sigma_mm`]).
 fn refine_marker(
     camera: &Camera,
     poses: &[Isometry3<f64>],
     sightings: &[Sightings],
+    across: &[Vec<Option<Vector2<f64>>>],
     cad: &[Point3<f64>],
     config: &RefineConfig,
 ) -> ([Point3<f64>; 4], f64, f64) {
@@ -517,9 +598,11 @@ fn refine_marker(
         let corners = marker_corners(cad, x);
         let mut images = 0.0;
         for (k, list) in sightings.iter().enumerate() {
-            for (s, uv) in list {
+            for ((s, uv), normal) in list.iter().zip(&across[k]) {
                 images += match camera.project(&(poses[*s] * corners[k])) {
-                    Some(q) => huber((q.coords - uv).norm(), config.huber_px),
+                    Some(q) => {
+                        huber(counted_squared(&(q.coords - uv), normal.as_ref()).sqrt(), config.huber_px)
+                    }
                     None => f64::INFINITY,
                 };
             }
@@ -544,7 +627,7 @@ fn refine_marker(
         let mut hessian = Mat18::from_diagonal(&prior);
         let mut gradient = prior.component_mul(x);
         for (k, list) in sightings.iter().enumerate() {
-            for (s, uv) in list {
+            for ((s, uv), normal) in list.iter().zip(&across[k]) {
                 let Some((r, j_point)) = residual_and_jacobian(camera, &poses[*s], &corners[k], uv) else {
                     continue;
                 };
@@ -552,10 +635,19 @@ fn refine_marker(
                 j.fixed_view_mut::<2, 3>(0, 0).copy_from(&(j_point * turn_jacobian[k]));
                 j.fixed_view_mut::<2, 3>(0, 3).copy_from(&j_point);
                 j.fixed_view_mut::<2, 3>(0, 6 + 3 * k).copy_from(&j_point);
-                let n = r.norm();
+                let n = counted_squared(&r, normal.as_ref()).sqrt();
                 let w = if n <= config.huber_px { 1.0 } else { config.huber_px / n };
-                hessian += w * j.transpose() * j;
-                gradient += w * j.transpose() * r;
+                match normal {
+                    Some(normal) => {
+                        let row = normal.transpose() * j;
+                        hessian += w * row.transpose() * row;
+                        gradient += w * row.transpose() * normal.dot(&r);
+                    }
+                    None => {
+                        hessian += w * j.transpose() * j;
+                        gradient += w * j.transpose() * r;
+                    }
+                }
             }
         }
         (hessian, gradient, turn_jacobian)
@@ -592,10 +684,10 @@ fn refine_marker(
     // to each corner (d corner / d parameters = [turn | I | I at the corner's offset]).
     let (mut sum, mut n) = (0.0, 0usize);
     for (k, list) in sightings.iter().enumerate() {
-        for (s, uv) in list {
+        for ((s, uv), normal) in list.iter().zip(&across[k]) {
             if let Some(q) = camera.project(&(poses[*s] * corners[k])) {
-                sum += (q.coords - uv).norm_squared();
-                n += 2;
+                sum += counted_squared(&(q.coords - uv), normal.as_ref());
+                n += if normal.is_some() { 1 } else { 2 };
             }
         }
     }
@@ -721,6 +813,13 @@ mod tests {
         ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 52) as f64 - 1.0
     }
 
+    /// Settings for [`setup`]'s target, whose prints are distorted (each corner moved on its own, by 0.3
+    /// mm) and seen where they are, junction corners too: only the whole residual with a loose shape
+    /// prior recovers them.
+    fn distorted() -> RefineConfig {
+        RefineConfig { junctions: JunctionResiduals::Point, shape_prior_mm: 0.3, ..RefineConfig::default() }
+    }
+
     /// The CAD target, a built one with corner errors of about 0.3 mm, a camera and views of the built one
     /// turned about three axes, with corner noise of `pixel_noise` px.
     fn setup(pixel_noise: f64) -> (Camera, Target, Target, Vec<Observation>) {
@@ -733,6 +832,16 @@ mod tests {
                 k += 3;
             }
         }
+        let (camera, observations) = views(&cad, &built, pixel_noise, 0.0);
+        (camera, cad, built, observations)
+    }
+
+    /// A camera and views of `built` turned about three axes, with corner noise of `pixel_noise` px; each
+    /// junction corner of `cad` is seen `slide_px` along its side edge towards the marker's other end (as a
+    /// face in front that cuts the marker moves it).
+    fn views(cad: &Target, built: &Target, pixel_noise: f64, slide_px: f64) -> (Camera, Vec<Observation>) {
+        let junctions = cad.junction_corners();
+        let mut k = 1 << 20;
         let camera = Camera::pinhole(640, 480, 1250.0, 1250.0, 319.5, 239.5);
         let mut observations = Vec::new();
         for i in 0..90 {
@@ -745,23 +854,74 @@ mod tests {
             );
             let camera_in_target = pose.inverse() * Point3::origin();
             let mut detections = Vec::new();
-            for m in &built.markers {
+            for (i, m) in built.markers.iter().enumerate() {
                 if m.normal().dot(&(camera_in_target - m.centre()))
                     <= 0.2 * (camera_in_target - m.centre()).norm()
                 {
                     continue;
                 }
+                let projected = m.corners_m.map(|c| camera.project(&(pose * c)).unwrap());
                 let mut corners_px = [Point2::origin(); 4];
-                for (j, c) in m.corners_m.iter().enumerate() {
-                    let p = camera.project(&(pose * c)).unwrap();
-                    corners_px[j] = p + Vector2::new(noise(k), noise(k + 1)) * pixel_noise;
+                for (j, p) in projected.iter().enumerate() {
+                    let partner = [(j + 3) % 4, (j + 1) % 4].into_iter().find(|&n| !junctions[i][n]);
+                    let slide = match partner {
+                        Some(n) if junctions[i][j] => (projected[n] - p).normalize() * slide_px,
+                        _ => Vector2::zeros(),
+                    };
+                    corners_px[j] = p + slide + Vector2::new(noise(k), noise(k + 1)) * pixel_noise;
                     k += 2;
                 }
                 detections.push(Detection { id: m.id, corners_px, bit_errors: 0, edge_rms_px: None });
             }
             observations.push(Observation { camera_from_target: pose, detections });
         }
-        (camera, cad, built, observations)
+        (camera, observations)
+    }
+
+    #[test]
+    fn the_wedges_low_edges_are_the_junction_corners() {
+        let cad = FiveFaceConfig::default().build();
+        let junctions = cad.junction_corners();
+        for (m, on) in cad.markers.iter().zip(&junctions) {
+            // Ids 8 f + 4 .. 8 f + 7 are face f's wedges; their low edge runs from corner 2 to corner 3.
+            let wedge = m.id % 8 >= 4;
+            assert_eq!(*on, [false, false, wedge, wedge], "marker {}", m.id);
+        }
+        let partners = junction_partners(&cad, JunctionResiduals::Across);
+        assert_eq!(partners.iter().flatten().count(), 40);
+        assert_eq!((partners[4 * 4 + 2], partners[4 * 4 + 3]), (Some(4 * 4 + 1), Some(4 * 4)));
+        assert!(junction_partners(&cad, JunctionResiduals::Point).iter().all(Option::is_none));
+    }
+
+    #[test]
+    fn junction_corners_seen_cut_are_recovered_from_across_their_side_edges() {
+        // Built as the twin builds it: each face moved rigidly (0.3 mm, 0.3 deg), the wedges with it.
+        let cad = FiveFaceConfig::default().build();
+        let mut built = cad.clone();
+        for (g, members) in cad.plane_groups().iter().enumerate() {
+            let centre = members.iter().map(|&i| cad.markers[i].centre().coords).sum::<Vector3<f64>>()
+                / members.len() as f64;
+            let n = |a: usize| noise(7 * g + a);
+            let turn = UnitQuaternion::from_scaled_axis(Vector3::new(n(0), n(1), n(2)) * 0.3f64.to_radians());
+            let shift = Vector3::new(n(3), n(4), n(5)) * 0.3e-3;
+            for &i in members {
+                for c in &mut built.markers[i].corners_m {
+                    *c = Point3::from(centre + turn * (c.coords - centre) + shift);
+                }
+            }
+        }
+        // The detector puts every junction corner 0.4 px along its side edge, the same way in every view.
+        let (camera, observations) = views(&cad, &built, 0.05, 0.4);
+        let error = |junctions: JunctionResiduals| {
+            let config = RefineConfig { junctions, shape_prior_mm: 0.02, ..RefineConfig::default() };
+            let (refined, _) = refine_target(&camera, &cad, &observations, &config).unwrap();
+            corner_rms_m(&seen(&refined, &observations), &built).unwrap()
+        };
+        let before = corner_rms_m(&seen(&cad, &observations), &built).unwrap();
+        let (across, point) = (error(JunctionResiduals::Across), error(JunctionResiduals::Point));
+        assert!(before > 0.2e-3, "{before}");
+        assert!(across < 0.03e-3, "across: {before} -> {across} m");
+        assert!(point > 2.0 * across, "point: {before} -> {point} m, across {across} m");
     }
 
     /// `target` with only the markers seen in at least a third of the observations (the others' depth is
@@ -779,15 +939,15 @@ mod tests {
     fn lm_recovers_the_built_corners_and_adam_improves() {
         let (camera, cad, built, observations) = setup(0.1);
         let before = corner_rms_m(&seen(&cad, &observations), &built).unwrap();
-        let (refined, report) =
-            refine_target(&camera, &cad, &observations, &RefineConfig::default()).unwrap();
+        let point = distorted();
+        let (refined, report) = refine_target(&camera, &cad, &observations, &point).unwrap();
         let after = corner_rms_m(&seen(&refined, &observations), &built).unwrap();
         assert!(before > 0.25e-3, "{before}");
         assert!(after < 0.03e-3, "LM: {before} -> {after} m, {} corners refined", report.corners_refined);
         assert!(report.after.mean < 0.5 * report.before.mean, "{report:?}");
         assert_eq!(report.samples_used, 90);
 
-        let config = RefineConfig { method: RefineMethod::Adam, ..RefineConfig::default() };
+        let config = RefineConfig { method: RefineMethod::Adam, ..point };
         let (adam, adam_report) = refine_target(&camera, &cad, &observations, &config).unwrap();
         let adam_after = corner_rms_m(&seen(&adam, &observations), &built).unwrap();
         assert!(adam_after < 0.8 * before, "Adam: {before} -> {adam_after} m");
@@ -805,9 +965,9 @@ mod tests {
         assert!((quad_gap(&square(0.0, 0.0, 10.0), &square(13.0, 14.0, 10.0)) - 5.0).abs() < 1e-12);
 
         let (camera, cad, built, observations) = setup(0.1);
-        let plain = refine_target(&camera, &cad, &observations, &RefineConfig::default()).unwrap().1;
+        let plain = refine_target(&camera, &cad, &observations, &distorted()).unwrap().1;
         assert_eq!(plain.masked_detections, 0);
-        let config = RefineConfig { max_view_angle_deg: 60.0, min_gap_cells: 1.0, ..RefineConfig::default() };
+        let config = RefineConfig { max_view_angle_deg: 60.0, min_gap_cells: 1.0, ..distorted() };
         let (refined, masked) = refine_target(&camera, &cad, &observations, &config).unwrap();
         assert!(masked.masked_detections > 0, "{masked:?}");
         assert!(masked.corners_refined < plain.corners_refined);
