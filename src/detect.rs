@@ -7,7 +7,7 @@ use anyhow::{Result, bail};
 use millpose_core::aruco::{Detection, Detector, DetectorConfig};
 use millpose_core::camera::Camera;
 use millpose_core::image::GrayImage;
-use millpose_core::pnp::{PoseConfig, PoseEstimator, PoseResult};
+use millpose_core::pnp::{JunctionMode, PoseConfig, PoseEstimator, PoseResult};
 use millpose_core::target::Target;
 use serde_json::{Value, json};
 
@@ -57,6 +57,15 @@ pub struct PoseArgs {
     /// Image files, in sequence order.
     #[arg(required = true, value_name = "IMAGE")]
     images: Vec<PathBuf>,
+
+    /// How a junction corner's residual counts: `across` (only across the marker's side edge through it),
+    /// `point` (all of it) or `auto` (across where the target file names its junctions, as the targets
+    /// `millpose refine-target` writes and the twin's true targets do; point for a design). A junction
+    /// corner stands on another face of the target (the low edge of a tilted marker's wedge on the face
+    /// below), where a face in front cuts the marker or a gap moves the edge: the detected corner slides
+    /// along the side edges, while a design's corner there is where the surfaces meet.
+    #[arg(long, value_name = "MODE", default_value = "auto", value_parser = ["auto", "across", "point"])]
+    junctions: String,
 
     /// Print one JSON document on stdout instead of the text report.
     #[arg(long)]
@@ -146,7 +155,14 @@ pub fn run_pose(args: &PoseArgs) -> Result<()> {
     let target = Target::load(&args.target)?;
     let mut detector =
         Detector::new(DetectorConfig::default(), camera.width as usize, camera.height as usize);
-    let mut estimator = PoseEstimator::new(PoseConfig::default());
+    let mut estimator = PoseEstimator::new(PoseConfig {
+        junctions: match args.junctions.as_str() {
+            "across" => JunctionMode::Across,
+            "point" => JunctionMode::Point,
+            _ => JunctionMode::Auto,
+        },
+        ..PoseConfig::default()
+    });
     let mut detections = Vec::new();
     let mut images = Vec::with_capacity(args.images.len());
     let mut failures = 0;

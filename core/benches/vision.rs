@@ -68,7 +68,7 @@ fn pose(c: &mut Criterion) {
         .markers
         .iter()
         .flat_map(|m| m.corners_m)
-        .map(|p| Correspondence { point_in_target: p, observed_px: camera.project(&(truth * p)).unwrap() })
+        .map(|p| Correspondence::point(p, camera.project(&(truth * p)).unwrap()))
         .collect();
     assert_eq!(correspondences.len(), 160);
     let active = vec![true; 160];

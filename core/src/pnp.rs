@@ -6,6 +6,15 @@
 //! ambiguity whenever markers of two planes are seen. Corners whose residual exceeds a robust bound are
 //! rejected and the pose refined again. When only one plane is seen the two solutions can be close in
 //! cost: the ratio is reported, and when tracking the one nearer the previous pose is kept.
+//!
+//! A junction corner of the target (one that stands on another face, see [`Target::junction_corners`]) can
+//! count only across the marker's side edge through it ([`PoseConfig::junctions`]): where the print meets
+//! the other surface, a face in front cuts the marker or a gap moves its edge, so the detected corner slides
+//! along the side edge (on the twin's five-face target by up to 2 px, where it is cut). That is right for a
+//! target whose corners are the prints' own (refined with the tracker, or as built), which name their
+//! junctions; a design's corner at a junction is also where its surfaces meet, which the image shows, so
+//! there the whole residual counts (on the twin's validation recording, camera position error: refined
+//! target 0.83 -> 0.28 mm across, design 1.54 -> 2.16 mm).
 
 pub mod ippe;
 pub mod lm;
@@ -14,7 +23,7 @@ use nalgebra::{Isometry3, Matrix6, Point2, Rotation3, Translation3, UnitQuaterni
 
 use crate::aruco::Detection;
 use crate::camera::Camera;
-use crate::target::Target;
+use crate::target::{Target, TargetMarker};
 use lm::{Correspondence, LmConfig, LmSolution};
 
 /// Settings of the pose estimator.
@@ -41,6 +50,21 @@ pub struct PoseConfig {
     pub retry_rms_px: f64,
     /// A marker agrees with a start when its corners reproject within this RMS, pixels.
     pub marker_inlier_px: f64,
+    /// How junction corners' residuals count.
+    pub junctions: JunctionMode,
+}
+
+/// How the pose counts a junction corner's residual.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum JunctionMode {
+    /// [`Across`](Self::Across) for a target that names its junctions ([`Target::junctions`]: refined or as
+    /// built), [`Point`](Self::Point) for one whose junctions are found from its corners (a design).
+    Auto,
+    /// Only across the side edge from the corner to its marker's corner clear of the junction (the
+    /// direction between the two detected corners).
+    Across,
+    /// All of it, as any corner's.
+    Point,
 }
 
 impl Default for PoseConfig {
@@ -55,6 +79,7 @@ impl Default for PoseConfig {
             ambiguity_ratio: 2.0,
             retry_rms_px: 3.0,
             marker_inlier_px: 4.0,
+            junctions: JunctionMode::Auto,
         }
     }
 }
@@ -92,6 +117,16 @@ pub struct PoseEstimator {
     correspondences: Vec<Correspondence>,
     marker_of: Vec<usize>,
     active: Vec<bool>,
+    /// The last target's junction corners (the target rarely changes between calls).
+    junctions: Option<Junctions>,
+}
+
+/// A target's junction corners, with what they were found from.
+#[derive(Debug)]
+struct Junctions {
+    markers: Vec<TargetMarker>,
+    given: Option<Vec<[bool; 4]>>,
+    corners: Vec<[bool; 4]>,
 }
 
 impl PoseEstimator {
@@ -103,6 +138,7 @@ impl PoseEstimator {
             correspondences: Vec::new(),
             marker_of: Vec::new(),
             active: Vec::new(),
+            junctions: None,
         }
     }
 
@@ -121,6 +157,23 @@ impl PoseEstimator {
     ) -> Option<PoseResult> {
         self.correspondences.clear();
         self.marker_of.clear();
+        let stale = |j: &Junctions| j.markers != target.markers || j.given != target.junctions;
+        let across = match self.config.junctions {
+            JunctionMode::Auto => target.junctions.is_some(),
+            JunctionMode::Across => true,
+            JunctionMode::Point => false,
+        };
+        if across && self.junctions.as_ref().is_none_or(stale) {
+            self.junctions = Some(Junctions {
+                markers: target.markers.clone(),
+                given: target.junctions.clone(),
+                corners: target.junction_corners(),
+            });
+        }
+        let junctions = match &self.junctions {
+            Some(j) if across => j.corners.as_slice(),
+            _ => &[],
+        };
         let mut used = Vec::new();
         for (k, d) in detections.iter().enumerate() {
             let Some(marker) = target.marker(d.id) else { continue };
@@ -128,8 +181,10 @@ impl PoseEstimator {
                 continue; // a target's ids are unique: a second detection of an id is wrong
             }
             used.push((d.id, k));
-            for (p, uv) in marker.corners_m.iter().zip(&d.corners_px) {
-                self.correspondences.push(Correspondence { point_in_target: *p, observed_px: *uv });
+            let on = target.markers.iter().position(|m| m.id == d.id).and_then(|i| junctions.get(i));
+            for (j, (p, uv)) in marker.corners_m.iter().zip(&d.corners_px).enumerate() {
+                let across = on.and_then(|on| across_side_edge(on, j, &d.corners_px));
+                self.correspondences.push(Correspondence { point_in_target: *p, observed_px: *uv, across });
                 self.marker_of.push(used.len() - 1);
             }
         }
@@ -341,6 +396,18 @@ impl PoseEstimator {
     }
 }
 
+/// For corner `j` of a detected marker whose junction corners are `on`: the unit normal of the side edge
+/// from it to its one neighbour clear of the junction, in the image; `None` unless `j` is such a corner.
+fn across_side_edge(on: &[bool; 4], j: usize, corners: &[Point2<f64>; 4]) -> Option<Vector2<f64>> {
+    if !on[j] {
+        return None;
+    }
+    let mut clear = [(j + 3) % 4, (j + 1) % 4].into_iter().filter(|&n| !on[n]);
+    let (Some(partner), None) = (clear.next(), clear.next()) else { return None };
+    let d = (corners[partner] - corners[j]).try_normalize(1e-9)?;
+    Some(Vector2::new(-d.y, d.x))
+}
+
 fn rms(s: &LmSolution, n: usize) -> f64 {
     (s.cost / n.max(1) as f64).sqrt()
 }
@@ -353,7 +420,7 @@ fn area(q: &[Point2<f64>; 4]) -> f64 {
 /// The two IPPE poses of one detected marker, as `camera_from_target`.
 fn closed_form_starts(
     camera: &Camera,
-    marker: &crate::target::TargetMarker,
+    marker: &TargetMarker,
     detection: &Detection,
 ) -> Option<[Isometry3<f64>; 2]> {
     let [tl, tr, _, _] = marker.corners_m;
@@ -386,4 +453,71 @@ fn closed_form_starts(
             Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_rotation_matrix(&r));
         camera_from_plane * target_from_plane.inverse()
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, reason = "tests fail loudly")]
+    use super::*;
+    use crate::target::five_face::FiveFaceConfig;
+    use nalgebra::{Point3, Vector3};
+
+    /// The five-face target's markers that face a camera at `pose`, their corners projected exactly
+    /// except the junction corners, which slide `slide_px` along their side edge (as where the face in
+    /// front cuts a wedge's marker).
+    fn detections(camera: &Camera, target: &Target, pose: &Isometry3<f64>, slide_px: f64) -> Vec<Detection> {
+        let eye = pose.inverse() * Point3::origin();
+        let junctions = target.junction_corners();
+        (target.markers.iter().zip(&junctions))
+            .filter(|(m, _)| m.normal().dot(&(eye - m.centre())) > 0.3 * (eye - m.centre()).norm())
+            .map(|(m, on)| {
+                let exact = m.corners_m.map(|c| camera.project(&(pose * c)).unwrap());
+                let corners_px = std::array::from_fn(|k| {
+                    let partner = [(k + 3) % 4, (k + 1) % 4].into_iter().find(|&n| !on[n]);
+                    match partner {
+                        Some(n) if on[k] => exact[k] + (exact[n] - exact[k]).normalize() * slide_px,
+                        _ => exact[k],
+                    }
+                });
+                Detection { id: m.id, corners_px, bit_errors: 0, edge_rms_px: None }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn cut_junction_corners_do_not_pull_the_pose() {
+        let camera = Camera::pinhole(640, 480, 1250.0, 1250.0, 319.5, 239.5);
+        let target = FiveFaceConfig::default().build();
+        let pose = Isometry3::from_parts(
+            Translation3::new(0.01, -0.02, 1.3),
+            UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 2.4)
+                * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.5),
+        );
+        let seen = detections(&camera, &target, &pose, 1.5);
+        let wedges = seen.iter().filter(|d| d.id % 8 >= 4).count();
+        assert!(wedges >= 2 && seen.len() >= 6, "{} markers, {wedges} wedges", seen.len());
+        let error = |junctions: JunctionMode| {
+            let config = PoseConfig { tracking: false, junctions, ..PoseConfig::default() };
+            let found = PoseEstimator::new(config).estimate(&camera, &target, &seen).unwrap();
+            (found.camera_from_target.translation.vector - pose.translation.vector).norm()
+        };
+        let (across, point) = (error(JunctionMode::Across), error(JunctionMode::Point));
+        assert!(across < 1e-6, "across: {across} m");
+        assert!(point > 0.1e-3, "point: {point} m");
+        // A design (junctions found from its corners) counts them whole unless told otherwise.
+        assert_eq!(error(JunctionMode::Auto), point);
+        // A target file that names its junctions (a built or refined one) is read the same way.
+        let named =
+            Target::parse(&Target { junctions: Some(target.junction_corners()), ..target.clone() }.to_toml())
+                .unwrap();
+        assert_eq!(named.junction_corners(), target.junction_corners());
+        let mut moved = named.clone();
+        moved.markers[4].corners_m[2].z += 0.3e-3; // no longer on the face, still a junction
+        assert_eq!(moved.junction_corners(), target.junction_corners());
+        // One that names them (as built or refined) counts them across, also after a design.
+        let mut estimator = PoseEstimator::new(PoseConfig { tracking: false, ..PoseConfig::default() });
+        estimator.estimate(&camera, &Target { junctions: None, ..moved.clone() }, &seen).unwrap();
+        let found = estimator.estimate(&camera, &moved, &seen).unwrap();
+        assert!((found.camera_from_target.translation.vector - pose.translation.vector).norm() < 0.05e-3);
+    }
 }

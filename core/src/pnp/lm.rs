@@ -3,9 +3,14 @@
 //! Parameters: a perturbation `(w, v)` applied on the left, `camera_from_target <- exp(w, v) *
 //! camera_from_target`, so a target point `p` seen at `q = R p + t` moves to `q + w x q + v` to first order,
 //! and `d q / d (w, v) = [-[q]x | I]`. Residuals are `project(q) - observed` in pixels, two per corner, in
-//! the order of the correspondences. The normal equations (6 x 6) are accumulated directly.
+//! the order of the correspondences; a correspondence with an `across` direction counts only the residual's
+//! component along it (a junction corner, whose position along the marker's side edge the image does not
+//! fix: see [`Target::junction_corners`](crate::target::Target::junction_corners)). The normal equations
+//! (6 x 6) are accumulated directly.
 
-use nalgebra::{Isometry3, Matrix6, Point2, Point3, SMatrix, Translation3, UnitQuaternion, Vector3, Vector6};
+use nalgebra::{
+    Isometry3, Matrix6, Point2, Point3, SMatrix, Translation3, UnitQuaternion, Vector2, Vector3, Vector6,
+};
 
 use crate::camera::Camera;
 
@@ -16,6 +21,20 @@ pub struct Correspondence {
     pub point_in_target: Point3<f64>,
     /// Observed pixel.
     pub observed_px: Point2<f64>,
+    /// Count only the residual's component along this unit vector (`None`: all of it).
+    pub across: Option<Vector2<f64>>,
+}
+
+impl Correspondence {
+    /// A correspondence whose whole residual counts.
+    pub fn point(point_in_target: Point3<f64>, observed_px: Point2<f64>) -> Self {
+        Self { point_in_target, observed_px, across: None }
+    }
+
+    /// The part of a residual that counts.
+    fn counted(&self, r: Vector2<f64>) -> Vector2<f64> {
+        self.across.map_or(r, |n| n * n.dot(&r))
+    }
 }
 
 /// Settings of the solver.
@@ -51,21 +70,18 @@ pub struct LmSolution {
     pub information: Matrix6<f64>,
 }
 
-/// The residual (pixels) of one correspondence under a pose; `None` behind the camera.
-pub fn residual(
-    camera: &Camera,
-    pose: &Isometry3<f64>,
-    c: &Correspondence,
-) -> Option<nalgebra::Vector2<f64>> {
-    camera.project(&(pose * c.point_in_target)).map(|p| p - c.observed_px)
+/// The residual (pixels) of one correspondence under a pose, the part that counts; `None` behind the
+/// camera.
+pub fn residual(camera: &Camera, pose: &Isometry3<f64>, c: &Correspondence) -> Option<Vector2<f64>> {
+    camera.project(&(pose * c.point_in_target)).map(|p| c.counted(p - c.observed_px))
 }
 
-/// Residual and its 2 x 6 Jacobian with respect to the left perturbation `(w, v)`.
+/// Residual (the part that counts) and its 2 x 6 Jacobian with respect to the left perturbation `(w, v)`.
 pub fn residual_with_jacobian(
     camera: &Camera,
     pose: &Isometry3<f64>,
     c: &Correspondence,
-) -> Option<(nalgebra::Vector2<f64>, SMatrix<f64, 2, 6>)> {
+) -> Option<(Vector2<f64>, SMatrix<f64, 2, 6>)> {
     let q = pose * c.point_in_target;
     let (uv, d_uv_d_q) = camera.project_with_jacobian(&q)?;
     let mut d_q = SMatrix::<f64, 3, 6>::zeros();
@@ -79,7 +95,11 @@ pub fn residual_with_jacobian(
     d_q[(0, 3)] = 1.0;
     d_q[(1, 4)] = 1.0;
     d_q[(2, 5)] = 1.0;
-    Some((uv - c.observed_px, d_uv_d_q * d_q))
+    let j = d_uv_d_q * d_q;
+    Some(match c.across {
+        Some(n) => (n * n.dot(&(uv - c.observed_px)), n * (n.transpose() * j)),
+        None => (uv - c.observed_px, j),
+    })
 }
 
 /// Applies the perturbation `delta = (w, v)` on the left.
@@ -120,10 +140,15 @@ fn linearise(
         let Some((uv, a)) = camera.project_with_jacobian(&q) else {
             return (f64::INFINITY, Matrix6::zeros(), Vector6::zeros());
         };
-        let residual = [uv.x - c.observed_px.x, uv.y - c.observed_px.y];
+        let (dx, dy) = (uv.x - c.observed_px.x, uv.y - c.observed_px.y);
+        // One row per counted component: both pixel axes, or the one direction across.
+        let (rows, residual, a) = match c.across {
+            Some(n) => (1, [n.x * dx + n.y * dy, 0.0], [n.transpose() * a, nalgebra::RowVector3::zeros()]),
+            None => (2, [dx, dy], [a.row(0).into_owned(), a.row(1).into_owned()]),
+        };
         cost += residual[0] * residual[0] + residual[1] * residual[1];
-        for row in 0..2 {
-            let (ax, ay, az) = (a[(row, 0)], a[(row, 1)], a[(row, 2)]);
+        for row in 0..rows {
+            let (ax, ay, az) = (a[row][0], a[row][1], a[row][2]);
             let j = [q.y * az - q.z * ay, q.z * ax - q.x * az, q.x * ay - q.y * ax, ax, ay, az];
             let e = residual[row];
             let mut k = 0;
@@ -231,26 +256,30 @@ mod tests {
     fn jacobian_matches_central_differences() {
         let cam = camera();
         let pose = Isometry3::new(Vector3::new(0.02, -0.01, 0.9), Vector3::new(0.3, -0.2, 0.1));
-        let c = Correspondence {
-            point_in_target: Point3::new(0.05, 0.03, -0.02),
-            observed_px: Point2::new(300.0, 250.0),
-        };
-        let (_, j) = residual_with_jacobian(&cam, &pose, &c).unwrap();
-        let h = 1e-7;
-        for k in 0..6 {
-            let mut d = Vector6::zeros();
-            d[k] = h;
-            let plus = residual(&cam, &perturb(&pose, &d), &c).unwrap();
-            let minus = residual(&cam, &perturb(&pose, &(-d)), &c).unwrap();
-            let numeric = (plus - minus) / (2.0 * h);
-            for r in 0..2 {
-                // The exponential map agrees with the linear model to O(h^2): ~1e-6 px here.
-                assert!(
-                    (numeric[r] - j[(r, k)]).abs() < 1e-4 * j[(r, k)].abs().max(1.0),
-                    "param {k} row {r}"
-                );
+        let point = Correspondence::point(Point3::new(0.05, 0.03, -0.02), Point2::new(300.0, 250.0));
+        let across = Correspondence { across: Some(Vector2::new(0.6, -0.8)), ..point };
+        for c in [point, across] {
+            let (_, j) = residual_with_jacobian(&cam, &pose, &c).unwrap();
+            let h = 1e-7;
+            for k in 0..6 {
+                let mut d = Vector6::zeros();
+                d[k] = h;
+                let plus = residual(&cam, &perturb(&pose, &d), &c).unwrap();
+                let minus = residual(&cam, &perturb(&pose, &(-d)), &c).unwrap();
+                let numeric = (plus - minus) / (2.0 * h);
+                for r in 0..2 {
+                    // The exponential map agrees with the linear model to O(h^2): ~1e-6 px here.
+                    assert!(
+                        (numeric[r] - j[(r, k)]).abs() < 1e-4 * j[(r, k)].abs().max(1.0),
+                        "param {k} row {r}"
+                    );
+                }
             }
         }
+        // Across counts only the residual's component along the direction.
+        let full = residual(&cam, &pose, &point).unwrap();
+        let part = residual(&cam, &pose, &across).unwrap();
+        assert!((part.norm() - (0.6 * full.x - 0.8 * full.y).abs()).abs() < 1e-9);
     }
 
     #[test]
@@ -266,10 +295,8 @@ mod tests {
                 )
             })
             .collect();
-        let correspondences: Vec<Correspondence> = points
-            .iter()
-            .map(|p| Correspondence { point_in_target: *p, observed_px: cam.project(&(truth * p)).unwrap() })
-            .collect();
+        let correspondences: Vec<Correspondence> =
+            points.iter().map(|p| Correspondence::point(*p, cam.project(&(truth * p)).unwrap())).collect();
         let start = perturb(&truth, &Vector6::new(0.05, -0.04, 0.03, 0.01, -0.02, 0.03));
         let active = vec![true; correspondences.len()];
         let s = solve(&cam, &correspondences, &active, &start, &LmConfig::default());
