@@ -196,6 +196,10 @@ pub struct SceneGeometry {
     pub background: Background,
 }
 
+/// How far inside a corner (a fraction of the way to the marker's centre) its visibility is probed: 0.03 mm
+/// on a 40 mm marker, a few hundredths of a pixel at the cell's distances.
+pub const CORNER_INSET: f64 = 1e-3;
+
 impl SceneGeometry {
     /// Builds the printed body of `target`: markers that share a plane share a face, whose rectangle covers
     /// them and any other marker corner lying in that plane (where a tilted marker's wedge meets the face),
@@ -421,8 +425,9 @@ impl SceneGeometry {
     }
 
     /// What a camera at `camera_in_target` sees of target marker `target_index`: `None` if it faces away or
-    /// its centre is hidden, otherwise whether all of it is in sight (rays to points just inside each corner
-    /// reach the marker first).
+    /// its centre is hidden, otherwise whether all of it is in sight: rays to points just inside each corner
+    /// ([`CORNER_INSET`] of the way to the centre) reach the marker first, so a corner that a face cuts by a
+    /// few hundredths of a millimetre (a built wedge sunk into the face below it) makes the marker occluded.
     pub fn marker_visibility(
         &self,
         target: &Target,
@@ -443,7 +448,7 @@ impl SceneGeometry {
         if !sees(&centre) {
             return None;
         }
-        Some(tm.corners_m.iter().all(|c| sees(&(c + (centre - c) * 0.02))))
+        Some(tm.corners_m.iter().all(|c| sees(&(c + (centre - c) * CORNER_INSET))))
     }
 
     /// Whether target marker `target_index` faces the camera and is wholly in sight (see
@@ -601,6 +606,28 @@ mod tests {
         other.markers.swap(0, 1);
         let error = SceneGeometry::from_built(&design, &other, &body).unwrap_err().to_string();
         assert!(error.contains("moved face by face"), "{error}");
+    }
+
+    #[test]
+    fn a_wedge_sunk_into_its_face_is_occluded() {
+        let design = FiveFaceConfig::default().build();
+        let index = design.markers.iter().position(|m| m.id == 13).unwrap();
+        let body = BodyConfig::default();
+        // Marker 13's wedge stands on the +x face; moved along x its low edge floats above that face or
+        // sinks into it, where the face hides a strip of its border 0.2 mm / sin 60 deg wide.
+        let seen = |dx: f64| {
+            let mut built = design.clone();
+            for c in &mut built.markers[index].corners_m {
+                c.x += dx;
+            }
+            let scene = SceneGeometry::from_built(&design, &built, &body).unwrap();
+            let m = &built.markers[index];
+            let eye = m.centre() + (m.normal() * 2.0 + Vector3::x()).normalize();
+            scene.marker_visibility(&built, index, &eye)
+        };
+        assert_eq!(seen(0.0), Some(true));
+        assert_eq!(seen(0.2e-3), Some(true));
+        assert_eq!(seen(-0.2e-3), Some(false));
     }
 
     #[test]
