@@ -28,15 +28,11 @@ fn scene(dir: &Path) -> (Isometry3<f64>, [Point2<f64>; 4]) {
             Point3::new(h, -h, 0.0),
             Point3::new(-h, -h, 0.0),
         ],
+        junction: None,
     };
-    Target {
-        name: "one marker".into(),
-        dictionary: "DICT_4X4_100".into(),
-        markers: vec![marker],
-        junctions: None,
-    }
-    .save(&dir.join("target.toml"))
-    .unwrap();
+    Target { name: "one marker".into(), dictionary: "DICT_4X4_100".into(), markers: vec![marker] }
+        .save(&dir.join("target.toml"))
+        .unwrap();
     // Looking at the marker from 0.5 m, tilted 25 degrees about x and 10 about y (the camera's y is down,
     // the target's up: a half turn about x).
     let camera_from_target =

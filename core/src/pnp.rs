@@ -14,7 +14,7 @@
 //! target whose corners are the prints' own (refined with the tracker, or as built), which name their
 //! junctions; a design's corner at a junction is also where its surfaces meet, which the image shows, so
 //! there the whole residual counts (on the twin's validation recording, camera position error: refined
-//! target 0.83 -> 0.28 mm across, design 1.54 -> 2.16 mm).
+//! target 0.86 -> 0.19 mm across, design 1.54 -> 2.16 mm).
 
 pub mod ippe;
 pub mod lm;
@@ -57,8 +57,8 @@ pub struct PoseConfig {
 /// How the pose counts a junction corner's residual.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum JunctionMode {
-    /// [`Across`](Self::Across) for a target that names its junctions ([`Target::junctions`]: refined or as
-    /// built), [`Point`](Self::Point) for one whose junctions are found from its corners (a design).
+    /// [`Across`](Self::Across) for a target that [names its junctions](Target::names_junctions) (refined
+    /// or as built), [`Point`](Self::Point) for one whose junctions are found from its corners (a design).
     Auto,
     /// Only across the side edge from the corner to its marker's corner clear of the junction (the
     /// direction between the two detected corners).
@@ -89,7 +89,8 @@ impl Default for PoseConfig {
 pub struct PoseResult {
     /// The pose: maps target coordinates (m) into the camera frame.
     pub camera_from_target: Isometry3<f64>,
-    /// RMS reprojection error of the corners used, pixels.
+    /// RMS reprojection error of the corners used, pixels (a junction corner counted across adds its
+    /// component across only).
     pub reprojection_rms_px: f64,
     /// Markers that contributed corners.
     pub markers_used: usize,
@@ -121,11 +122,10 @@ pub struct PoseEstimator {
     junctions: Option<Junctions>,
 }
 
-/// A target's junction corners, with what they were found from.
+/// A target's junction corners, with the markers they were found from.
 #[derive(Debug)]
 struct Junctions {
     markers: Vec<TargetMarker>,
-    given: Option<Vec<[bool; 4]>>,
     corners: Vec<[bool; 4]>,
 }
 
@@ -157,18 +157,15 @@ impl PoseEstimator {
     ) -> Option<PoseResult> {
         self.correspondences.clear();
         self.marker_of.clear();
-        let stale = |j: &Junctions| j.markers != target.markers || j.given != target.junctions;
+        let stale = |j: &Junctions| j.markers != target.markers;
         let across = match self.config.junctions {
-            JunctionMode::Auto => target.junctions.is_some(),
+            JunctionMode::Auto => target.names_junctions(),
             JunctionMode::Across => true,
             JunctionMode::Point => false,
         };
         if across && self.junctions.as_ref().is_none_or(stale) {
-            self.junctions = Some(Junctions {
-                markers: target.markers.clone(),
-                given: target.junctions.clone(),
-                corners: target.junction_corners(),
-            });
+            self.junctions =
+                Some(Junctions { markers: target.markers.clone(), corners: target.junction_corners() });
         }
         let junctions = match &self.junctions {
             Some(j) if across => j.corners.as_slice(),
@@ -282,7 +279,12 @@ impl PoseEstimator {
         let markers_used = (0..used.len())
             .filter(|&m| self.active.iter().zip(&self.marker_of).any(|(a, k)| *a && *k == m))
             .count();
-        let dof = (2 * corners_used).saturating_sub(6).max(1) as f64;
+        // Two residuals per corner, one per junction corner counted across.
+        let residuals: usize = (self.correspondences.iter().zip(&self.active))
+            .filter(|(_, a)| **a)
+            .map(|(c, _)| if c.across.is_some() { 1 } else { 2 })
+            .sum();
+        let dof = residuals.saturating_sub(6).max(1) as f64;
         let sigma2 = solution.cost / dof;
         let covariance = solution
             .information
@@ -507,17 +509,33 @@ mod tests {
         // A design (junctions found from its corners) counts them whole unless told otherwise.
         assert_eq!(error(JunctionMode::Auto), point);
         // A target file that names its junctions (a built or refined one) is read the same way.
-        let named =
-            Target::parse(&Target { junctions: Some(target.junction_corners()), ..target.clone() }.to_toml())
-                .unwrap();
+        let mut named = target.clone();
+        named.name_junctions(Some(&target.junction_corners()));
+        let named = Target::parse(&named.to_toml()).unwrap();
         assert_eq!(named.junction_corners(), target.junction_corners());
         let mut moved = named.clone();
         moved.markers[4].corners_m[2].z += 0.3e-3; // no longer on the face, still a junction
         assert_eq!(moved.junction_corners(), target.junction_corners());
         // One that names them (as built or refined) counts them across, also after a design.
+        let offset = |found: PoseResult| {
+            (found.camera_from_target.translation.vector - pose.translation.vector).norm()
+        };
         let mut estimator = PoseEstimator::new(PoseConfig { tracking: false, ..PoseConfig::default() });
-        estimator.estimate(&camera, &Target { junctions: None, ..moved.clone() }, &seen).unwrap();
-        let found = estimator.estimate(&camera, &moved, &seen).unwrap();
-        assert!((found.camera_from_target.translation.vector - pose.translation.vector).norm() < 0.05e-3);
+        let mut plain = moved.clone();
+        plain.name_junctions(None);
+        assert!(offset(estimator.estimate(&camera, &plain, &seen).unwrap()) > 0.1e-3);
+        assert!(offset(estimator.estimate(&camera, &moved, &seen).unwrap()) < 0.05e-3);
+        // Across, a target that names none counts its corners whole: what the estimator knew of the last
+        // target's junctions goes when the target changes.
+        let mut none = moved.clone();
+        none.name_junctions(Some(&[]));
+        assert!(none.names_junctions() && none.junction_corners().iter().flatten().all(|on| !on));
+        let config = PoseConfig { tracking: false, junctions: JunctionMode::Across, ..PoseConfig::default() };
+        let mut estimator = PoseEstimator::new(config);
+        assert!(offset(estimator.estimate(&camera, &moved, &seen).unwrap()) < 0.05e-3);
+        assert!(offset(estimator.estimate(&camera, &none, &seen).unwrap()) > 0.1e-3);
+        // Named in the file, all-false flags stay named.
+        let back = Target::parse(&none.to_toml()).unwrap();
+        assert!(back.names_junctions() && back.junction_corners() == none.junction_corners());
     }
 }

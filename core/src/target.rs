@@ -5,7 +5,7 @@
 //!
 //! `target.toml` (millimetres in the file, metres inside; the optional `junction = [false, false, true,
 //! true]` names a marker's junction corners where a built or refined target's faces no longer meet exactly,
-//! see [`Target::junction_corners`]):
+//! see [`Target::junction_corners`]; once one marker has it, a marker without it has none):
 //! ```toml
 //! name = "five-face camera target"
 //! dictionary = "DICT_4X4_100"
@@ -32,6 +32,9 @@ pub struct TargetMarker {
     pub id: u32,
     /// Corners in the target frame (metres), OpenCV's order.
     pub corners_m: [Point3<f64>; 4],
+    /// Which corners are junction corners, where the target names them (a built or refined one, whose
+    /// faces no longer meet exactly); `None`: see [`Target::junction_corners`].
+    pub junction: Option<[bool; 4]>,
 }
 
 impl TargetMarker {
@@ -64,10 +67,6 @@ pub struct Target {
     pub dictionary: String,
     /// The markers, in file order.
     pub markers: Vec<TargetMarker>,
-    /// The junction corners of each marker as the design has them, where they are given (a target built
-    /// or refined from a design no longer has its faces meet exactly); `None`: found from the corners
-    /// (see [`junction_corners`](Self::junction_corners)).
-    pub junctions: Option<Vec<[bool; 4]>>,
 }
 
 #[derive(Serialize, Deserialize)]
@@ -83,7 +82,7 @@ struct TargetFile {
 struct MarkerFile {
     id: u32,
     corners_mm: [[f64; 3]; 4],
-    /// Which corners are junction corners (written where the target carries its design's).
+    /// Which corners are junction corners (written where the target names them).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     junction: Option<[bool; 4]>,
 }
@@ -125,12 +124,13 @@ impl Target {
     /// tilted marker's wedge stands on the face below it. There the print ends where two surfaces meet, and
     /// in an image the edge between the two corners is where they meet: a face in front cuts it, a gap or
     /// the other face's shading moves it, so the corners the detector finds there slide along the marker's
-    /// side edges (on the twin by a few tenths of a pixel to 2 px, the same way in every view). A target
-    /// with [`junctions`](Self::junctions) (a built or refined one, whose faces no longer meet exactly)
-    /// answers with those.
+    /// side edges (on the twin by a few tenths of a pixel to 2 px, the same way in every view). The planes
+    /// are unbounded: a corner that happens to lie on a distant face's plane counts too. A target that
+    /// [names its junctions](Self::names_junctions) (a built or refined one, whose faces no longer meet
+    /// exactly) answers with those, a marker without [`TargetMarker::junction`] having none.
     pub fn junction_corners(&self) -> Vec<[bool; 4]> {
-        if let Some(given) = &self.junctions {
-            return (0..self.markers.len()).map(|i| given.get(i).copied().unwrap_or_default()).collect();
+        if self.names_junctions() {
+            return self.markers.iter().map(|m| m.junction.unwrap_or_default()).collect();
         }
         let planes: Vec<(Vector3<f64>, Point3<f64>)> = self
             .plane_groups()
@@ -148,6 +148,19 @@ impl Target {
                 })
             })
             .collect()
+    }
+
+    /// Whether any marker names its junction corners ([`TargetMarker::junction`]).
+    pub fn names_junctions(&self) -> bool {
+        self.markers.iter().any(|m| m.junction.is_some())
+    }
+
+    /// Names every marker's junction corners (`flags` in marker order; `None`: names none, so that they are
+    /// found from the corners again).
+    pub fn name_junctions(&mut self, flags: Option<&[[bool; 4]]>) {
+        for (i, m) in self.markers.iter_mut().enumerate() {
+            m.junction = flags.map(|f| f.get(i).copied().unwrap_or_default());
+        }
     }
 
     /// Reads `target.toml`.
@@ -180,16 +193,13 @@ impl Target {
                 return Err(format!("marker {}: non-finite corner", m.id));
             }
             let corners_m = m.corners_mm.map(|c| Point3::new(c[0], c[1], c[2]) / MM_PER_M);
-            let marker = TargetMarker { id: m.id, corners_m };
+            let marker = TargetMarker { id: m.id, corners_m, junction: m.junction };
             if marker.side_m() < MIN_SIDE_M || marker.normal() == Vector3::zeros() {
                 return Err(format!("marker {}: corners do not form a marker of at least 1 mm", m.id));
             }
             markers.push(marker);
         }
-        // Given for one marker, junctions are given for all (the others have none).
-        let junctions = (file.markers.iter().any(|m| m.junction.is_some()))
-            .then(|| file.markers.iter().map(|m| m.junction.unwrap_or_default()).collect());
-        Ok(Self { name: file.name, dictionary: file.dictionary, markers, junctions })
+        Ok(Self { name: file.name, dictionary: file.dictionary, markers })
     }
 
     /// The `target.toml` text.
@@ -200,13 +210,10 @@ impl Target {
             markers: self
                 .markers
                 .iter()
-                .enumerate()
-                .map(|(i, m)| MarkerFile {
+                .map(|m| MarkerFile {
                     id: m.id,
                     corners_mm: m.corners_m.map(|c| (c.coords * MM_PER_M).into()),
-                    junction: (self.junctions.as_ref())
-                        .map(|j| j.get(i).copied().unwrap_or_default())
-                        .filter(|j| j.iter().any(|on| *on)),
+                    junction: m.junction,
                 })
                 .collect(),
         };

@@ -111,7 +111,7 @@ fn size_of(p: &Isometry3<f64>) -> (f64, f64) {
 pub fn build_target(design: &Target, errors: &ErrorsSection, rng: &mut ChaCha8Rng) -> Target {
     let mut built = design.clone();
     // Moved faces no longer meet exactly: the built target keeps the design's junction corners.
-    built.junctions = Some(design.junction_corners());
+    built.name_junctions(Some(&design.junction_corners()));
     for members in design.plane_groups() {
         let centre = members.iter().map(|&i| design.markers[i].centre().coords).sum::<Vector3<f64>>()
             / members.len() as f64;
