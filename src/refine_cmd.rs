@@ -90,6 +90,11 @@ pub struct RefineArgs {
     /// `millpose pose` counts them across too.
     #[arg(long, value_name = "MODE", default_value = "across", value_parser = ["across", "point"])]
     junctions: String,
+    /// Weigh each detection by cos^P of its marker's view angle (lm; 0: all alike): corners seen at grazing
+    /// angles are placed worse (on the twin their spread grows as 1 / cos, their consistent errors
+    /// faster), and 4 fixes the corners from the views nearer face-on.
+    #[arg(long, value_name = "P", default_value_t = RefineConfig::default().view_weight_power)]
+    view_weight: f64,
     /// Print one JSON document on stdout.
     #[arg(long)]
     json: bool,
@@ -256,6 +261,7 @@ pub fn run(args: &RefineArgs) -> Result<()> {
         } else {
             JunctionResiduals::Across
         },
+        view_weight_power: args.view_weight,
         ..RefineConfig::default()
     };
     let clock = std::time::Instant::now();

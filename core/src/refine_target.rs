@@ -19,7 +19,8 @@
 //!   meets the other surface the detected edge is where the two meet (a face in front cuts it, a gap or the
 //!   other face's shading moves it), so the corner slides along the side edges by the same amount in every
 //!   view, and a fit of the whole residual moves the corner there. Across the side edge the image still
-//!   fixes it; along it the printed square does.
+//!   fixes it; along it the printed square does. Each sighting weighs by how squarely its marker faces
+//!   the camera ([`RefineConfig::view_weight_power`]): grazing views place corners worse.
 //!
 //! Optionally, detections that the target's own geometry makes unreliable are left out before either
 //! optimiser sees them (with the CAD target posed by the tracker): a marker seen at more than
@@ -117,6 +118,13 @@ pub struct RefineConfig {
     /// After a first solve, markers further than this (RMS, pixels) from the refined corners are left out
     /// too and the corners solved again.
     pub final_outlier_px: f64,
+    /// LM: each sighting weighs `cos^p` of its marker's view angle (the angle between the marker's normal
+    /// and the line of sight, from the CAD target posed by the tracker), `p` this power (0: all alike). The
+    /// detected corners get worse towards grazing views: on the twin their robust spread grows as 1 / cos
+    /// (0.04 px face-on, 0.085 px at 63 deg, 0.14 px at 75 deg) and their consistent errors faster, so
+    /// the views nearer face-on should fix the corners; 4 is the best of 0-8 on three twin calibration
+    /// recordings (corner RMS 0.097 -> 0.044 mm on `scenarios/target-calibration.toml`).
+    pub view_weight_power: f64,
     /// LM: how junction corners' detections count. With [`JunctionResiduals::Across`] the refined target
     /// names its junctions ([`Target::junctions`]), so that the pose counts them the same way.
     pub junctions: JunctionResiduals,
@@ -141,6 +149,7 @@ impl Default for RefineConfig {
             outlier_px: 1.5,
             final_outlier_px: 0.5,
             junctions: JunctionResiduals::Across,
+            view_weight_power: 4.0,
         }
     }
 }
@@ -201,6 +210,10 @@ pub struct MarkerFit {
 fn corners_of(i: usize) -> std::ops::Range<usize> {
     4 * i..4 * i + 4
 }
+
+/// The smallest view cosine a sighting's weight is computed from (a marker seen edge-on still counts a
+/// little; the detector finds none beyond about 80 degrees).
+const MIN_VIEW_COS: f64 = 0.05;
 
 /// One corner's sightings: (sample, observed pixel).
 type Sightings = Vec<(usize, Vector2<f64>)>;
@@ -265,6 +278,12 @@ pub fn refine_target(
                 "max_view_angle_deg must be in (0, 90] and min_gap_cells at least 0 (got {} and {})",
                 config.max_view_angle_deg, config.min_gap_cells
             ),
+        ));
+    }
+    if !(config.view_weight_power >= 0.0 && config.view_weight_power <= 16.0) {
+        return Err(Error::config(
+            "refine",
+            format!("view_weight_power must be in [0, 16] (got {})", config.view_weight_power),
         ));
     }
     let corners = target.markers.len() * 4;
@@ -353,13 +372,30 @@ pub fn refine_target(
         ));
     }
     let cad: Vec<Point3<f64>> = target.markers.iter().flat_map(|m| m.corners_m).collect();
-    let partners = junction_partners(target, config.junctions);
+    // Adam, the paper's, fits every corner's whole residual (and so does the outlier bound it is given).
+    let mode = if config.method == RefineMethod::Adam { JunctionResiduals::Point } else { config.junctions };
+    let partners = junction_partners(target, mode);
     // Per sighting of a junction corner, the image direction across its side edge.
     let across = |sightings: &[Sightings]| -> Vec<Vec<Option<Vector2<f64>>>> {
         (sightings.iter().enumerate())
             .map(|(c, list)| {
                 list.iter()
                     .map(|(s, _)| partners[c].and_then(|p| across_side(camera, &poses[*s], &cad[c], &cad[p])))
+                    .collect()
+            })
+            .collect()
+    };
+    // Per sighting, its weight for the view angle of its marker.
+    let weights = |sightings: &[Sightings]| -> Vec<Vec<f64>> {
+        (sightings.iter().enumerate())
+            .map(|(c, list)| {
+                let m = &target.markers[c / 4];
+                list.iter()
+                    .map(|(s, _)| {
+                        let eye = poses[*s].inverse() * Point3::origin();
+                        let d = eye - m.centre();
+                        (m.normal().dot(&d) / d.norm()).max(MIN_VIEW_COS).powf(config.view_weight_power)
+                    })
                     .collect()
             })
             .collect()
@@ -374,6 +410,7 @@ pub fn refine_target(
         match config.method {
             RefineMethod::Lm => {
                 let across = across(sightings);
+                let weights = weights(sightings);
                 for (i, m) in target.markers.iter().enumerate() {
                     if movable[4 * i] {
                         let span = corners_of(i);
@@ -382,6 +419,7 @@ pub fn refine_target(
                             &poses,
                             &sightings[span.clone()],
                             &across[span.clone()],
+                            &weights[span.clone()],
                             &cad[span.clone()],
                             config,
                         );
@@ -409,9 +447,8 @@ pub fn refine_target(
     // Refined across their side edges, the junction corners are the prints' own, which no longer meet the
     // face below exactly: the design's junctions go with them, and a pose counts them across too. Fitted
     // whole (Adam, or `Point`), they are where the images show the junction, and stay plain corners.
-    if config.method == RefineMethod::Lm && config.junctions == JunctionResiduals::Across {
-        out.junctions = Some(target.junction_corners());
-    }
+    let across = config.method == RefineMethod::Lm && config.junctions == JunctionResiduals::Across;
+    out.name_junctions(across.then(|| target.junction_corners()).as_deref());
     for (i, m) in out.markers.iter_mut().enumerate() {
         for k in 0..4 {
             m.corners_m[k] = refined[4 * i + k];
@@ -569,13 +606,14 @@ fn marker_corners(cad: &[Point3<f64>], x: &nalgebra::SVector<f64, 18>) -> [Point
 /// Levenberg-Marquardt with Huber weights on one marker: a rigid motion of its CAD square and an offset
 /// per corner (see the module's doc), from `sightings` (one list per corner, the same samples in the same
 /// order); a sighting with a direction in `across` counts only across it (a junction corner, see
-/// [`JunctionResiduals`]). Returns the corners, their RMS reprojection error (pixels, per counted component)
+/// [`JunctionResiduals`]), each with its weight in `weights`. Returns the corners, their RMS reprojection error (pixels, per counted component)
 /// and the largest corner uncertainty (mm, see [`MarkerFit::sigma_mm`]).
 fn refine_marker(
     camera: &Camera,
     poses: &[Isometry3<f64>],
     sightings: &[Sightings],
     across: &[Vec<Option<Vector2<f64>>>],
+    weights: &[Vec<f64>],
     cad: &[Point3<f64>],
     config: &RefineConfig,
 ) -> ([Point3<f64>; 4], f64, f64) {
@@ -598,10 +636,14 @@ fn refine_marker(
         let corners = marker_corners(cad, x);
         let mut images = 0.0;
         for (k, list) in sightings.iter().enumerate() {
-            for ((s, uv), normal) in list.iter().zip(&across[k]) {
+            for (((s, uv), normal), weight) in list.iter().zip(&across[k]).zip(&weights[k]) {
                 images += match camera.project(&(poses[*s] * corners[k])) {
                     Some(q) => {
-                        huber(counted_squared(&(q.coords - uv), normal.as_ref()).sqrt(), config.huber_px)
+                        weight
+                            * huber(
+                                counted_squared(&(q.coords - uv), normal.as_ref()).sqrt(),
+                                config.huber_px,
+                            )
                     }
                     None => f64::INFINITY,
                 };
@@ -627,7 +669,7 @@ fn refine_marker(
         let mut hessian = Mat18::from_diagonal(&prior);
         let mut gradient = prior.component_mul(x);
         for (k, list) in sightings.iter().enumerate() {
-            for ((s, uv), normal) in list.iter().zip(&across[k]) {
+            for (((s, uv), normal), weight) in list.iter().zip(&across[k]).zip(&weights[k]) {
                 let Some((r, j_point)) = residual_and_jacobian(camera, &poses[*s], &corners[k], uv) else {
                     continue;
                 };
@@ -636,7 +678,7 @@ fn refine_marker(
                 j.fixed_view_mut::<2, 3>(0, 3).copy_from(&j_point);
                 j.fixed_view_mut::<2, 3>(0, 6 + 3 * k).copy_from(&j_point);
                 let n = counted_squared(&r, normal.as_ref()).sqrt();
-                let w = if n <= config.huber_px { 1.0 } else { config.huber_px / n };
+                let w = weight * if n <= config.huber_px { 1.0 } else { config.huber_px / n };
                 match normal {
                     Some(normal) => {
                         let row = normal.transpose() * j;
@@ -814,10 +856,15 @@ mod tests {
     }
 
     /// Settings for [`setup`]'s target, whose prints are distorted (each corner moved on its own, by 0.3
-    /// mm) and seen where they are, junction corners too: only the whole residual with a loose shape
-    /// prior recovers them.
+    /// mm) and seen where they are, junction corners too, as well at every view angle: only the whole
+    /// residual with a loose shape prior recovers them, and every view is as good as any.
     fn distorted() -> RefineConfig {
-        RefineConfig { junctions: JunctionResiduals::Point, shape_prior_mm: 0.3, ..RefineConfig::default() }
+        RefineConfig {
+            junctions: JunctionResiduals::Point,
+            shape_prior_mm: 0.3,
+            view_weight_power: 0.0,
+            ..RefineConfig::default()
+        }
     }
 
     /// The CAD target, a built one with corner errors of about 0.3 mm, a camera and views of the built one
@@ -832,14 +879,22 @@ mod tests {
                 k += 3;
             }
         }
-        let (camera, observations) = views(&cad, &built, pixel_noise, 0.0);
+        let (camera, observations) = views(&cad, &built, pixel_noise, 0.0, 0.0);
         (camera, cad, built, observations)
     }
 
     /// A camera and views of `built` turned about three axes, with corner noise of `pixel_noise` px; each
     /// junction corner of `cad` is seen `slide_px` along its side edge towards the marker's other end (as a
-    /// face in front that cuts the marker moves it).
-    fn views(cad: &Target, built: &Target, pixel_noise: f64, slide_px: f64) -> (Camera, Vec<Observation>) {
+    /// face in front that cuts the marker moves it), and every corner `grazing_px * (1 / cos - 1)` px
+    /// outwards, `cos` that of the marker's view angle (a detector's consistent error that grows towards
+    /// grazing views).
+    fn views(
+        cad: &Target,
+        built: &Target,
+        pixel_noise: f64,
+        slide_px: f64,
+        grazing_px: f64,
+    ) -> (Camera, Vec<Observation>) {
         let junctions = cad.junction_corners();
         let mut k = 1 << 20;
         let camera = Camera::pinhole(640, 480, 1250.0, 1250.0, 319.5, 239.5);
@@ -861,6 +916,9 @@ mod tests {
                     continue;
                 }
                 let projected = m.corners_m.map(|c| camera.project(&(pose * c)).unwrap());
+                let middle = projected.iter().map(|p| p.coords).sum::<Vector2<f64>>() / 4.0;
+                let to_eye = camera_in_target - m.centre();
+                let outwards = grazing_px * (to_eye.norm() / m.normal().dot(&to_eye) - 1.0);
                 let mut corners_px = [Point2::origin(); 4];
                 for (j, p) in projected.iter().enumerate() {
                     let partner = [(j + 3) % 4, (j + 1) % 4].into_iter().find(|&n| !junctions[i][n]);
@@ -868,7 +926,8 @@ mod tests {
                         Some(n) if junctions[i][j] => (projected[n] - p).normalize() * slide_px,
                         _ => Vector2::zeros(),
                     };
-                    corners_px[j] = p + slide + Vector2::new(noise(k), noise(k + 1)) * pixel_noise;
+                    let grazing = (p.coords - middle).normalize() * outwards;
+                    corners_px[j] = p + slide + grazing + Vector2::new(noise(k), noise(k + 1)) * pixel_noise;
                     k += 2;
                 }
                 detections.push(Detection { id: m.id, corners_px, bit_errors: 0, edge_rms_px: None });
@@ -911,9 +970,14 @@ mod tests {
             }
         }
         // The detector puts every junction corner 0.4 px along its side edge, the same way in every view.
-        let (camera, observations) = views(&cad, &built, 0.05, 0.4);
+        let (camera, observations) = views(&cad, &built, 0.05, 0.4, 0.0);
         let error = |junctions: JunctionResiduals| {
-            let config = RefineConfig { junctions, shape_prior_mm: 0.02, ..RefineConfig::default() };
+            let config = RefineConfig {
+                junctions,
+                shape_prior_mm: 0.02,
+                view_weight_power: 0.0,
+                ..RefineConfig::default()
+            };
             let (refined, _) = refine_target(&camera, &cad, &observations, &config).unwrap();
             corner_rms_m(&seen(&refined, &observations), &built).unwrap()
         };
@@ -922,6 +986,30 @@ mod tests {
         assert!(before > 0.2e-3, "{before}");
         assert!(across < 0.03e-3, "across: {before} -> {across} m");
         assert!(point > 2.0 * across, "point: {before} -> {point} m, across {across} m");
+    }
+
+    #[test]
+    fn views_nearer_face_on_fix_the_corners_when_grazing_ones_are_worse() {
+        // Square prints placed with 0.3 mm errors, every corner seen 0.1 px outwards at 60 deg and 0.19 px at
+        // 70 deg (none face-on), the same in every view.
+        let (_, cad, built, _) = setup(0.0);
+        let mut built_square = cad.clone();
+        for (m, b) in built_square.markers.iter_mut().zip(&built.markers) {
+            let shift = b.centre() - m.centre();
+            for c in &mut m.corners_m {
+                *c += shift;
+            }
+        }
+        let (camera, observations) = views(&cad, &built_square, 0.02, 0.0, 0.1);
+        let error = |view_weight_power: f64| {
+            let config = RefineConfig { view_weight_power, ..RefineConfig::default() };
+            let (refined, _) = refine_target(&camera, &cad, &observations, &config).unwrap();
+            corner_rms_m(&seen(&refined, &observations), &built_square).unwrap()
+        };
+        let (alike, weighted) = (error(0.0), error(RefineConfig::default().view_weight_power));
+        assert!(weighted < 0.7 * alike, "weighted {weighted} m, alike {alike} m");
+        let bad = RefineConfig { view_weight_power: -1.0, ..RefineConfig::default() };
+        assert!(refine_target(&camera, &cad, &observations, &bad).is_err());
     }
 
     /// `target` with only the markers seen in at least a third of the observations (the others' depth is
