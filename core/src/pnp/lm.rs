@@ -276,6 +276,18 @@ mod tests {
                 }
             }
         }
+        // The solver's normal equations are those of the same residuals and Jacobians.
+        let set = [point, across, Correspondence { observed_px: Point2::new(280.0, 230.0), ..across }];
+        let (cost, jtj, jtr) = linearise(&cam, &pose, &set, &[true; 3]);
+        let (mut cost2, mut jtj2, mut jtr2) = (0.0, Matrix6::zeros(), Vector6::zeros());
+        for c in &set {
+            let (r, j) = residual_with_jacobian(&cam, &pose, c).unwrap();
+            cost2 += r.norm_squared();
+            jtj2 += j.transpose() * j;
+            jtr2 += j.transpose() * r;
+        }
+        assert!((cost - cost2).abs() < 1e-9 * cost2, "{cost} vs {cost2}");
+        assert!((jtj - jtj2).norm() < 1e-9 * jtj2.norm() && (jtr - jtr2).norm() < 1e-9 * jtr2.norm());
         // Across counts only the residual's component along the direction.
         let full = residual(&cam, &pose, &point).unwrap();
         let part = residual(&cam, &pose, &across).unwrap();
