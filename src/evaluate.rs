@@ -13,8 +13,8 @@ use crate::report;
 
 /// Evaluate correction methods on recorded data with the paper's protocol.
 ///
-/// For each process, reads DIR/Camera_LM_Milling_<s>.mat, Ground_Truth_Milling_<s>.mat and
-/// Torques_Milling_<s>.mat (the paper's public dataset layout), trains each
+/// For each process, reads DIR/`Camera_LM_Milling_<s>.mat`, `Ground_Truth_Milling_<s>.mat` and
+/// `Torques_Milling_<s>.mat` (the paper's public dataset layout), trains each
 /// method on the first 30 %, 50 % and 70 % of the rows, validates on the rest, and prints the averages like
 /// the paper's Tables 7-12, with the paper's figures beside ours.
 ///

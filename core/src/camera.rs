@@ -10,7 +10,7 @@
 //! yd = y radial + p1 (r2 + 2 y^2) + 2 p2 x y
 //! u = fx xd + skew yd + cx, v = fy yd + cy          pixels
 //! ```
-//! exactly OpenCV's model (skew is the camera matrix's K[0][1]); pixel centres are at integer coordinates,
+//! exactly OpenCV's model (skew is the camera matrix's `K[0][1]`); pixel centres are at integer coordinates,
 //! so the centre of a 640 x 480 image is (319.5, 239.5). Focal lengths and principal point are in pixels.
 
 mod file;
@@ -120,7 +120,7 @@ pub struct Camera {
     pub cx: f64,
     /// Principal point y, pixels.
     pub cy: f64,
-    /// Skew (K[0][1]), pixels.
+    /// Skew (`K[0][1]`), pixels.
     pub skew: f64,
     /// Lens distortion.
     pub distortion: Distortion,

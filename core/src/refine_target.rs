@@ -126,7 +126,7 @@ pub struct RefineConfig {
     /// recordings (corner RMS 0.097 -> 0.044 mm on `scenarios/target-calibration.toml`).
     pub view_weight_power: f64,
     /// LM: how junction corners' detections count. With [`JunctionResiduals::Across`] the refined target
-    /// names its junctions ([`Target::junctions`]), so that the pose counts them the same way.
+    /// names its junctions ([`Target::names_junctions`]), so that the pose counts them the same way.
     pub junctions: JunctionResiduals,
 }
 

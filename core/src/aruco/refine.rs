@@ -76,7 +76,7 @@ const MAX_POINTS_PER_EDGE: usize = 200;
 /// Profile samples at most.
 const MAX_PROFILE: usize = 512;
 /// A corner moved further than this (pixels) by a refinement is refined once more.
-const REPEAT_ABOVE_PX: f64 = 0.3;
+pub const REPEAT_ABOVE_PX: f64 = 0.3;
 /// Grey levels a profile may dip (noise) and still count as rising towards its plateau.
 const PLATEAU_TOLERANCE: f64 = 3.0;
 

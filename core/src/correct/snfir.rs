@@ -6,7 +6,7 @@
 //! Two modes:
 //! - `snfir-paper` ([`SnfirConfig::paper`]): exactly the paper's method: raw inputs in mm, deg and N m,
 //!   lags 0 and 1 (325 columns), target the ground-truth pose, sequentially thresholded least squares with
-//!   threshold 1e-4 on raw coefficients and 10 rounds ([`stlsq`]).
+//!   threshold 1e-4 on raw coefficients and 10 rounds ([`stlsq()`]).
 //! - `snfir` ([`SnfirConfig::improved`]): standardised inputs, a longer linear memory, quadratic terms of
 //!   clipped inputs and differences, the correction `truth - LM` as target, segments at fast moves, and a
 //!   group ridge whose quadratic penalty is chosen by cross validation inside the training rows

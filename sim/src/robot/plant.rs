@@ -1,4 +1,4 @@
-//! The physical robot: the [`RobotModel`] as a rapier3d multibody.
+//! The physical robot: the [`RobotModel`](crate::robot::model::RobotModel) as a rapier3d multibody.
 //!
 //! Each joint is a rapier revolute multibody joint whose frames reproduce the URDF's origin and axis, so
 //! rapier's joint coordinate is KUKA's axis angle. The drive is modelled as it acts on the link: the motor,

@@ -3,7 +3,7 @@
 //! The raw SNFIR columns span about 14 orders of magnitude (1 next to tau^2 ~ 1e7), so the sub-block is
 //! first equilibrated, `A = D^-1 G D^-1` with `D = sqrt(diag G)`, which makes its diagonal 1 and its
 //! condition number that of the correlation matrix (1e10..1e13 on the public dataset, well inside f64).
-//! It is then factored by Cholesky. A column whose pivot falls below [`DEPENDENT_PIVOT`] (it is, to
+//! It is then factored by Cholesky. A column whose pivot falls below `DEPENDENT_PIVOT` (it is, to
 //! rounding, a combination of earlier columns) is dropped and gets coefficient 0, which gives the basic
 //! solution that a rank-revealing QR would give and keeps the solve defined on rank-deficient subsets.
 
