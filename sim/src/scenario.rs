@@ -180,6 +180,10 @@ pub struct ErrorsSection {
     pub target_face_position_mm: f64,
     /// Orientation of each face about its centre, per axis, degrees.
     pub target_face_rotation_deg: f64,
+    /// Where each flat marker's print lies on its face: every corner moved within the face by about this,
+    /// per axis, mm (the print stays a parallelogram; a tilted marker's print ends at its wedge's low edge,
+    /// so it only moves with its face).
+    pub target_print_mm: f64,
     /// Relative error of the calibrated focal lengths.
     pub focal_length_rel: f64,
     /// Error of the calibrated principal point, per axis, pixels.
@@ -203,6 +207,7 @@ impl Default for ErrorsSection {
         Self {
             target_face_position_mm: 0.3,
             target_face_rotation_deg: 0.3,
+            target_print_mm: 0.0,
             focal_length_rel: 0.002,
             principal_point_px: 1.0,
             distortion_k1: 0.005,
@@ -220,6 +225,7 @@ impl ErrorsSection {
         Self {
             target_face_position_mm: 0.0,
             target_face_rotation_deg: 0.0,
+            target_print_mm: 0.0,
             focal_length_rel: 0.0,
             principal_point_px: 0.0,
             distortion_k1: 0.0,
@@ -234,6 +240,7 @@ impl ErrorsSection {
         let fields = [
             ("target_face_position_mm", self.target_face_position_mm, 10.0),
             ("target_face_rotation_deg", self.target_face_rotation_deg, 10.0),
+            ("target_print_mm", self.target_print_mm, 5.0),
             ("focal_length_rel", self.focal_length_rel, 0.2),
             ("principal_point_px", self.principal_point_px, 100.0),
             ("distortion_k1", self.distortion_k1, 0.5),

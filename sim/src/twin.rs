@@ -107,7 +107,9 @@ fn size_of(p: &Isometry3<f64>) -> (f64, f64) {
     (p.translation.vector.norm() * MM_PER_M, p.rotation.angle().to_degrees())
 }
 
-/// The target as built: each face (the markers of one plane) moved rigidly about its centre.
+/// The target as built: each face (the markers of one plane) moved rigidly about its centre, then each flat
+/// marker's print (one without junction corners) moved within its face, each corner by about
+/// `target_print_mm` per axis: shifted, turned and stretched along its sides.
 pub fn build_target(design: &Target, errors: &ErrorsSection, rng: &mut ChaCha8Rng) -> Target {
     let mut built = design.clone();
     // Moved faces no longer meet exactly: the built target keeps the design's junction corners.
@@ -121,6 +123,30 @@ pub fn build_target(design: &Target, errors: &ErrorsSection, rng: &mut ChaCha8Rn
         for &i in &members {
             for c in &mut built.markers[i].corners_m {
                 *c = moved * *c;
+            }
+        }
+    }
+    if errors.target_print_mm > 0.0 {
+        // Shift, turn and stretch along its sides (a rectangle still, which the renderer draws), each
+        // moving a corner by about a third of the variance.
+        let part = errors.target_print_mm / MM_PER_M / 3f64.sqrt();
+        for (m, on) in built.markers.iter_mut().zip(design.junction_corners()) {
+            if on.iter().any(|j| *j) {
+                continue;
+            }
+            let [tl, tr, _, bl] = m.corners_m;
+            let centre = m.centre();
+            let (right, up) = (tr - tl, tl - bl);
+            let (hx, hy) = (right.norm() / 2.0, up.norm() / 2.0);
+            let (u, v) = (right / (2.0 * hx), up / (2.0 * hy));
+            let shift = u * (part * standard_normal(rng)) + v * (part * standard_normal(rng));
+            let turn = part / hx.hypot(hy) * standard_normal(rng);
+            let (sx, sy) = (1.0 + part / hx * standard_normal(rng), 1.0 + part / hy * standard_normal(rng));
+            let (cos, sin) = (turn.cos(), turn.sin());
+            for c in &mut m.corners_m {
+                let d = *c - centre;
+                let (a, b) = (d.dot(&u) * sx, d.dot(&v) * sy);
+                *c = centre + shift + u * (cos * a - sin * b) + v * (sin * a + cos * b);
             }
         }
     }
@@ -536,4 +562,47 @@ fn nearest(samples: &[MachiningSample], time_s: f64) -> millpose_core::Result<&M
         .filter_map(|k| samples.get(k))
         .min_by(|a, b| (a.time_secs - time_s).abs().total_cmp(&(b.time_secs - time_s).abs()))
         .ok_or_else(|| millpose_core::Error::config("machining run", "no samples"))
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, reason = "tests fail loudly")]
+    use super::*;
+    use crate::render::geometry::{BodyConfig, SceneGeometry};
+    use millpose_core::target::five_face::FiveFaceConfig;
+
+    #[test]
+    fn prints_move_within_their_faces_and_are_drawn_there() {
+        let design = FiveFaceConfig::default().build();
+        let errors = ErrorsSection { target_print_mm: 0.2, ..ErrorsSection::none() };
+        let built = build_target(&design, &errors, &mut ChaCha8Rng::seed_from_u64(3));
+        let junctions = design.junction_corners();
+        let (mut squared, mut corners) = (0.0, 0);
+        for ((d, b), on) in design.markers.iter().zip(&built.markers).zip(&junctions) {
+            let [tl, tr, br, bl] = b.corners_m;
+            assert!((tl + br.coords - tr - bl.coords).norm() < 1e-12, "marker {} is no parallelogram", b.id);
+            assert!((tr - tl).dot(&(tl - bl)).abs() < 1e-12, "marker {} is no rectangle", b.id);
+            for (p, q) in d.corners_m.iter().zip(&b.corners_m) {
+                let offset = q - p;
+                if on.iter().any(|j| *j) {
+                    assert_eq!(offset.norm(), 0.0, "a wedge's print moves only with its face");
+                } else {
+                    assert!(offset.dot(&d.normal()).abs() < 1e-12, "marker {} leaves its face", b.id);
+                    squared += offset.norm_squared();
+                    corners += 1;
+                }
+            }
+        }
+        let rms = (squared / corners as f64 / 2.0).sqrt() * MM_PER_M;
+        assert!(corners == 80 && rms > 0.12 && rms < 0.3, "{corners} corners, {rms} mm per axis");
+        // The renderer draws each print as built: points just inside its corners are on it, from in front.
+        let scene = SceneGeometry::from_built(&design, &built, &BodyConfig::default()).unwrap();
+        for (i, m) in built.markers.iter().enumerate() {
+            if junctions[i].iter().any(|j| *j) {
+                continue;
+            }
+            let eye = m.centre() + m.normal();
+            assert_eq!(scene.marker_visibility(&built, i, &eye), Some(true), "marker {}", m.id);
+        }
+    }
 }

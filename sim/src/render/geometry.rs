@@ -200,6 +200,26 @@ pub struct SceneGeometry {
 /// on a 40 mm marker, a few hundredths of a pixel at the cell's distances.
 pub const CORNER_INSET: f64 = 1e-3;
 
+/// The rigid motion that carries the points `from` onto `to` most closely (least squares, Kabsch); the
+/// identity where the decomposition fails.
+fn rigid_fit(from: &[Point3<f64>], to: &[Point3<f64>]) -> Isometry3<f64> {
+    let n = from.len().max(1) as f64;
+    let cf = from.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+    let ct = to.iter().fold(Vector3::zeros(), |a, p| a + p.coords) / n;
+    let h = from
+        .iter()
+        .zip(to)
+        .fold(nalgebra::Matrix3::zeros(), |h, (p, q)| h + (p.coords - cf) * (q.coords - ct).transpose());
+    let svd = h.svd(true, true);
+    let (Some(u), Some(v_t)) = (svd.u, svd.v_t) else { return Isometry3::identity() };
+    // No reflection (coplanar points leave the third axis's sign free).
+    let mut d = nalgebra::Matrix3::identity();
+    d[(2, 2)] = (v_t.transpose() * u.transpose()).determinant().signum();
+    let r = nalgebra::Rotation3::from_matrix_unchecked(v_t.transpose() * d * u.transpose());
+    let rotation = nalgebra::UnitQuaternion::from_rotation_matrix(&r);
+    Isometry3::from_parts(nalgebra::Translation3::from(ct - rotation * cf), rotation)
+}
+
 impl SceneGeometry {
     /// Builds the printed body of `target`: markers that share a plane share a face, whose rectangle covers
     /// them and any other marker corner lying in that plane (where a tilted marker's wedge meets the face),
@@ -320,11 +340,13 @@ impl SceneGeometry {
     }
 
     /// The printed body of `built`, a target built from `design` by moving each of the design's faces (the
-    /// markers of one plane, see [`Target::plane_groups`]) rigidly: every face keeps the print outline it
-    /// has in the design, carried along with it. Where moved faces no longer meet (a wedge's low edge a fraction of a
-    /// millimetre off the face below it), outlines derived from the built corners would change shape (a
-    /// junction side would gain a quiet zone that pokes through the neighbouring face); a rigid print does
-    /// not. Errors when `built` does not have the design's faces (other ids, order or planes).
+    /// markers of one plane, see [`Target::plane_groups`]) rigidly, its markers' prints perhaps moved within
+    /// their face too (still rectangles): every face keeps the outline it has in the design, carried along
+    /// with the face's motion (the rigid motion that fits its corners best), and each print is drawn where
+    /// `built` has it. Where moved faces no longer meet (a wedge's low edge a fraction of a millimetre off
+    /// the face below it), outlines derived from the built corners would change shape (a junction side
+    /// would gain a quiet zone that pokes through the neighbouring face); a rigid outline does not. Errors
+    /// when `built` does not have the design's faces (other ids, order or planes).
     pub fn from_built(design: &Target, built: &Target, body: &BodyConfig) -> Result<Self> {
         let outline = Self::from_target(design, body)?;
         if built == design {
@@ -347,8 +369,23 @@ impl SceneGeometry {
                 ),
             });
         }
-        for (face, design_face) in scene.faces.iter_mut().zip(&outline.faces) {
+        for (members, (face, design_face)) in
+            design.plane_groups().iter().zip(scene.faces.iter_mut().zip(&outline.faces))
+        {
+            let corners =
+                |t: &Target| members.iter().flat_map(|&i| t.markers[i].corners_m).collect::<Vec<_>>();
+            let motion = rigid_fit(&corners(design), &corners(built));
+            face.origin = motion * design_face.origin;
+            face.u = motion.rotation * design_face.u;
+            face.v = motion.rotation * design_face.v;
             face.rect = design_face.rect;
+        }
+        for m in &mut scene.markers {
+            let face = &scene.faces[m.face];
+            let [tl, tr, _, bl] = built.markers[m.target_index].corners_m;
+            m.c0 = face.uv(&tl);
+            let (x, y) = (face.uv(&tr) - m.c0, face.uv(&bl) - m.c0);
+            (m.ax, m.ay) = (x / x.norm_squared(), y / y.norm_squared());
         }
         Ok(scene)
     }
@@ -600,7 +637,8 @@ mod tests {
         // Derived from the built corners, the wedge's print would grow a margin on its junction side.
         assert_ne!(naive.faces[face].rect, outline.faces[face].rect);
         assert_eq!(scene.faces[face].rect, outline.faces[face].rect);
-        assert_eq!(scene.faces[face].origin, outline.faces[face].origin + shift);
+        // (to rounding: the face's motion is fitted to its corners)
+        assert!((scene.faces[face].origin - (outline.faces[face].origin + shift)).norm() < 1e-12);
         // A target that is not the design moved face by face is refused.
         let mut other = design.clone();
         other.markers.swap(0, 1);
