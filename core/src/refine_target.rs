@@ -119,11 +119,14 @@ pub struct RefineConfig {
     /// too and the corners solved again.
     pub final_outlier_px: f64,
     /// LM: each sighting weighs `cos^p` of its marker's view angle (the angle between the marker's normal
-    /// and the line of sight, from the CAD target posed by the tracker), `p` this power (0: all alike). The
-    /// detected corners get worse towards grazing views: on the twin their robust spread grows as 1 / cos
-    /// (0.04 px face-on, 0.085 px at 63 deg, 0.14 px at 75 deg) and their consistent errors faster, so
-    /// the views nearer face-on should fix the corners; 4 is the best of 0-8 on three twin calibration
-    /// recordings (corner RMS 0.097 -> 0.044 mm on `scenarios/target-calibration.toml`).
+    /// and the line of sight, from the CAD target posed by the tracker), `p` this power (0: all alike): the
+    /// inverse variance of a detection error that grows as `1 / cos^(p/2)` from
+    /// [`corner_noise_px`](Self::corner_noise_px) face-on, so a marker seen only at grazing angles leans on
+    /// the priors more. The detected corners do get worse towards grazing views: on the twin their robust
+    /// spread grows as 1 / cos (0.04 px face-on, 0.085 px at 63 deg, 0.14 px at 75 deg) and their
+    /// consistent errors faster; 3-4 were the best of 0-8 on three twin calibration recordings (corner RMS
+    /// 0.097 -> 0.044 mm on `scenarios/target-calibration.toml`, where equal weights with any shape prior
+    /// give 0.076 at best).
     pub view_weight_power: f64,
     /// LM: how junction corners' detections count. With [`JunctionResiduals::Across`] the refined target
     /// names its junctions ([`Target::names_junctions`]), so that the pose counts them the same way.
@@ -722,13 +725,16 @@ fn refine_marker(
         }
     }
     let corners = marker_corners(cad, &x);
-    // The corners' covariance: the measured residual's variance times the inverse normal matrix, carried
-    // to each corner (d corner / d parameters = [turn | I | I at the corner's offset]).
-    let (mut sum, mut n) = (0.0, 0usize);
+    // The corners' covariance: the measured residual's variance (weighted: that of a face-on view, which
+    // the weights scale) times the inverse normal matrix, carried to each corner (d corner / d parameters =
+    // [turn | I | I at the corner's offset]).
+    let (mut sum, mut weighted, mut n) = (0.0, 0.0, 0usize);
     for (k, list) in sightings.iter().enumerate() {
-        for ((s, uv), normal) in list.iter().zip(&across[k]) {
+        for (((s, uv), normal), weight) in list.iter().zip(&across[k]).zip(&weights[k]) {
             if let Some(q) = camera.project(&(poses[*s] * corners[k])) {
-                sum += counted_squared(&(q.coords - uv), normal.as_ref());
+                let squared = counted_squared(&(q.coords - uv), normal.as_ref());
+                sum += squared;
+                weighted += weight * squared;
                 n += if normal.is_some() { 1 } else { 2 };
             }
         }
@@ -736,7 +742,7 @@ fn refine_marker(
     let residual_px = (sum / n.max(1) as f64).sqrt();
     let (hessian, _, turn_jacobian) = normal_equations(&x);
     let sigma_mm = hessian.try_inverse().map_or(f64::INFINITY, |inverse| {
-        let variance = residual_px.max(1e-3).powi(2);
+        let variance = (weighted / n.max(1) as f64).max(1e-6);
         (0..4)
             .map(|k| {
                 let mut a = nalgebra::SMatrix::<f64, 3, 18>::zeros();
@@ -1001,8 +1007,15 @@ mod tests {
             }
         }
         let (camera, observations) = views(&cad, &built_square, 0.02, 0.0, 0.1);
+        // The priors barely count (a tight shape, a loose placement) for either: the weights do not win by
+        // leaning on them.
         let error = |view_weight_power: f64| {
-            let config = RefineConfig { view_weight_power, ..RefineConfig::default() };
+            let config = RefineConfig {
+                view_weight_power,
+                shape_prior_mm: 1e-3,
+                prior_mm: 5.0,
+                ..RefineConfig::default()
+            };
             let (refined, _) = refine_target(&camera, &cad, &observations, &config).unwrap();
             corner_rms_m(&seen(&refined, &observations), &built_square).unwrap()
         };

@@ -180,9 +180,9 @@ pub struct ErrorsSection {
     pub target_face_position_mm: f64,
     /// Orientation of each face about its centre, per axis, degrees.
     pub target_face_rotation_deg: f64,
-    /// Where each flat marker's print lies on its face: every corner moved within the face by about this,
-    /// per axis, mm (the print stays a parallelogram; a tilted marker's print ends at its wedge's low edge,
-    /// so it only moves with its face).
+    /// Where each flat marker's print lies on its face: every corner moved within the face by this, per
+    /// axis, mm (the print shifted, turned and stretched along its sides, a rectangle still; a tilted
+    /// marker's print ends at its wedge's low edge, so it only moves with its face).
     pub target_print_mm: f64,
     /// Relative error of the calibrated focal lengths.
     pub focal_length_rel: f64,
@@ -240,7 +240,7 @@ impl ErrorsSection {
         let fields = [
             ("target_face_position_mm", self.target_face_position_mm, 10.0),
             ("target_face_rotation_deg", self.target_face_rotation_deg, 10.0),
-            ("target_print_mm", self.target_print_mm, 5.0),
+            ("target_print_mm", self.target_print_mm, 1.0),
             ("focal_length_rel", self.focal_length_rel, 0.2),
             ("principal_point_px", self.principal_point_px, 100.0),
             ("distortion_k1", self.distortion_k1, 0.5),

@@ -108,8 +108,8 @@ fn size_of(p: &Isometry3<f64>) -> (f64, f64) {
 }
 
 /// The target as built: each face (the markers of one plane) moved rigidly about its centre, then each flat
-/// marker's print (one without junction corners) moved within its face, each corner by about
-/// `target_print_mm` per axis: shifted, turned and stretched along its sides.
+/// rectangular marker's print (one without junction corners) moved within its face, each corner by
+/// `target_print_mm` per axis (1 sigma): shifted, turned and stretched along its sides.
 pub fn build_target(design: &Target, errors: &ErrorsSection, rng: &mut ChaCha8Rng) -> Target {
     let mut built = design.clone();
     // Moved faces no longer meet exactly: the built target keeps the design's junction corners.
@@ -127,16 +127,18 @@ pub fn build_target(design: &Target, errors: &ErrorsSection, rng: &mut ChaCha8Rn
         }
     }
     if errors.target_print_mm > 0.0 {
-        // Shift, turn and stretch along its sides (a rectangle still, which the renderer draws), each
-        // moving a corner by about a third of the variance.
-        let part = errors.target_print_mm / MM_PER_M / 3f64.sqrt();
+        // Shift, turn and stretch along its sides (a rectangle still, which the renderer draws): per axis a
+        // corner's variance is 2 parts from the shift, 1 from the turn and 2 from the stretch, `part` each.
+        let part = errors.target_print_mm / MM_PER_M / 2.5f64.sqrt();
         for (m, on) in built.markers.iter_mut().zip(design.junction_corners()) {
-            if on.iter().any(|j| *j) {
+            let [tl, tr, _, bl] = m.corners_m;
+            let (right, up) = (tr - tl, tl - bl);
+            // Only rectangular flat prints (a wedge's print ends at its low edge; the renderer draws
+            // rectangles).
+            if on.iter().any(|j| *j) || right.dot(&up).abs() > 1e-9 * right.norm() * up.norm() {
                 continue;
             }
-            let [tl, tr, _, bl] = m.corners_m;
             let centre = m.centre();
-            let (right, up) = (tr - tl, tl - bl);
             let (hx, hy) = (right.norm() / 2.0, up.norm() / 2.0);
             let (u, v) = (right / (2.0 * hx), up / (2.0 * hy));
             let shift = u * (part * standard_normal(rng)) + v * (part * standard_normal(rng));
@@ -594,7 +596,7 @@ mod tests {
             }
         }
         let rms = (squared / corners as f64 / 2.0).sqrt() * MM_PER_M;
-        assert!(corners == 80 && rms > 0.12 && rms < 0.3, "{corners} corners, {rms} mm per axis");
+        assert!(corners == 80 && rms > 0.15 && rms < 0.25, "{corners} corners, {rms} mm per axis");
         // The renderer draws each print as built: points just inside its corners are on it, from in front.
         let scene = SceneGeometry::from_built(&design, &built, &BodyConfig::default()).unwrap();
         for (i, m) in built.markers.iter().enumerate() {
