@@ -146,6 +146,7 @@ fn calibration_recording_refines_the_target() {
     };
     let from_file = refine(&["--detections", &detections]);
     let again = from_file["reprojection_mse_px"]["after"]["mean"].as_f64().unwrap();
+    // Read back exactly (float_roundtrip), the same markers give the same solve to rounding.
     assert!((again - results[0]).abs() < 1e-12 * results[0], "{again} vs {}: {from_file}", results[0]);
     assert_eq!(
         from_file["markers"].as_array().unwrap().len() * 4,

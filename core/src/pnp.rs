@@ -173,12 +173,13 @@ impl PoseEstimator {
         };
         let mut used = Vec::new();
         for (k, d) in detections.iter().enumerate() {
-            let Some(marker) = target.marker(d.id) else { continue };
+            let Some(index) = target.markers.iter().position(|m| m.id == d.id) else { continue };
+            let marker = &target.markers[index];
             if used.iter().any(|(id, _)| *id == d.id) {
                 continue; // a target's ids are unique: a second detection of an id is wrong
             }
             used.push((d.id, k));
-            let on = target.markers.iter().position(|m| m.id == d.id).and_then(|i| junctions.get(i));
+            let on = junctions.get(index);
             for (j, (p, uv)) in marker.corners_m.iter().zip(&d.corners_px).enumerate() {
                 let across = on.and_then(|on| across_side_edge(on, j, &d.corners_px));
                 self.correspondences.push(Correspondence { point_in_target: *p, observed_px: *uv, across });
@@ -401,11 +402,7 @@ impl PoseEstimator {
 /// For corner `j` of a detected marker whose junction corners are `on`: the unit normal of the side edge
 /// from it to its one neighbour clear of the junction, in the image; `None` unless `j` is such a corner.
 fn across_side_edge(on: &[bool; 4], j: usize, corners: &[Point2<f64>; 4]) -> Option<Vector2<f64>> {
-    if !on[j] {
-        return None;
-    }
-    let mut clear = [(j + 3) % 4, (j + 1) % 4].into_iter().filter(|&n| !on[n]);
-    let (Some(partner), None) = (clear.next(), clear.next()) else { return None };
+    let partner = Target::junction_partner(on, j)?;
     let d = (corners[partner] - corners[j]).try_normalize(1e-9)?;
     Some(Vector2::new(-d.y, d.x))
 }
@@ -504,6 +501,7 @@ mod tests {
             (found.camera_from_target.translation.vector - pose.translation.vector).norm()
         };
         let (across, point) = (error(JunctionMode::Across), error(JunctionMode::Point));
+        // Exact corners but for the slides: across, the solve stops at its step tolerance (1e-3 px).
         assert!(across < 1e-6, "across: {across} m");
         assert!(point > 0.1e-3, "point: {point} m");
         // A design (junctions found from its corners) counts them whole unless told otherwise.

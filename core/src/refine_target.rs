@@ -228,9 +228,9 @@ fn junction_partners(target: &Target, mode: JunctionResiduals) -> Vec<Option<usi
     (0..4 * target.markers.len())
         .map(|c| {
             let (i, k) = (c / 4, c % 4);
-            let on = &junctions[i];
-            let clear: Vec<usize> = [(k + 3) % 4, (k + 1) % 4].into_iter().filter(|&n| !on[n]).collect();
-            (mode == JunctionResiduals::Across && on[k] && clear.len() == 1).then(|| 4 * i + clear[0])
+            let partner =
+                Target::junction_partner(&junctions[i], k).filter(|_| mode == JunctionResiduals::Across);
+            partner.map(|p| 4 * i + p)
         })
         .collect()
 }

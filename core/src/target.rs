@@ -150,6 +150,20 @@ impl Target {
             .collect()
     }
 
+    /// For corner `k` of a marker whose junction corners are `on`: its one neighbouring corner clear of the
+    /// junction (the other end of the side edge it slides along), `None` unless `k` is a junction corner
+    /// with exactly one such neighbour.
+    pub fn junction_partner(on: &[bool; 4], k: usize) -> Option<usize> {
+        if !on[k] {
+            return None;
+        }
+        let mut clear = [(k + 3) % 4, (k + 1) % 4].into_iter().filter(|&n| !on[n]);
+        match (clear.next(), clear.next()) {
+            (Some(partner), None) => Some(partner),
+            _ => None,
+        }
+    }
+
     /// Whether any marker names its junction corners ([`TargetMarker::junction`]).
     pub fn names_junctions(&self) -> bool {
         self.markers.iter().any(|m| m.junction.is_some())

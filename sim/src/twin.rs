@@ -595,6 +595,7 @@ mod tests {
                 }
             }
         }
+        // 160 draws (80 corners, two axes, correlated within each of 20 prints): within a quarter of 0.2 mm.
         let rms = (squared / corners as f64 / 2.0).sqrt() * MM_PER_M;
         assert!(corners == 80 && rms > 0.15 && rms < 0.25, "{corners} corners, {rms} mm per axis");
         // The renderer draws each print as built: points just inside its corners are on it, from in front.
