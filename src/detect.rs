@@ -7,7 +7,8 @@ use anyhow::{Result, bail};
 use millpose_core::aruco::{Detection, Detector, DetectorConfig};
 use millpose_core::camera::Camera;
 use millpose_core::image::GrayImage;
-use millpose_core::pnp::{JunctionMode, PoseConfig, PoseEstimator, PoseResult};
+use millpose_core::pnp::{PoseConfig, PoseEstimator, PoseResult};
+use millpose_core::target::JunctionMode;
 use millpose_core::target::Target;
 use serde_json::{Value, json};
 

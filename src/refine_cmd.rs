@@ -11,10 +11,8 @@ use millpose_core::aruco::{Detection, Detector, DetectorConfig};
 use millpose_core::camera::Camera;
 use millpose_core::image::GrayImage;
 use millpose_core::pose::MM_PER_M;
-use millpose_core::refine_target::{
-    JunctionResiduals, Observation, RefineConfig, RefineMethod, corner_rms_m, refine_target,
-};
-use millpose_core::target::Target;
+use millpose_core::refine_target::{Observation, RefineConfig, RefineMethod, corner_rms_m, refine_target};
+use millpose_core::target::{JunctionMode, Target};
 
 /// Refine a marker target's corner positions with poses from the laser tracker (paper Section 2.5).
 ///
@@ -256,11 +254,7 @@ pub fn run(args: &RefineArgs) -> Result<()> {
         min_gap_cells: args.min_gap,
         min_clean_views: args.min_clean_views,
         shape_prior_mm: args.shape_prior,
-        junctions: if args.junctions == "point" {
-            JunctionResiduals::Point
-        } else {
-            JunctionResiduals::Across
-        },
+        junctions: if args.junctions == "point" { JunctionMode::Point } else { JunctionMode::Across },
         view_weight_power: args.view_weight,
         ..RefineConfig::default()
     };

@@ -22,7 +22,8 @@ use millpose_core::aruco::threshold::AdaptiveThreshold;
 use millpose_core::aruco::{Detector, DetectorConfig};
 use millpose_core::camera::Camera;
 use millpose_core::image::GrayImage;
-use millpose_core::pnp::lm::{self, Correspondence, LmConfig};
+use millpose_core::lsq::LmConfig;
+use millpose_core::pnp::reprojection::{self, Correspondence};
 use millpose_core::target::five_face::FiveFaceConfig;
 use nalgebra::{Isometry3, Vector3, Vector6};
 
@@ -75,9 +76,18 @@ fn pose(c: &mut Criterion) {
     // Cold: a start 1-2 degrees and 5-10 mm off (a closed-form start); tracking: the previous frame's pose
     // at 10 Hz, a tenth of that.
     for (label, scale) in [("lm-160", 1.0), ("lm-160-tracking", 0.1)] {
-        let start = lm::perturb(&truth, &(Vector6::new(0.01, -0.02, 0.015, 0.005, 0.004, -0.01) * scale));
+        let start =
+            reprojection::perturb(&truth, &(Vector6::new(0.01, -0.02, 0.015, 0.005, 0.004, -0.01) * scale));
         c.bench_function(&format!("pose/{label}"), |b| {
-            b.iter(|| lm::solve(&camera, black_box(&correspondences), &active, &start, &LmConfig::default()))
+            b.iter(|| {
+                reprojection::solve(
+                    &camera,
+                    black_box(&correspondences),
+                    &active,
+                    &start,
+                    &LmConfig::default(),
+                )
+            })
         });
     }
 }

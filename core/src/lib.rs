@@ -16,6 +16,8 @@ pub mod error;
 pub mod eval;
 pub mod image;
 pub mod linalg;
+pub mod lsq;
+pub mod names;
 pub mod pipeline;
 pub mod pnp;
 pub mod pose;

@@ -5,7 +5,7 @@
 //!
 //! `target.toml` (millimetres in the file, metres inside; the optional `junction = [false, false, true,
 //! true]` names a marker's junction corners where a built or refined target's faces no longer meet exactly,
-//! see [`Target::junction_corners`]; once one marker has it, a marker without it has none):
+//! see [`junction`]; once one marker has it, a marker without it has none):
 //! ```toml
 //! name = "five-face camera target"
 //! dictionary = "DICT_4X4_100"
@@ -15,6 +15,9 @@
 //! ```
 
 pub mod five_face;
+pub mod junction;
+
+pub use junction::{Counted, JunctionMode};
 
 use std::path::Path;
 
@@ -117,64 +120,6 @@ impl Target {
             }
         }
         groups.into_iter().map(|(_, _, members)| members).collect()
-    }
-
-    /// Per marker, which corners are junction corners: they stand (within [`JUNCTION_DISTANCE_M`]) on the
-    /// plane of another of the target's faces ([`plane_groups`](Self::plane_groups)), as the low edge of a
-    /// tilted marker's wedge stands on the face below it. There the print ends where two surfaces meet, and
-    /// in an image the edge between the two corners is where they meet: a face in front cuts it, a gap or
-    /// the other face's shading moves it, so the corners the detector finds there slide along the marker's
-    /// side edges (on the twin by a few tenths of a pixel to 2 px, the same way in every view). The planes
-    /// are unbounded: a corner that happens to lie on a distant face's plane counts too. A target that
-    /// [names its junctions](Self::names_junctions) (a built or refined one, whose faces no longer meet
-    /// exactly) answers with those, a marker without [`TargetMarker::junction`] having none.
-    pub fn junction_corners(&self) -> Vec<[bool; 4]> {
-        if self.names_junctions() {
-            return self.markers.iter().map(|m| m.junction.unwrap_or_default()).collect();
-        }
-        let planes: Vec<(Vector3<f64>, Point3<f64>)> = self
-            .plane_groups()
-            .iter()
-            .map(|g| (self.markers[g[0]].normal(), self.markers[g[0]].corners_m[0]))
-            .collect();
-        self.markers
-            .iter()
-            .map(|m| {
-                let own = m.normal();
-                std::array::from_fn(|k| {
-                    planes.iter().any(|(n, o)| {
-                        n.dot(&own) <= COPLANAR_COS && (m.corners_m[k] - o).dot(n).abs() < JUNCTION_DISTANCE_M
-                    })
-                })
-            })
-            .collect()
-    }
-
-    /// For corner `k` of a marker whose junction corners are `on`: its one neighbouring corner clear of the
-    /// junction (the other end of the side edge it slides along), `None` unless `k` is a junction corner
-    /// with exactly one such neighbour.
-    pub fn junction_partner(on: &[bool; 4], k: usize) -> Option<usize> {
-        if !on[k] {
-            return None;
-        }
-        let mut clear = [(k + 3) % 4, (k + 1) % 4].into_iter().filter(|&n| !on[n]);
-        match (clear.next(), clear.next()) {
-            (Some(partner), None) => Some(partner),
-            _ => None,
-        }
-    }
-
-    /// Whether any marker names its junction corners ([`TargetMarker::junction`]).
-    pub fn names_junctions(&self) -> bool {
-        self.markers.iter().any(|m| m.junction.is_some())
-    }
-
-    /// Names every marker's junction corners (`flags` in marker order; `None`: names none, so that they are
-    /// found from the corners again).
-    pub fn name_junctions(&mut self, flags: Option<&[[bool; 4]]>) {
-        for (i, m) in self.markers.iter_mut().enumerate() {
-            m.junction = flags.map(|f| f.get(i).copied().unwrap_or_default());
-        }
     }
 
     /// Reads `target.toml`.
