@@ -460,7 +460,6 @@ fn log_run(log: &RunLog, twin: &Twin, times: &[f64], report: &ProcessReport) -> 
 /// tracker-derived poses that `millpose refine-target` reads.
 fn run_calibration(args: &RunArgs, scenario: Scenario) -> Result<()> {
     use millpose_core::progress::Progress;
-    use rand::SeedableRng;
     let name = scenario.file.name.clone();
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&name));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
@@ -476,7 +475,13 @@ fn run_calibration(args: &RunArgs, scenario: Scenario) -> Result<()> {
     let calibrated_camera_from_fb = twin.calibration.fb_from_camera.inverse();
     let motion = &twin.scenario.file.calibration;
     let poses = twin.calibration_poses(count, motion.amplitude_deg, &motion.headings_deg);
-    let mut rng = rand::rngs::ChaCha8Rng::seed_from_u64(twin.scenario.file.seed ^ 0x7472_6163);
+    // The AT960 that measures the machining run measures the calibration motion: its noise is the
+    // scenario's tracker stream.
+    let mut tracker = millpose_sim::tracker::Tracker::new(
+        twin.machining.tracker,
+        twin.cell.fb_from_tracker,
+        nalgebra::Isometry3::identity(),
+    );
     progress.job(format!("rendering {count} calibration frames on {}", rig.adapter()));
     progress.start("frames", count as u64);
     let (mut recorded, mut truth) = (Vec::with_capacity(count), Vec::with_capacity(count));
@@ -489,8 +494,8 @@ fn run_calibration(args: &RunArgs, scenario: Scenario) -> Result<()> {
             .with_context(|| format!("writing {}", out.join(&file).display()))?;
         // Eq. 30: the tracker measures the target's pose in FB (5 um, 0.005 deg); the calibrated camera pose
         // brings it into the camera frame.
-        let noise = millpose_sim::twin::tracker_noise(&mut rng);
-        let measured = calibrated_camera_from_fb * fb_from_target * noise;
+        let tracker_from_target = tracker.measure(fb_from_target);
+        let measured = calibrated_camera_from_fb * tracker.tool_in_fb(&tracker_from_target);
         recorded
             .push(json!({"path": file, "time_s": time_s, "camera_from_target": PoseTruth::of(&measured)}));
         truth.push(json!({

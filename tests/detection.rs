@@ -16,7 +16,7 @@ use nalgebra::Point2;
 
 #[test]
 fn finds_rendered_markers_with_subpixel_corners() {
-    let mut rng = common::Lcg(99);
+    let mut rng = common::TestRng::new(99);
     let mut worst: f64 = 0.0;
     let mut found = 0;
     for trial in 0..12 {
@@ -53,7 +53,7 @@ fn finds_rendered_markers_with_subpixel_corners() {
 
 #[test]
 fn nothing_is_found_in_noise_and_blank_images() {
-    let mut rng = common::Lcg(5);
+    let mut rng = common::TestRng::new(5);
     let mut detector = Detector::new(DetectorConfig::default(), 320, 240);
     let mut out = Vec::new();
     for level in [0u8, 128, 255] {
@@ -72,7 +72,7 @@ fn nothing_is_found_in_noise_and_blank_images() {
 /// lies inside the image.
 #[test]
 fn fuzzed_images_never_panic() {
-    let mut rng = common::Lcg(2024);
+    let mut rng = common::TestRng::new(2024);
     let mut detector = Detector::new(DetectorConfig::default(), 64, 64);
     let mut out = Vec::new();
     for round in 0..300 {
@@ -113,7 +113,7 @@ fn damaged_image_files_are_errors() {
     let path = dir.path().join("m.png");
     image.save_png(&path).unwrap();
     let good = std::fs::read(&path).unwrap();
-    let mut rng = common::Lcg(77);
+    let mut rng = common::TestRng::new(77);
     for i in 0..200 {
         let mut bytes = good.clone();
         if i % 2 == 0 {

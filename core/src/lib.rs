@@ -22,6 +22,7 @@ pub mod pipeline;
 pub mod pnp;
 pub mod pose;
 pub mod progress;
+pub mod random;
 pub mod recording;
 pub mod refine_target;
 pub mod sources;

@@ -128,11 +128,8 @@ mod tests {
     #[test]
     fn var1_fit_recovers_a_known_transition() {
         // A deterministic pseudo-random innovation sequence.
-        let mut state = 12345u64;
-        let mut noise = || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            ((state >> 11) as f64 / (1u64 << 53) as f64) - 0.5
-        };
+        let mut rng = crate::random::SplitMix64::new(12345);
+        let mut noise = || rng.uniform() - 0.5;
         let a = [[0.8, 0.1], [-0.2, 0.5]];
         let n = 20000;
         let mut r = DMatrix::zeros(n, 2);

@@ -9,7 +9,6 @@ use millpose_core::Error;
 use millpose_core::correct::lstm::features::FEATURES;
 use millpose_core::correct::lstm::model::{LstmState, LstmWeights};
 use millpose_core::correct::lstm::net::LstmNet;
-use millpose_core::correct::lstm::rng::SplitMix64;
 use millpose_core::correct::lstm::{Lstm, LstmConfig, LstmModel};
 use millpose_core::correct::{Corrector, LmOnly, Method};
 use millpose_core::dataset::{self, Process};
@@ -17,6 +16,7 @@ use millpose_core::eval::paper::paper_figures;
 use millpose_core::eval::{self, CrossValidationConfig};
 use millpose_core::pose::XyzRpy;
 use millpose_core::progress::{NoProgress, Progress};
+use millpose_core::random::SplitMix64;
 use millpose_core::recording::{DATASET_SAMPLE_PERIOD_SECS, Measurement, Recording, Sample};
 
 /// A machining-like recording whose LM error follows the torques with memory: torques change in random

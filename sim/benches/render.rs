@@ -9,14 +9,13 @@
 #![allow(clippy::unwrap_used, reason = "benchmarks fail loudly")]
 
 use criterion::{Criterion, criterion_group, criterion_main};
+use millpose_core::random::FrameStream;
 use millpose_core::target::five_face::FiveFaceConfig;
 use millpose_sim::cell::Cell;
 use millpose_sim::render::geometry::{BodyConfig, Cylinder, SceneGeometry};
 use millpose_sim::render::{FrameScene, RenderSettings, Renderer, Sensor, SensorConfig};
 use millpose_sim::scenario::default_camera;
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
-use rand::SeedableRng;
-use rand::rngs::ChaCha8Rng;
 
 fn scene() -> SceneGeometry {
     let target = FiveFaceConfig::default().build();
@@ -62,7 +61,7 @@ fn render(c: &mut Criterion) {
     let mut radiance = Vec::new();
     renderer.render(&FrameScene { camera_from_target: &poses, face_gain: &[] }, &mut radiance).unwrap();
     let mut sensor = Sensor::new(&camera, &SensorConfig::default()).unwrap();
-    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut rng = FrameStream::Sensor.rng(1, 0);
     group.bench_function("sensor-640x480", |b| {
         b.iter(|| sensor.expose(&radiance, 1.4, true, &mut rng).unwrap())
     });

@@ -9,8 +9,6 @@
 //! plant steps.
 
 use nalgebra::{Isometry3, Point3, Vector3};
-use rand::SeedableRng;
-use rand::rngs::ChaCha8Rng;
 
 use crate::cell::Cell;
 use crate::error::{Error, Result};
@@ -24,6 +22,7 @@ use crate::robot::model::RobotModel;
 use crate::robot::plant::{Plant, PlantConfig};
 use crate::tracker::{Tracker, TrackerConfig};
 use millpose_core::progress::Progress;
+use millpose_core::random::Stream;
 
 /// Settings of a run.
 #[derive(Clone, Debug, PartialEq)]
@@ -44,7 +43,7 @@ pub struct MachiningConfig {
     pub tracker: TrackerConfig,
     /// Inverse kinematics.
     pub ik: IkConfig,
-    /// Seed of the torque-report noise.
+    /// Seed of the torque-report noise (the scenario's: the noise is its [`Stream::Torques`]).
     pub seed: u64,
     /// Apply the cutting forces (off: air cutting, for comparisons).
     pub cutting_forces: bool,
@@ -223,7 +222,7 @@ pub fn simulate_with(
         plant.step(None)?;
     }
     let mut tracker = Tracker::new(config.tracker, cell.fb_from_tracker, cell.probe_from_tool());
-    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    let mut rng = Stream::Torques.rng(config.seed);
     let steps = (config.duration_secs / dt).round() as usize;
     let sample_every = ((1.0 / config.sample_rate_hz) / dt).round().max(1.0) as usize;
     let mut samples = Vec::with_capacity(steps / sample_every + 1);

@@ -9,11 +9,9 @@
 //! probe's orientation). `fb_from_tracker` and `probe_from_tool` come from the cell's calibration, which may
 //! be off from the truth by configured errors.
 
+use millpose_core::random::{Stream, standard_normal};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
-
-use crate::robot::controller::standard_normal;
 
 /// Settings of the tracker.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -26,7 +24,7 @@ pub struct TrackerConfig {
     pub tracker_calibration_error: Isometry3<f64>,
     /// Error of the calibrated `probe_from_tool`.
     pub probe_calibration_error: Isometry3<f64>,
-    /// Seed of the noise.
+    /// Seed of the noise (the scenario's: the noise is its [`Stream::Tracker`]).
     pub seed: u64,
 }
 
@@ -63,7 +61,7 @@ impl Tracker {
             fb_from_tracker,
             calibrated_fb_from_tracker: fb_from_tracker * config.tracker_calibration_error,
             calibrated_probe_from_tool: probe_from_tool * config.probe_calibration_error,
-            rng: ChaCha8Rng::seed_from_u64(config.seed),
+            rng: Stream::Tracker.rng(config.seed),
             config,
         }
     }

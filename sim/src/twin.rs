@@ -6,7 +6,6 @@
 //! is wrong for the physical reasons the real cell's is.
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
-use rand::SeedableRng;
 use rand::rngs::ChaCha8Rng;
 use serde::Serialize;
 
@@ -15,6 +14,7 @@ use millpose_core::image::GrayImage;
 use millpose_core::pipeline::{Calibration, SampleSchedule};
 use millpose_core::pose::MM_PER_M;
 use millpose_core::progress::Progress;
+use millpose_core::random::{Stream, standard_normal};
 use millpose_core::recording::JOINTS;
 use millpose_core::sources::{CameraFrame, CameraSource, TorqueSource, TrackerSource};
 use millpose_core::target::Target;
@@ -24,7 +24,6 @@ use crate::cell::Cell;
 use crate::machining::{MachiningConfig, MachiningRun, MachiningSample, last_sample_time, simulate};
 use crate::process::paths::ProcessSpec;
 use crate::render::rig::{CameraRig, MarkerTruth};
-use crate::render::sensor::standard_normal;
 use crate::scenario::{ErrorsSection, Scenario};
 
 /// Rate of the kept machining samples: the frames' exposures interpolate between them.
@@ -97,11 +96,6 @@ fn perturbation(rng: &mut ChaCha8Rng, mm: f64, deg: f64) -> Isometry3<f64> {
     Isometry3::from_parts(Translation3::from(t), UnitQuaternion::from_scaled_axis(r))
 }
 
-/// The AT960's error on a measured pose (5 um per axis, 0.005 deg per axis).
-pub fn tracker_noise(rng: &mut ChaCha8Rng) -> Isometry3<f64> {
-    perturbation(rng, 0.005, 0.005)
-}
-
 /// The angle (deg) and distance (mm) of a rigid motion.
 fn size_of(p: &Isometry3<f64>) -> (f64, f64) {
     (p.translation.vector.norm() * MM_PER_M, p.rotation.angle().to_degrees())
@@ -170,13 +164,13 @@ impl Twin {
         let cell = scenario.cell();
         let mut config = MachiningConfig::new(ProcessSpec::of(scenario.process), duration);
         config.seed = scenario.file.seed;
-        config.tracker.seed = scenario.file.seed ^ 0x0074_7261_636b_6572;
+        config.tracker.seed = scenario.file.seed;
         config.sample_rate_hz = MACHINING_SAMPLE_RATE_HZ;
         let run = MachiningRun { samples: Vec::new(), steps: 0 };
         let fb_from_camera = scenario.fb_from_camera(&cell)?;
 
         let e = scenario.file.errors;
-        let mut rng = ChaCha8Rng::seed_from_u64(scenario.file.seed ^ 0x6572_726f_7273);
+        let mut rng = Stream::CellErrors.rng(scenario.file.seed);
         let calibrated = scenario.camera;
         let mut camera = calibrated;
         let focal = 1.0 + e.focal_length_rel * standard_normal(&mut rng);
@@ -577,7 +571,7 @@ mod tests {
     fn prints_move_within_their_faces_and_are_drawn_there() {
         let design = FiveFaceConfig::default().build();
         let errors = ErrorsSection { target_print_mm: 0.2, ..ErrorsSection::none() };
-        let built = build_target(&design, &errors, &mut ChaCha8Rng::seed_from_u64(3));
+        let built = build_target(&design, &errors, &mut Stream::CellErrors.rng(3));
         let junctions = design.junction_corners();
         let (mut squared, mut corners) = (0.0, 0);
         for ((d, b), on) in design.markers.iter().zip(&built.markers).zip(&junctions) {

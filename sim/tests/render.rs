@@ -10,6 +10,7 @@ use std::path::Path;
 use millpose_core::aruco::{Detector, DetectorConfig};
 use millpose_core::camera::{Camera, Distortion};
 use millpose_core::progress::NoProgress;
+use millpose_core::random::FrameStream;
 use millpose_core::target::five_face::FiveFaceConfig;
 use millpose_sim::cell::Cell;
 use millpose_sim::machining::{MachiningConfig, MachiningRun, simulate};
@@ -19,8 +20,6 @@ use millpose_sim::render::rig::CameraRig;
 use millpose_sim::render::{FrameScene, RenderSettings, Renderer, Sensor, SensorConfig};
 use millpose_sim::scenario::Scenario;
 use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector3};
-use rand::SeedableRng;
-use rand::rngs::ChaCha8Rng;
 
 fn scenario(extra: &str) -> Scenario {
     let text = format!("name = \"test\"\nprocess = \"milling-1\"\nduration_s = 4.0\nseed = 3\n{extra}");
@@ -197,7 +196,7 @@ fn noise_statistics_match_the_sensor_model() {
                 ..SensorConfig::default()
             };
             let mut sensor = Sensor::new(&camera, &config).unwrap();
-            let mut rng = ChaCha8Rng::seed_from_u64(bits as u64 * 100 + (level * 100.0) as u64);
+            let mut rng = FrameStream::Sensor.rng(bits as u64 * 100 + (level * 100.0) as u64, 0);
             let (mut sum, mut sum2, mut n) = (0.0, 0.0, 0.0);
             for _ in 0..4 {
                 let image = sensor.expose(&radiance, 2.0, true, &mut rng).unwrap();
@@ -294,7 +293,7 @@ fn optics_blur_and_vignetting_do_what_they_say() {
     let config =
         SensorConfig { vignetting_corner: 0.8, lens_blur_px: 0.0, noise: false, ..SensorConfig::default() };
     let mut sensor = Sensor::new(&camera, &config).unwrap();
-    let image = sensor.expose(&flat, 1.35, false, &mut ChaCha8Rng::seed_from_u64(1)).unwrap();
+    let image = sensor.expose(&flat, 1.35, false, &mut FrameStream::Sensor.rng(1, 0)).unwrap();
     let centre = f64::from(image.data[241 * 640 + 319]) - config.black_level_dn;
     let corner = f64::from(image.data[0]) - config.black_level_dn;
     assert!((corner / centre - 0.8).abs() < 0.02, "corner / centre {:.3}", corner / centre);

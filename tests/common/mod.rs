@@ -11,6 +11,7 @@
 use std::path::PathBuf;
 
 use millpose_core::pose::XyzRpy;
+use millpose_core::random::SplitMix64;
 use millpose_core::recording::{DATASET_SAMPLE_PERIOD_SECS, Recording, Sample};
 use nalgebra::Vector3;
 
@@ -28,20 +29,23 @@ pub fn dataset_dir() -> Option<PathBuf> {
     }
 }
 
-/// A deterministic uniform in [-0.5, 0.5).
-pub struct Lcg(pub u64);
+/// Deterministic test data: uniforms in [-0.5, 0.5) from the core's SplitMix64 stream of a seed.
+pub struct TestRng(SplitMix64);
 
-impl Lcg {
+impl TestRng {
+    pub fn new(seed: u64) -> Self {
+        Self(SplitMix64::new(seed))
+    }
+
     pub fn next(&mut self) -> f64 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 11) as f64 / (1u64 << 53) as f64) - 0.5
+        self.0.uniform() - 0.5
     }
 }
 
 /// A synthetic machining-like recording: a tool path, torques that depend on the pose, and an LM pose
 /// whose error is a smooth function of the torques plus a little noise (so correction methods can win).
 pub fn synthetic_recording(rows: usize, seed: u64) -> Recording {
-    let mut rng = Lcg(seed);
+    let mut rng = TestRng::new(seed);
     let samples = (0..rows)
         .map(|i| {
             let t = i as f64 * 0.05;

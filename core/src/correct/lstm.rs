@@ -26,7 +26,6 @@
 pub mod features;
 pub mod model;
 pub mod net;
-pub mod rng;
 pub mod train;
 
 use crate::correct::{Corrector, Method};

@@ -287,14 +287,9 @@ mod tests {
         let path = dir.path().join("a.mat");
         write_n_by_6(&path, "a", &sample_rows(50)).unwrap();
         let good = std::fs::read(&path).unwrap();
-        // A small deterministic xorshift: truncations and byte flips all over the file.
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            state
-        };
+        // Truncations and byte flips all over the file, from a deterministic stream.
+        let mut rng = crate::random::SplitMix64::new(17);
+        let mut next = || rng.next_u64();
         let bad = dir.path().join("bad.mat");
         let mut errors = 0;
         for i in 0..400 {

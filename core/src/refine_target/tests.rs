@@ -8,12 +8,9 @@ use crate::target::JunctionMode;
 use crate::target::five_face::FiveFaceConfig;
 use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
 
-/// A deterministic pseudo-random value in [-1, 1).
+/// A deterministic pseudo-random value in [-1, 1), the `k`-th of the test data's stream.
 fn noise(k: usize) -> f64 {
-    let mut z = (k as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15) ^ 0x5851_f42d;
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    ((z ^ (z >> 31)) >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+    2.0 * crate::random::splitmix::uniform_at(0x5851_f42d, k as u64) - 1.0
 }
 
 /// Settings for [`setup`]'s target, whose prints are distorted (each corner moved on its own, by 0.3

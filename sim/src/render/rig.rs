@@ -3,17 +3,18 @@
 //! exact truth (every visible marker's projected corners and the target's pose).
 
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use rand::RngExt;
 use rand::rngs::ChaCha8Rng;
-use rand::{RngExt, SeedableRng};
 use serde::Serialize;
 
 use millpose_core::camera::Camera;
 use millpose_core::pose::MM_PER_M;
+use millpose_core::random::{FrameStream, Stream, standard_normal};
 use millpose_core::target::Target;
 
 use super::geometry::{Background, BodyConfig, Cylinder, SceneGeometry};
 use super::gpu::{FrameScene, RenderSettings, Renderer};
-use super::sensor::{Sensor, SensorConfig, SensorImage, standard_normal};
+use super::sensor::{Sensor, SensorConfig, SensorImage};
 use crate::cell::Cell;
 use crate::machining::MachiningSample;
 use crate::{Error, Result};
@@ -191,7 +192,7 @@ impl CameraRig {
                 format!("{} is outside [0, 0.5)", config.face_gain_spread),
             ));
         }
-        let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x6c69_6768_7473);
+        let mut rng = Stream::Lights.rng(config.seed);
         let face_gain = scene
             .faces
             .iter()
@@ -229,20 +230,15 @@ impl CameraRig {
     /// The frame clock: timestamp of frame `index` (starting at `t0_s`) and whether it is delivered.
     pub fn clock(&self, index: usize, t0_s: f64) -> (f64, bool) {
         let c = self.sensor.config();
-        let mut rng = self.frame_rng(index, 1);
+        let mut rng = self.frame_rng(index, FrameStream::Clock);
         let jitter = c.timestamp_jitter_s * standard_normal(&mut rng);
         let dropped = c.drop_rate > 0.0 && rng.random::<f64>() < c.drop_rate;
         (t0_s + index as f64 / c.frame_rate_hz + jitter, !dropped)
     }
 
-    fn frame_rng(&self, index: usize, stream: u64) -> ChaCha8Rng {
-        // Each frame and purpose has its own generator, so frames do not depend on which others were made.
-        let mut z = self.seed
-            ^ (index as u64).wrapping_mul(0x9e37_79b9_7f4a_7c15)
-            ^ stream.wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        ChaCha8Rng::seed_from_u64(z ^ (z >> 31))
+    /// Each frame and purpose has its own generator, so frames do not depend on which others were made.
+    fn frame_rng(&self, index: usize, stream: FrameStream) -> ChaCha8Rng {
+        stream.rng(self.seed, index)
     }
 
     /// Renders frame `index` at `time_s` (mid-exposure) from the run's target poses; `noise` false gives a
@@ -291,7 +287,7 @@ impl CameraRig {
             &FrameScene { camera_from_target: poses, face_gain: &self.face_gain },
             &mut self.radiance,
         )?;
-        let mut rng = self.frame_rng(index, 2);
+        let mut rng = self.frame_rng(index, FrameStream::Sensor);
         let distance = (mid * self.scene().bounding_sphere().0).coords.norm();
         let region =
             self.renderer.last_region().map(|r| (r.x0 as usize, r.y0 as usize, r.x1 as usize, r.y1 as usize));

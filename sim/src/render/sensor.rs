@@ -13,6 +13,8 @@ use serde::{Deserialize, Serialize};
 
 use millpose_core::camera::Camera;
 use millpose_core::image::GrayImage;
+use millpose_core::random::normal::{POISSON_NORMAL_ABOVE, poisson_small};
+use millpose_core::random::{FrameStream, counter};
 
 use crate::{Error, Result};
 
@@ -407,8 +409,8 @@ impl Sensor {
                 for j in 0..out.len() {
                     let mean_e = (r[j] * v[j]).max(0.0) * model.full_well_e;
                     if mean_e < POISSON_NORMAL_ABOVE as f32 {
-                        let mut uniforms = SplitMix(mix64(key ^ DARK_KEY) ^ u64::from(first + j as u32));
-                        let e = poisson_small(f64::from(mean_e), &mut || uniforms.next_f64()) as f32
+                        let mut uniforms = FrameStream::dark_pixel(key, first + j as u32);
+                        let e = poisson_small(f64::from(mean_e), &mut || uniforms.uniform()) as f32
                             + model.read_e * z[j];
                         out[j] = model.dn(e);
                     }
@@ -421,8 +423,6 @@ impl Sensor {
 
 /// Pixels exposed at a time (the normals of a chunk are drawn first, then the arithmetic runs over it).
 const NOISE_CHUNK: usize = 512;
-/// Another stream of the frame's key, for the dark pixels' Poisson draws.
-const DARK_KEY: u64 = 0x6461_726b_2070_6978;
 
 /// The per-pixel constants of the noisy exposure, f32.
 struct PixelModel {
@@ -449,7 +449,7 @@ fn chunk_normals(table: &[f32], key: u64, first: u32, z: &mut [f32]) {
     let mut bits = [0u32; NOISE_CHUNK];
     let bits = &mut bits[..z.len()];
     for (j, b) in bits.iter_mut().enumerate() {
-        *b = pixel_bits(key, first + j as u32);
+        *b = counter::bits32(key, first + j as u32);
     }
     for (zj, &b) in z.iter_mut().zip(bits.iter()) {
         *zj = table_normal(table, b);
@@ -475,59 +475,6 @@ fn expose_chunk(
         *o = model.dn(e);
     }
     dark != 0
-}
-
-/// Mean electrons above which shot noise is drawn from the normal limit of the Poisson distribution.
-const POISSON_NORMAL_ABOVE: f64 = 30.0;
-
-/// 32 well-mixed bits of the frame's `key` and a pixel's `counter`: two rounds of a 32-bit integer hash
-/// (Wellons' lowbias32: xor-shift, multiply, xor-shift, multiply, xor-shift), the key's halves mixed in
-/// before each, so each frame key gives its own permutation of the pixels' draws.
-#[inline]
-fn pixel_bits(key: u64, counter: u32) -> u32 {
-    let round = |mut x: u32| {
-        x ^= x >> 16;
-        x = x.wrapping_mul(0x7feb_352d);
-        x ^= x >> 15;
-        x = x.wrapping_mul(0x846c_a68b);
-        x ^ (x >> 16)
-    };
-    round(round(counter ^ key as u32) ^ (key >> 32) as u32)
-}
-
-/// SplitMix64's output function of `z`.
-#[inline]
-fn mix64(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-    z ^ (z >> 31)
-}
-
-/// A SplitMix64 stream (for the rare dark pixels that need several uniforms).
-struct SplitMix(u64);
-
-impl SplitMix {
-    fn next_f64(&mut self) -> f64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let z = mix64(self.0);
-        // 53 random bits in [0, 1).
-        (z >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
-    }
-}
-
-/// A Poisson draw of a small `mean` (below [`POISSON_NORMAL_ABOVE`]) by multiplying uniforms.
-fn poisson_small(mean: f64, uniform: &mut dyn FnMut() -> f64) -> f64 {
-    if mean <= 0.0 {
-        return 0.0;
-    }
-    let limit = (-mean).exp();
-    let mut k = 0.0;
-    let mut p = uniform();
-    while p > limit {
-        k += 1.0;
-        p *= uniform();
-    }
-    k
 }
 
 const NORMAL_TABLE_BITS: u32 = 16;
@@ -621,25 +568,6 @@ fn erfc(x: f64) -> f64 {
     if x >= 0.0 { r } else { 2.0 - r }
 }
 
-/// A standard normal draw (Box-Muller).
-pub fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
-    let u2: f64 = rng.random::<f64>();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
-}
-
-/// A Poisson draw of mean `mean`: exact (by multiplication of uniforms) below 30, the normal
-/// approximation with a continuity-free continuous value above (the electrons are scaled to DN after).
-pub fn poisson(mean: f64, rng: &mut ChaCha8Rng) -> f64 {
-    if mean <= 0.0 {
-        return 0.0;
-    }
-    if mean < POISSON_NORMAL_ABOVE {
-        return poisson_small(mean, &mut || rng.random::<f64>());
-    }
-    mean + mean.sqrt() * standard_normal(rng)
-}
-
 /// In-place separable Gaussian blur (clamped borders), kernel out to 3 sigma.
 pub fn gaussian_blur(data: &mut [f32], width: usize, height: usize, sigma: f64) {
     let radius = (3.0 * sigma).ceil() as usize;
@@ -687,7 +615,7 @@ pub fn gaussian_blur(data: &mut [f32], width: usize, height: usize, sigma: f64) 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use rand::SeedableRng;
+    use millpose_core::random::poisson;
 
     #[test]
     fn normal_quantiles_and_table_draws_are_right() {
@@ -701,7 +629,7 @@ mod tests {
         let (mut sum, mut sum2, mut beyond2) = (0.0, 0.0, 0usize);
         // Consecutive counters, as the pixels of a frame draw them.
         for i in 0..n {
-            let z = f64::from(table_normal(table, pixel_bits(3, i)));
+            let z = f64::from(table_normal(table, counter::bits32(3, i)));
             sum += z;
             sum2 += z * z;
             beyond2 += usize::from(z.abs() > 2.0);
@@ -729,9 +657,9 @@ mod tests {
                         radiance[y * 64 + x] = if (x + y) % 3 == 0 { 0.9 } else { 0.05 };
                     }
                 }
-                let mut rng = ChaCha8Rng::seed_from_u64(1);
+                let mut rng = FrameStream::Sensor.rng(1, 0);
                 let whole = sensor.expose(&radiance, 1.0, true, &mut rng).unwrap();
-                let mut rng = ChaCha8Rng::seed_from_u64(1);
+                let mut rng = FrameStream::Sensor.rng(1, 0);
                 let part = sensor
                     .expose_in_region(&radiance, &background, Some((x0, y0, x1, y1)), 1.0, true, &mut rng)
                     .unwrap();
@@ -750,7 +678,7 @@ mod tests {
             ..SensorConfig::default()
         };
         let mut sensor = Sensor::new(&camera, &config).unwrap();
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mut rng = FrameStream::Sensor.rng(1, 0);
         let radiance = [0.0, 0.5, 1.0, 2.0, 0.25, 0.75, 0.1, 0.2, 0.3, 0.4, 0.6, 0.9];
         let image = sensor.expose(&radiance, 1.0, false, &mut rng).unwrap();
         let expect: Vec<u16> =
@@ -769,7 +697,7 @@ mod tests {
             ..SensorConfig::default()
         };
         let mut sensor = Sensor::new(&camera, &config).unwrap();
-        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let mut rng = FrameStream::Sensor.rng(11, 0);
         let flat = vec![0.5f32; w * h];
         let deviations = |data: &[u16]| -> Vec<f64> {
             let mean = data.iter().map(|&v| f64::from(v)).sum::<f64>() / data.len() as f64;
@@ -808,7 +736,7 @@ mod tests {
 
     #[test]
     fn poisson_mean_and_variance() {
-        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut rng = FrameStream::Sensor.rng(7, 0);
         for mean in [0.5, 4.0, 25.0, 400.0] {
             let n = 40_000;
             let draws: Vec<f64> = (0..n).map(|_| poisson(mean, &mut rng)).collect();

@@ -7,8 +7,8 @@
 //! The drives' torque reports are the gearbox torques with sensor noise, read out at the controller's
 //! reporting rate (10 Hz in the paper's cell).
 
+use millpose_core::random::standard_normal;
 use nalgebra::Vector3;
-use rand::RngExt;
 use rand::rngs::ChaCha8Rng;
 
 use super::dynamics::Dynamics;
@@ -71,11 +71,4 @@ impl Controller {
     pub fn report(&self, torques_nm: &Joints, rng: &mut ChaCha8Rng) -> Joints {
         std::array::from_fn(|i| torques_nm[i] + self.config.torque_noise_nm[i] * standard_normal(rng))
     }
-}
-
-/// A standard normal draw (Box-Muller; two uniforms per draw keep the stream simple to reproduce).
-pub fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
-    let u1: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
-    let u2: f64 = rng.random::<f64>();
-    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
 }

@@ -19,10 +19,10 @@ use serde::{Deserialize, Serialize};
 
 use super::LstmConfig;
 use super::features::{FEATURE_NAMES, FEATURES, FeatureStream, Standardiser};
-use super::rng::SplitMix64;
 use crate::correct::Corrector;
 use crate::correct::features::{OUTPUT_NAMES, OUTPUTS};
 use crate::pose::XyzRpy;
+use crate::random::SplitMix64;
 use crate::recording::Measurement;
 use crate::{Error, Result};
 

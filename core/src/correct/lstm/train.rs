@@ -1,7 +1,7 @@
 //! Training: windows of consecutive training rows, batches with input noise, Adam with cosine decay and
 //! global gradient-norm clipping on the candle graph of [`net`](super::net).
 //!
-//! Determinism: every random draw comes from [`SplitMix64`] streams of the seed (initialisation, window
+//! Determinism: every random draw comes from [`TrainingStream`]s of the seed (initialisation, window
 //! starts, noise), and the candle CPU kernels used here give the same bits whatever the thread count:
 //! elementwise kernels split their output into chunks, reductions run on one thread, and gemm splits the
 //! output matrix into blocks between threads while each block accumulates over the inner dimension in the
@@ -15,20 +15,15 @@ use super::LstmConfig;
 use super::features::{FEATURES, FeatureStream, NOISELESS_FEATURES, Standardiser, residual};
 use super::model::{LstmModel, LstmWeights, TrainingRecord};
 use super::net::LstmNet;
-use super::rng::SplitMix64;
 use crate::correct::features::{OUTPUTS, paper_inputs};
 use crate::pose::MM_PER_M;
 use crate::progress::Progress;
+use crate::random::TrainingStream;
 use crate::recording::Sample;
 use crate::{Error, Result};
 
 /// The precision of training.
 const DTYPE: DType = DType::F32;
-
-/// Random streams of one seed.
-const INIT_STREAM: u64 = 1;
-const WINDOW_STREAM: u64 = 2;
-const NOISE_STREAM: u64 = 3;
 
 fn numerical(reason: impl std::fmt::Display) -> Error {
     Error::Numerical { what: "LSTM training".to_string(), reason: reason.to_string() }
@@ -100,14 +95,14 @@ pub fn train(config: &LstmConfig, training: &[Sample], progress: &dyn Progress) 
     }
 
     let initial =
-        LstmWeights::initial(config.hidden, FEATURES, &mut SplitMix64::stream(config.seed, INIT_STREAM));
+        LstmWeights::initial(config.hidden, FEATURES, &mut TrainingStream::LstmInit.rng(config.seed));
     let net = LstmNet::new(&initial, DTYPE).map_err(numerical)?;
     let vars = net.vars();
     let params =
         ParamsAdamW { lr: config.learning_rate, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay: 0.0 };
     let mut optimiser = AdamW::new(vars.clone(), params).map_err(numerical)?;
-    let mut window_rng = SplitMix64::stream(config.seed, WINDOW_STREAM);
-    let mut noise_rng = SplitMix64::stream(config.seed, NOISE_STREAM);
+    let mut window_rng = TrainingStream::LstmWindows.rng(config.seed);
+    let mut noise_rng = TrainingStream::LstmNoise.rng(config.seed);
     let noisy: [bool; FEATURES] = std::array::from_fn(|k| !NOISELESS_FEATURES.contains(&k));
 
     let mut xb = vec![0.0f32; window * batch * FEATURES];

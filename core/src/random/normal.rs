@@ -1,0 +1,41 @@
+//! Distributions over any generator of the `rand` crate.
+
+use rand::{Rng, RngExt};
+
+/// A standard normal draw (Box-Muller, one value per two uniforms: a draw's place in its stream is fixed,
+/// which keeps streams simple to reproduce).
+pub fn standard_normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
+    let u1: f64 = rng.random::<f64>().max(f64::MIN_POSITIVE);
+    let u2: f64 = rng.random::<f64>();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+/// Mean below which [`poisson`] draws exactly; above, from the normal limit.
+pub const POISSON_NORMAL_ABOVE: f64 = 30.0;
+
+/// A Poisson draw of a small `mean` by multiplying `uniform`s in [0, 1).
+pub fn poisson_small(mean: f64, uniform: &mut dyn FnMut() -> f64) -> f64 {
+    if mean <= 0.0 {
+        return 0.0;
+    }
+    let limit = (-mean).exp();
+    let mut k = 0.0;
+    let mut p = uniform();
+    while p > limit {
+        k += 1.0;
+        p *= uniform();
+    }
+    k
+}
+
+/// A Poisson draw of mean `mean`: exact (by multiplication of uniforms) below [`POISSON_NORMAL_ABOVE`],
+/// the normal approximation, continuous, above.
+pub fn poisson<R: Rng + ?Sized>(mean: f64, rng: &mut R) -> f64 {
+    if mean <= 0.0 {
+        return 0.0;
+    }
+    if mean < POISSON_NORMAL_ABOVE {
+        return poisson_small(mean, &mut || rng.random::<f64>());
+    }
+    mean + mean.sqrt() * standard_normal(rng)
+}
