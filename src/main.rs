@@ -3,17 +3,11 @@
 //! Every command that prints a table also takes `--json` (one JSON document on stdout, nothing else there).
 //! Long work shows a progress bar on a terminal and stays quiet otherwise.
 
-mod detect;
-mod evaluate;
-mod methods;
+mod cmd;
 mod output;
 mod progress;
-mod refine_cmd;
-mod render_cmd;
 mod report;
 mod rerun_log;
-mod run_cmd;
-mod target_cmd;
 
 use std::process::ExitCode;
 
@@ -40,13 +34,13 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
-    Run(run_cmd::RunArgs),
-    RefineTarget(refine_cmd::RefineArgs),
-    Evaluate(evaluate::EvaluateArgs),
-    Detect(detect::DetectArgs),
-    Pose(detect::PoseArgs),
-    Target(target_cmd::TargetArgs),
-    Render(render_cmd::RenderArgs),
+    Run(cmd::run::RunArgs),
+    RefineTarget(cmd::refine_target::RefineArgs),
+    Evaluate(cmd::evaluate::EvaluateArgs),
+    Detect(cmd::detect::DetectArgs),
+    Pose(cmd::pose::PoseArgs),
+    Target(cmd::target::TargetArgs),
+    Render(cmd::render::RenderArgs),
 }
 
 /// Keeps candle's kernels on one thread unless the user chose otherwise: millpose parallelises at a
@@ -67,13 +61,13 @@ fn main() -> ExitCode {
     single_threaded_kernels();
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run(args) => run_cmd::run(&args),
-        Command::RefineTarget(args) => refine_cmd::run(&args),
-        Command::Evaluate(args) => evaluate::run(&args),
-        Command::Detect(args) => detect::run_detect(&args),
-        Command::Pose(args) => detect::run_pose(&args),
-        Command::Target(args) => target_cmd::run(&args),
-        Command::Render(args) => render_cmd::run(&args),
+        Command::Run(args) => cmd::run::run(&args),
+        Command::RefineTarget(args) => cmd::refine_target::run(&args),
+        Command::Evaluate(args) => cmd::evaluate::run(&args),
+        Command::Detect(args) => cmd::detect::run(&args),
+        Command::Pose(args) => cmd::pose::run(&args),
+        Command::Target(args) => cmd::target::run(&args),
+        Command::Render(args) => cmd::render::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -7,7 +7,10 @@ mod common;
 use std::path::Path;
 use std::process::{Command, Output};
 
+use millpose_core::correct::MethodName;
 use millpose_core::dataset;
+use millpose_core::eval::PaperMetric;
+use millpose_core::io::report::ReportDocument;
 
 fn millpose(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_millpose")).args(args).output().unwrap()
@@ -25,41 +28,56 @@ fn json_has_the_documented_shape_and_nothing_else_on_stdout() {
     let d = dir.path().to_str().unwrap();
     let out = millpose(&["evaluate", "--dataset", d, "--method", "lm,ekf,snfir-paper,snfir", "--json"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).expect("stdout is one JSON document");
-    let processes = doc["processes"].as_array().unwrap();
-    assert_eq!(processes.len(), 1);
-    let p = &processes[0];
-    assert_eq!(p["process"], "milling-1");
-    assert_eq!(p["rows"], 6000);
-    let methods = p["methods"].as_array().unwrap();
-    let names: Vec<&str> = methods.iter().map(|m| m["method"].as_str().unwrap()).collect();
-    assert_eq!(names, ["lm", "ekf", "snfir-paper", "snfir"]);
-    for m in methods {
-        for key in ["et_mm", "er_deg", "et_std_mm", "er_std_deg"] {
-            assert!(m[key].as_f64().unwrap() >= 0.0, "{key}");
-        }
-        for key in ["mean", "median", "p95", "max"] {
-            assert!(m["per_sample"]["position_mm"][key].is_number(), "{key}");
-            assert!(m["per_sample"]["rotation_deg"][key].is_number(), "{key}");
-        }
-        let splits = m["splits"].as_array().unwrap();
-        let fractions: Vec<f64> = splits.iter().map(|s| s["train_fraction"].as_f64().unwrap()).collect();
+    let doc: ReportDocument = serde_json::from_slice(&out.stdout).expect("stdout is one report document");
+    assert_eq!(doc.format.as_deref(), Some(millpose_core::io::report::REPORT_FORMAT));
+    assert_eq!(doc.processes.len(), 1);
+    let p = &doc.processes[0];
+    assert_eq!((p.process.as_str(), p.rows), ("milling-1", 6000));
+    let names: Vec<MethodName> = p.methods.iter().map(|m| m.method).collect();
+    assert_eq!(names, [MethodName::Lm, MethodName::Ekf, MethodName::SnfirPaper, MethodName::Snfir]);
+    for m in &p.methods {
+        let PaperMetric { et_mm, er_deg, et_std_mm, er_std_deg } = m.metric;
+        assert!([et_mm, er_deg, et_std_mm, er_std_deg].iter().all(|v| *v >= 0.0), "{m:?}");
+        let fractions: Vec<f64> = m.splits.iter().map(|s| s.train_fraction).collect();
         assert_eq!(fractions, [0.3, 0.5, 0.7]);
-        for s in splits {
-            assert!(s["train_secs"].as_f64().unwrap() >= 0.0);
-            assert!(s["et_mm"].is_number() && s["er_deg"].is_number());
-        }
+        assert!(m.splits.iter().all(|s| s.train_secs >= 0.0 && s.metric.et_mm.is_finite()));
         // The average of the splits is what the method reports.
-        let mean = splits.iter().map(|s| s["et_mm"].as_f64().unwrap()).sum::<f64>() / 3.0;
-        let reported = m["et_mm"].as_f64().unwrap();
-        assert!((mean - reported).abs() <= 1e-12 * reported.max(1.0), "{} {mean} {reported}", m["method"]);
+        let mean = m.splits.iter().map(|s| s.metric.et_mm).sum::<f64>() / 3.0;
+        assert!((mean - et_mm).abs() <= 1e-12 * et_mm.max(1.0), "{} {mean} {et_mm}", m.method);
     }
     // The synthetic LM error is a function of the torques: the regularised corrections must beat LM (the
     // paper's unregularised SNFIR extrapolates wildly on these nearly collinear synthetic torques).
-    let et = |name: &str| methods.iter().find(|m| m["method"] == name).unwrap()["et_mm"].as_f64().unwrap();
-    for name in ["ekf", "snfir"] {
-        assert!(et(name) < et("lm"), "{name} {} vs lm {}", et(name), et("lm"));
+    let et = |name: MethodName| p.method(name).unwrap().metric.et_mm;
+    for name in [MethodName::Ekf, MethodName::Snfir] {
+        assert!(et(name) < et(MethodName::Lm), "{name} {} vs lm {}", et(name), et(MethodName::Lm));
     }
+    // The field names users' scripts read (the README's shape), whatever the Rust types call them.
+    let raw: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let keys = |v: &serde_json::Value| -> Vec<String> {
+        let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+        k.sort();
+        k
+    };
+    let method = &raw["processes"][0]["methods"][0];
+    assert_eq!(
+        keys(method),
+        ["er_deg", "er_std_deg", "et_mm", "et_std_mm", "method", "paper", "per_sample", "splits"]
+    );
+    assert_eq!(keys(&method["per_sample"]["position_mm"]), ["max", "mean", "median", "p95"]);
+    assert_eq!(
+        keys(&method["splits"][0]),
+        [
+            "correct_secs_per_sample",
+            "er_deg",
+            "er_std_deg",
+            "et_mm",
+            "et_std_mm",
+            "per_sample",
+            "train_fraction",
+            "train_rows",
+            "train_secs"
+        ]
+    );
 }
 
 #[test]
@@ -104,9 +122,16 @@ fn plots_and_models_are_written() {
     millpose_core::correct::snfir::model::SnfirModel::load(&model).unwrap();
 }
 
+/// Fails with exit status 1 (a run-time error) saying `needle`.
 fn fails_with(args: &[&str], needle: &str) {
+    fails_with_status(args, needle, 1);
+}
+
+/// Fails with exit status `status` (1 for a run-time error, 2 for a usage error such as a wrong flag
+/// value, as clap reports them) saying `needle`.
+fn fails_with_status(args: &[&str], needle: &str, status: i32) {
     let out = millpose(args);
-    assert_eq!(out.status.code(), Some(1), "{args:?}");
+    assert_eq!(out.status.code(), Some(status), "{args:?}");
     assert!(out.stdout.is_empty(), "nothing on stdout when failing");
     let err = String::from_utf8(out.stderr).unwrap();
     assert!(err.contains(needle), "{args:?}: {err}");
@@ -120,7 +145,7 @@ fn bad_input_gives_clear_errors() {
     fails_with(&["evaluate", "--dataset", "/nonexistent/dir"], "no such folder");
     fails_with(&["evaluate", "--dataset", d], "no process has its three files");
     synthetic_dataset(dir.path());
-    fails_with(&["evaluate", "--dataset", d, "--method", "magic"], "known: lm, ekf");
+    fails_with_status(&["evaluate", "--dataset", d, "--method", "magic"], "known: lm, ekf", 2);
     fails_with(&["evaluate", "--dataset", d, "--process", "milling-9"], "unknown process");
     fails_with(&["evaluate", "--dataset", d, "--process", "milling-2"], "Camera_LM_Milling_2.mat");
     fails_with(
@@ -172,11 +197,11 @@ fn lstm_flags_seed_and_saved_models() {
         }
         let out = millpose(&args);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-        let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-        let lstm = doc["processes"][0]["methods"][1].clone();
-        assert_eq!(lstm["method"], "lstm");
-        assert!(lstm["splits"][0]["train_secs"].as_f64().unwrap() > 0.0);
-        lstm["et_mm"].as_f64().unwrap()
+        let doc: ReportDocument = serde_json::from_slice(&out.stdout).unwrap();
+        let lstm = &doc.processes[0].methods[1];
+        assert_eq!(lstm.method, MethodName::Lstm);
+        assert!(lstm.splits[0].train_secs > 0.0);
+        lstm.metric.et_mm
     };
     let a = run("7", true);
     assert_eq!(a, run("7", false), "same seed, same model");

@@ -6,39 +6,36 @@
 use std::path::Path;
 use std::process::{Command, Output};
 
-use serde_json::Value;
+use millpose_core::io::detections::PosesFile;
+use millpose_core::io::refine::RefineDocument;
+use millpose_core::io::run::CalibrationRunDocument;
+use millpose_core::io::truth::TruthFile;
+use serde::de::DeserializeOwned;
 
 fn millpose(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_millpose")).args(args).output().unwrap()
 }
 
-fn json(output: &Output) -> Value {
+fn json<T: DeserializeOwned>(output: &Output) -> T {
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
     serde_json::from_slice(&output.stdout).unwrap()
 }
 
 /// Mean position error (mm) of `millpose pose` with `target` on the recording's frames against the truth.
 fn pose_error_mm(dir: &Path, target: &str) -> f64 {
-    let truth: Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.join("truth.json")).unwrap()).unwrap();
-    let frames: Vec<String> = truth["images"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .map(|i| dir.join(i["path"].as_str().unwrap()).display().to_string())
-        .collect();
+    let truth: TruthFile = millpose_core::io::read_json(&dir.join("truth.json")).unwrap();
+    let frames: Vec<String> = truth.images.iter().map(|i| dir.join(&i.path).display().to_string()).collect();
     let camera = dir.join("camera.toml").display().to_string();
     let target = dir.join(target).display().to_string();
     let mut args = vec!["pose", "--camera", &camera, "--target", &target, "--json"];
     args.extend(frames.iter().map(String::as_str));
-    let doc = json(&millpose(&args));
+    let doc: PosesFile = json(&millpose(&args));
     let mut sum = 0.0;
     let mut n = 0;
-    for (estimate, truth) in doc["images"].as_array().unwrap().iter().zip(truth["images"].as_array().unwrap())
-    {
-        let Some(p) = estimate["camera_from_target"]["translation_mm"].as_array() else { continue };
-        let t = truth["camera_from_target"]["translation_mm"].as_array().unwrap();
-        let d: f64 = (0..3).map(|k| (p[k].as_f64().unwrap() - t[k].as_f64().unwrap()).powi(2)).sum();
+    for (estimate, truth) in doc.images.iter().zip(&truth.images) {
+        let Some(p) = estimate.camera_from_target else { continue };
+        let t = truth.camera_from_target.translation_mm;
+        let d: f64 = (0..3).map(|k| (p.translation_mm[k] - t[k]).powi(2)).sum();
         sum += d.sqrt();
         n += 1;
     }
@@ -52,7 +49,7 @@ fn calibration_recording_refines_the_target() {
     let cal = dir.path().join("cal");
     let cal_s = cal.display().to_string();
     let scenario = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenarios/target-calibration.toml");
-    let doc = json(&millpose(&[
+    let doc: CalibrationRunDocument = json(&millpose(&[
         "run",
         &scenario.display().to_string(),
         "--duration",
@@ -61,7 +58,7 @@ fn calibration_recording_refines_the_target() {
         &cal_s,
         "--json",
     ]));
-    assert_eq!(doc["scenario"]["frames"], 120);
+    assert_eq!(doc.scenario.frames, 120);
     for file in
         ["recording.json", "truth.json", "camera.toml", "target.toml", "true_target.toml", "frame_0000.png"]
     {
@@ -72,7 +69,7 @@ fn calibration_recording_refines_the_target() {
     let mut corners = Vec::new();
     for (method, junctions) in [("lm", "across"), ("adam", "across"), ("lm", "point")] {
         let out = file(&format!("refined_{method}_{junctions}.toml"));
-        let doc = json(&millpose(&[
+        let doc: RefineDocument = json(&millpose(&[
             "refine-target",
             "--camera",
             &file("camera.toml"),
@@ -90,17 +87,17 @@ fn calibration_recording_refines_the_target() {
             &file("true_target.toml"),
             "--json",
         ]));
-        assert!(doc["samples_used"].as_u64().unwrap() >= 110, "{doc}");
-        let mse = &doc["reprojection_mse_px"];
-        for key in ["mean", "max", "min"] {
-            assert!(mse["before"][key].as_f64().unwrap() >= 0.0);
-        }
-        let (before, after) =
-            (mse["before"]["mean"].as_f64().unwrap(), mse["after"]["mean"].as_f64().unwrap());
+        assert!(doc.samples_used >= 110, "{doc:?}");
+        let mse = doc.reprojection_mse_px;
+        assert!(
+            mse.before.min >= 0.0 && mse.before.mean >= mse.before.min && mse.before.max >= mse.before.mean
+        );
+        let (before, after) = (mse.before.mean, mse.after.mean);
         assert!(after < 0.8 * before, "{method}: MSE {before} -> {after}");
-        assert!(doc["corner_rms_mm"]["before"].as_f64().unwrap() > 0.2, "{doc}");
+        let rms = doc.corner_rms_mm.unwrap();
+        assert!(rms.before > 0.2, "{doc:?}");
         results.push(after);
-        corners.push(doc["corner_rms_mm"]["after"].as_f64().unwrap());
+        corners.push(rms.after);
     }
     // LM brings the corners nearer the truth than Adam; on the paper's cost alone (every corner's whole
     // residual, which by default LM does not fit at the junction corners) it also ends lower.
@@ -142,22 +139,19 @@ fn calibration_recording_refines_the_target() {
             "--json".into(),
         ];
         args.extend(extra.iter().map(|s| s.to_string()));
-        json(&millpose(&args.iter().map(String::as_str).collect::<Vec<_>>()))
+        json::<RefineDocument>(&millpose(&args.iter().map(String::as_str).collect::<Vec<_>>()))
     };
     let from_file = refine(&["--detections", &detections]);
-    let again = from_file["reprojection_mse_px"]["after"]["mean"].as_f64().unwrap();
+    let again = from_file.reprojection_mse_px.after.mean;
     // Read back exactly (float_roundtrip), the same markers give the same solve to rounding.
-    assert!((again - results[0]).abs() < 1e-12 * results[0], "{again} vs {}: {from_file}", results[0]);
-    assert_eq!(
-        from_file["markers"].as_array().unwrap().len() * 4,
-        from_file["corners_refined"].as_u64().unwrap() as usize
-    );
+    assert!((again - results[0]).abs() < 1e-12 * results[0], "{again} vs {}: {from_file:?}", results[0]);
+    assert_eq!(from_file.markers.len() * 4, from_file.corners_refined);
     // The view masks leave detections out and refine fewer corners, each nearer its truth.
     let masked = refine(&["--detections", &detections, "--max-view-angle", "60", "--min-gap", "1"]);
-    assert!(masked["masked_detections"].as_u64().unwrap() > 0, "{masked}");
-    assert!(masked["corners_refined"].as_u64().unwrap() < from_file["corners_refined"].as_u64().unwrap());
-    let rms = &masked["corner_rms_mm"];
-    assert!(rms["after"].as_f64().unwrap() < 0.5 * rms["before"].as_f64().unwrap(), "{masked}");
+    assert!(masked.masked_detections > 0, "{masked:?}");
+    assert!(masked.corners_refined < from_file.corners_refined);
+    let rms = masked.corner_rms_mm.unwrap();
+    assert!(rms.after < 0.5 * rms.before, "{masked:?}");
     // A detections file that lacks the recording's images is refused, naming the image.
     std::fs::write(&detections, r#"{"images": [{"path": "other.png", "markers": []}]}"#).unwrap();
     let mut args =

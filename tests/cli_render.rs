@@ -9,6 +9,7 @@ use std::process::{Command, Output};
 use millpose_core::aruco::{Detector, DetectorConfig};
 use millpose_core::camera::Camera;
 use millpose_core::image::GrayImage;
+use millpose_core::io::truth::{RenderSummary, TruthFile};
 
 fn millpose(args: &[&str], env: &[(&str, &str)]) -> Output {
     let mut command = Command::new(env!("CARGO_BIN_EXE_millpose"));
@@ -30,17 +31,17 @@ fn render_writes_frames_camera_target_and_truth() {
     let out_s = out.display().to_string();
     let output = millpose(&["render", &scenario(), "--frames", "3", "--out", &out_s, "--json"], &[]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
-    let summary: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
-    assert_eq!(summary["frames"], 3);
-    let delivered = summary["delivered"].as_u64().unwrap();
-    assert!(delivered >= 2, "{summary}");
+    let summary: RenderSummary = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(summary.frames, 3);
+    let delivered = summary.delivered;
+    assert!(delivered >= 2, "{summary:?}");
 
-    let truth: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("truth.json")).unwrap()).unwrap();
-    assert_eq!(truth["meta"]["kind"], "millpose-render");
-    assert_eq!(truth["meta"]["scenario"], "milling-1");
-    let images = truth["images"].as_array().unwrap();
-    assert_eq!(images.len() as u64, delivered);
+    let truth: TruthFile = millpose_core::io::read_json(&out.join("truth.json")).unwrap();
+    let meta = truth.meta.as_ref().unwrap();
+    assert_eq!((truth.kind.as_str(), meta.kind.as_str()), ("millpose-render", "millpose-render"));
+    assert_eq!((truth.scenario.as_str(), meta.scenario.as_str()), ("milling-1", "milling-1"));
+    let images = &truth.images;
+    assert_eq!(images.len(), delivered);
     let camera = Camera::load(&out.join("camera.toml")).unwrap();
     assert!(out.join("target.toml").is_file());
 
@@ -51,27 +52,24 @@ fn render_writes_frames_camera_target_and_truth() {
     let mut found = Vec::new();
     let mut clear = 0;
     for image in images {
-        let path = out.join(image["path"].as_str().unwrap());
+        let path = out.join(&image.path);
         let gray = GrayImage::load(&path).unwrap();
         assert_eq!((gray.width as u32, gray.height as u32), (camera.width, camera.height));
-        let rotation = image["camera_from_target"]["rotation"].as_array().unwrap();
-        assert_eq!(rotation.len(), 3);
+        assert!(image.camera_from_target.to_isometry().is_ok(), "{image:?}");
         detector.detect(&gray.view(), Some(&camera), &mut found);
-        for marker in image["markers"].as_array().unwrap() {
-            if !marker["clear"].as_bool().unwrap() || marker["side_px"].as_f64().unwrap() < 25.0 {
+        for marker in &image.markers {
+            if !marker.clear || marker.side_px < 25.0 {
                 continue;
             }
             clear += 1;
-            let id = marker["id"].as_u64().unwrap() as u32;
+            let id = marker.id;
             let detection = found
                 .iter()
                 .find(|d| d.id == id)
                 .unwrap_or_else(|| panic!("marker {id} not found in {path:?}"));
-            for (corner, expected) in
-                detection.corners_px.iter().zip(marker["corners_px"].as_array().unwrap())
-            {
-                let dx = corner.x - expected[0].as_f64().unwrap();
-                let dy = corner.y - expected[1].as_f64().unwrap();
+            for (corner, expected) in detection.corners_px.iter().zip(&marker.corners_px) {
+                let dx = corner.x - expected[0];
+                let dy = corner.y - expected[1];
                 assert!(dx.hypot(dy) < 1.0, "marker {id} corner off by ({dx}, {dy}) px");
             }
         }

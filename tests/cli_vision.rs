@@ -8,6 +8,7 @@ use std::path::Path;
 use std::process::{Command, Output};
 
 use millpose_core::camera::Camera;
+use millpose_core::io::detections::{DetectionsFile, PosesFile};
 use millpose_core::target::{Target, TargetMarker, five_face::FiveFaceConfig};
 use nalgebra::{Isometry3, Point2, Point3, Vector3};
 
@@ -50,15 +51,14 @@ fn detect_json_has_the_documented_shape() {
     let frame = dir.path().join("frame.png");
     let out = millpose(&["detect", frame.to_str().unwrap(), "--json"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let image = &doc["images"][0];
-    assert!(image["path"].as_str().unwrap().ends_with("frame.png"));
-    assert!(image["detect_secs"].as_f64().unwrap() > 0.0);
-    let marker = &image["markers"][0];
-    assert_eq!(marker["id"], 7);
-    let got: Vec<[f64; 2]> = serde_json::from_value(marker["corners_px"].clone()).unwrap();
-    assert_eq!(got.len(), 4);
-    for (g, c) in got.iter().zip(&corners) {
+    let doc: DetectionsFile = serde_json::from_slice(&out.stdout).unwrap();
+    let image = &doc.images[0];
+    assert!(image.path.ends_with("frame.png"));
+    assert!(image.detect_secs.unwrap() > 0.0);
+    assert_eq!((image.width, image.height), (Some(640), Some(480)));
+    let marker = &image.markers[0];
+    assert_eq!(marker.id, 7);
+    for (g, c) in marker.corners_px.iter().zip(&corners) {
         assert!((g[0] - c.x).hypot(g[1] - c.y) < 0.25, "{g:?} vs {c}");
     }
 }
@@ -78,11 +78,10 @@ fn pose_json_recovers_the_pose() {
         "--json",
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    let image = &doc["images"][0];
-    let pose = &image["camera_from_target"];
-    let t: Vec<f64> = serde_json::from_value(pose["translation_mm"].clone()).unwrap();
-    let r: Vec<Vec<f64>> = serde_json::from_value(pose["rotation"].clone()).unwrap();
+    let doc: PosesFile = serde_json::from_slice(&out.stdout).unwrap();
+    let image = &doc.images[0];
+    let pose = image.camera_from_target.unwrap();
+    let (t, r) = (pose.translation_mm, pose.rotation);
     let tt = truth.translation.vector * 1000.0;
     // One 60 mm marker at 0.5 m: depth is the weakest direction; a few tenths of a mm.
     assert!((Vector3::new(t[0], t[1], t[2]) - tt).norm() < 1.0, "{t:?} vs {tt}");
@@ -92,9 +91,9 @@ fn pose_json_recovers_the_pose() {
             assert!((r[i][j] - rt[(i, j)]).abs() < 0.01, "rotation rows");
         }
     }
-    assert!(image["pose_secs"].as_f64().unwrap() > 0.0);
-    assert!(image["reprojection_rms_px"].as_f64().unwrap() < 0.3);
-    assert_eq!(image["markers_used"], 1);
+    assert!(image.pose_secs.unwrap() > 0.0);
+    assert!(image.reprojection_rms_px.unwrap() < 0.3);
+    assert_eq!(image.markers_used, Some(1));
 }
 
 #[test]
@@ -108,9 +107,9 @@ fn unreadable_images_are_reported_and_the_rest_processed() {
     assert_eq!(out.status.code(), Some(1));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("bad.png") && !stderr.contains("panicked"), "{stderr}");
-    let doc: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert!(doc["images"][0]["error"].as_str().unwrap().contains("decode"));
-    assert_eq!(doc["images"][1]["markers"][0]["id"], 7);
+    let doc: DetectionsFile = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(doc.images[0].error.as_deref().unwrap().contains("decode"));
+    assert_eq!(doc.images[1].markers[0].id, 7);
     let missing =
         millpose(&["pose", "--camera", "/nonexistent.toml", "--target", "/x.toml", frame.to_str().unwrap()]);
     assert_eq!(missing.status.code(), Some(1));

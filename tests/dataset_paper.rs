@@ -9,10 +9,10 @@
 
 mod common;
 
-use millpose_core::correct::Method;
 use millpose_core::correct::ekf::Ekf;
 use millpose_core::correct::snfir::{Snfir, SnfirConfig};
 use millpose_core::correct::{Corrector, LmOnly};
+use millpose_core::correct::{Method, MethodName};
 use millpose_core::dataset::{self, Process};
 use millpose_core::eval::paper::paper_figures;
 use millpose_core::eval::{self, CrossValidationConfig, MethodResult};
@@ -33,7 +33,7 @@ fn evaluate(process: Process, method: &dyn Method) -> Option<MethodResult> {
 fn lm_rows_reproduce_the_paper() {
     for process in SHARED {
         let Some(ours) = evaluate(process, &LmOnly) else { return };
-        let paper = paper_figures(process.name(), "lm").unwrap();
+        let paper = paper_figures(process.name(), MethodName::Lm).unwrap();
         let m = ours.metric;
         for (name, a, b) in [
             ("E_T", m.et_mm, paper.et_mm),
@@ -53,7 +53,7 @@ fn paper_mode_snfir_reproduces_the_paper() {
     let method = Snfir::new(SnfirConfig::paper());
     for process in SHARED {
         let Some(ours) = evaluate(process, &method) else { return };
-        let paper = paper_figures(process.name(), "snfir").unwrap();
+        let paper = paper_figures(process.name(), MethodName::Snfir).unwrap();
         if process == Process::HoleMilling {
             assert!((ours.metric.et_mm - 2.03).abs() < 0.05, "hole-milling {:.3}", ours.metric.et_mm);
         } else {
@@ -82,8 +82,8 @@ fn ekf_beats_lm_by_at_least_the_papers_gain() {
         let Some(lm) = evaluate(process, &LmOnly) else { return };
         let ekf = evaluate(process, &Ekf::default()).unwrap();
         let paper_gain = 1.0
-            - paper_figures(process.name(), "ekf").unwrap().et_mm
-                / paper_figures(process.name(), "lm").unwrap().et_mm;
+            - paper_figures(process.name(), MethodName::Ekf).unwrap().et_mm
+                / paper_figures(process.name(), MethodName::Lm).unwrap().et_mm;
         let gain = 1.0 - ekf.metric.et_mm / lm.metric.et_mm;
         assert!(
             gain >= paper_gain,
@@ -122,7 +122,7 @@ fn improved_snfir_beats_the_paper_and_the_paper_mode() {
     for process in SHARED {
         let Some(ours) = evaluate(process, &improved) else { return };
         let baseline = evaluate(process, &paper_mode).unwrap();
-        let paper = paper_figures(process.name(), "snfir").unwrap();
+        let paper = paper_figures(process.name(), MethodName::Snfir).unwrap();
         let (m, b) = (ours.metric, baseline.metric);
         assert!(m.et_mm < paper.et_mm, "{}: E_T {:.3} vs paper {}", process.name(), m.et_mm, paper.et_mm);
         assert!(

@@ -7,7 +7,8 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use serde_json::Value;
+use millpose_core::correct::MethodName;
+use millpose_core::io::report::{MethodReport, ReportDocument};
 
 fn millpose(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_millpose")).args(args).output().unwrap()
@@ -18,7 +19,7 @@ fn scenario(name: &str) -> String {
 }
 
 /// Runs `name` for `seconds` with `methods` into `out`; returns the JSON document.
-fn run(name: &str, seconds: &str, methods: &str, out: &Path, extra: &[&str]) -> Value {
+fn run(name: &str, seconds: &str, methods: &str, out: &Path, extra: &[&str]) -> ReportDocument {
     let out_s = out.display().to_string();
     let file = scenario(name);
     let mut args = vec!["run", &file, "--duration", seconds, "--method", methods, "--out", &out_s, "--json"];
@@ -28,23 +29,23 @@ fn run(name: &str, seconds: &str, methods: &str, out: &Path, extra: &[&str]) -> 
     serde_json::from_slice(&output.stdout).unwrap()
 }
 
-fn method<'a>(doc: &'a Value, name: &str) -> &'a Value {
-    doc["processes"][0]["methods"].as_array().unwrap().iter().find(|m| m["method"] == name).unwrap()
+fn method(doc: &ReportDocument, name: MethodName) -> &MethodReport {
+    doc.processes[0].method(name).unwrap()
 }
 
 /// The KPIs every scenario must meet on its short version.
-fn check_kpis(name: &str, doc: &Value) {
-    let d = &doc["detection"];
-    let frames = d["frames"].as_u64().unwrap();
+fn check_kpis(name: &str, doc: &ReportDocument) {
+    let d = doc.detection.as_ref().unwrap();
+    let frames = d.frames;
     assert!(frames > 0, "{name}: no frames");
-    let with_pose = d["frames_with_pose"].as_u64().unwrap();
+    let with_pose = d.frames_with_pose;
     assert!(with_pose as f64 >= 0.98 * frames as f64, "{name}: {with_pose} of {frames} frames gave a pose");
-    let clear_rate = d["clear_detection_rate"].as_f64().unwrap();
+    let clear_rate = d.clear_detection_rate;
     assert!(clear_rate >= 0.97, "{name}: clear detection rate {clear_rate}");
-    assert!(d["markers_per_frame"]["mean"].as_f64().unwrap() >= 4.0, "{name}: {d}");
+    assert!(d.markers_per_frame.mean >= 4.0, "{name}: {d:?}");
     // Partly hidden markers seen at grazing angles are sometimes misread as ids the target does not have
     // (the pose estimator ignores them); they stay rare.
-    let false_detections = d["truth"]["false_detections"].as_u64().unwrap();
+    let false_detections = d.truth.false_detections;
     assert!(
         false_detections * 50 <= frames,
         "{name}: {false_detections} false detections in {frames} frames"
@@ -52,33 +53,29 @@ fn check_kpis(name: &str, doc: &Value) {
 
     // The LM pose is wrong for physical reasons by about what the real cell's is (the paper: 2.3-8.6 mm,
     // 0.2-1.3 deg), with a margin for the short runs and the drawn errors.
-    let lm = method(doc, "lm");
-    let (et, er) = (lm["et_mm"].as_f64().unwrap(), lm["er_deg"].as_f64().unwrap());
+    let lm = method(doc, MethodName::Lm);
+    let (et, er) = (lm.metric.et_mm, lm.metric.er_deg);
     assert!((1.0..15.0).contains(&et), "{name}: LM E_T {et} mm");
     assert!((0.05..2.0).contains(&er), "{name}: LM E_R {er} deg");
 
     // The tracker is the AT960: micrometres.
-    let tracker = &doc["tracker"];
-    let um = tracker["position_um_mean"].as_f64().unwrap();
+    let um = doc.tracker.unwrap().position_um_mean;
     assert!((1.0..50.0).contains(&um), "{name}: tracker error {um} um");
 
     // Each correction method improves on the LM pose when trained on the largest split (a short run's 30 %
     // split is too short for the paper's 325-column SNFIR library).
-    let last_split = |m: &Value| m["splits"].as_array().unwrap().last().unwrap()["et_mm"].as_f64().unwrap();
+    let last_split = |m: &MethodReport| m.splits.last().unwrap().metric.et_mm;
     let lm_last = last_split(lm);
-    for m in doc["processes"][0]["methods"].as_array().unwrap() {
-        if m["method"] == "lm" {
-            continue;
-        }
+    for m in doc.processes[0].methods.iter().filter(|m| m.method != MethodName::Lm) {
         let m_et = last_split(m);
         assert!(
             m_et < 0.8 * lm_last,
             "{name}: {} E_T {m_et} mm is not clearly below LM's {lm_last}",
-            m["method"]
+            m.method
         );
     }
     // The EKF improves on all three splits.
-    let ekf = method(doc, "ekf")["et_mm"].as_f64().unwrap();
+    let ekf = method(doc, MethodName::Ekf).metric.et_mm;
     assert!(ekf < 0.8 * et, "{name}: EKF E_T {ekf} mm vs LM {et} mm");
 }
 
@@ -94,15 +91,14 @@ fn milling_1_end_to_end_with_recording_and_dataset_files() {
     let output =
         millpose(&["evaluate", "--dataset", &out_s, "--process", "milling-1", "--method", "lm", "--json"]);
     assert!(output.status.success(), "{}", String::from_utf8_lossy(&output.stderr));
-    let evaluated: Value = serde_json::from_slice(&output.stdout).unwrap();
-    assert_eq!(evaluated["processes"][0]["methods"][0]["et_mm"], method(&doc, "lm")["et_mm"]);
-    assert_eq!(evaluated["processes"][0]["rows"], doc["processes"][0]["rows"]);
+    let evaluated: ReportDocument = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(evaluated.processes[0].methods[0].metric.et_mm, method(&doc, MethodName::Lm).metric.et_mm);
+    assert_eq!(evaluated.processes[0].rows, doc.processes[0].rows);
 
     // Plots and the report are there.
     assert!(out.join("milling-1_position.png").is_file());
-    let report: Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
-    assert_eq!(report["processes"], doc["processes"]);
+    let report: ReportDocument = millpose_core::io::read_json(&out.join("report.json")).unwrap();
+    assert_eq!(report.processes, doc.processes);
 
     // The recording holds the robot, target, camera with images and corners, trajectories and errors.
     let rrd = out.join("milling-1.rrd");
@@ -158,16 +154,17 @@ fn same_scenario_and_seed_give_the_same_bits() {
     // Frames rendered on one thread or on three (each with its own renderer) are the same frames.
     let doc_a = run("hole-milling", "15", "lm,snfir", &a, &["--no-recording", "--render-threads", "3"]);
     let doc_b = run("hole-milling", "15", "lm", &b, &["--no-recording", "--render-threads", "1"]);
-    assert_eq!(doc_a["scenario"]["render_threads"], 3);
+    assert_eq!(doc_a.scenario.as_ref().unwrap().render_threads, 3);
     // A run too short for a method leaves it out and says so.
-    assert_eq!(doc_a["skipped_methods"][0]["method"], "snfir", "{}", doc_a["skipped_methods"]);
-    assert_eq!(doc_a["processes"][0]["methods"].as_array().unwrap().len(), 1);
+    let skipped = doc_a.skipped_methods.as_ref().unwrap();
+    assert_eq!(skipped[0].method, MethodName::Snfir, "{skipped:?}");
+    assert_eq!(doc_a.processes[0].methods.len(), 1);
     for file in ["Camera_LM_Milling_3.mat", "Ground_Truth_Milling_3.mat", "Torques_Milling_3.mat"] {
         let (x, y) = (std::fs::read(a.join(file)).unwrap(), std::fs::read(b.join(file)).unwrap());
         assert!(x == y, "{file} differs between two runs");
     }
-    assert_eq!(doc_a["detection"], doc_b["detection"]);
-    assert_eq!(method(&doc_a, "lm")["et_mm"], method(&doc_b, "lm")["et_mm"]);
+    assert_eq!(doc_a.detection, doc_b.detection);
+    assert_eq!(method(&doc_a, MethodName::Lm).metric, method(&doc_b, MethodName::Lm).metric);
 }
 
 #[test]

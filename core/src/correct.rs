@@ -7,6 +7,7 @@
 pub mod ekf;
 pub mod features;
 pub mod lstm;
+pub mod methods;
 pub mod snfir;
 
 use std::path::{Path, PathBuf};
@@ -15,6 +16,8 @@ use crate::Result;
 use crate::pose::XyzRpy;
 use crate::progress::Progress;
 use crate::recording::{Measurement, Sample};
+
+pub use methods::{MethodName, MethodOptions};
 
 /// Corrects a stream of measurements, one at a time.
 pub trait Corrector: Send {
@@ -33,8 +36,8 @@ pub trait Corrector: Send {
 
 /// A correction method: trains a [`Corrector`] on a training series.
 pub trait Method: Sync {
-    /// The name in reports and on the command line (`lm`, `ekf`, `snfir`, ...).
-    fn name(&self) -> String;
+    /// The name in reports and on the command line.
+    fn name(&self) -> MethodName;
 
     /// The fewest training rows the method can work with.
     fn min_training_rows(&self) -> usize;
@@ -48,8 +51,8 @@ pub trait Method: Sync {
 pub struct LmOnly;
 
 impl Method for LmOnly {
-    fn name(&self) -> String {
-        "lm".to_string()
+    fn name(&self) -> MethodName {
+        MethodName::Lm
     }
 
     fn min_training_rows(&self) -> usize {

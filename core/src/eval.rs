@@ -10,7 +10,7 @@ pub mod paper;
 
 use std::time::Instant;
 
-use crate::correct::{Corrector, Method};
+use crate::correct::{Corrector, Method, MethodName};
 use crate::pose::XyzRpy;
 use crate::progress::Progress;
 use crate::recording::Recording;
@@ -89,8 +89,8 @@ pub struct SplitResult {
 /// Result of one method on one recording.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MethodResult {
-    /// The method's name.
-    pub method: String,
+    /// The method.
+    pub method: MethodName,
     /// The paper's metric averaged over the splits.
     pub metric: PaperMetric,
     /// Per-sample statistics, each figure averaged over the splits.
@@ -124,7 +124,7 @@ pub fn evaluate_with(
     on_trained: &mut dyn FnMut(f64, &dyn Corrector) -> Result<()>,
 ) -> Result<MethodResult> {
     let name = method.name();
-    let split_rows = config.split_rows(recording.len(), method.min_training_rows(), &name)?;
+    let split_rows = config.split_rows(recording.len(), method.min_training_rows(), name.name())?;
     let truths: Vec<XyzRpy> = recording.samples.iter().map(|s| s.truth).collect();
     let run_split = |train_fraction: f64, train_rows: usize| -> Result<(SplitResult, Box<dyn Corrector>)> {
         let started = Instant::now();
@@ -173,7 +173,10 @@ pub fn evaluate_with(
             .into_iter()
             .map(|handle| {
                 handle.join().unwrap_or_else(|_| {
-                    Err(Error::Numerical { what: name.clone(), reason: "a split's thread panicked".into() })
+                    Err(Error::Numerical {
+                        what: name.to_string(),
+                        reason: "a split's thread panicked".into(),
+                    })
                 })
             })
             .collect()

@@ -15,6 +15,7 @@ pub mod dataset;
 pub mod error;
 pub mod eval;
 pub mod image;
+pub mod io;
 pub mod linalg;
 pub mod lsq;
 pub mod names;

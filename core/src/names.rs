@@ -15,9 +15,15 @@ pub struct UnknownName {
     pub known: &'static [&'static str],
 }
 
+/// An enum of [`named_enum!`](crate::named_enum): its names, for parsers that list them (`--help`).
+pub trait Named: Copy + std::str::FromStr<Err = UnknownName> + 'static {
+    /// Every variant's name, in declaration order.
+    const NAMES: &'static [&'static str];
+}
+
 /// Defines an enum whose variants have names: `named_enum! { /// docs  pub enum Mode ("mode") { /// docs
 /// A = "a", B = "b" } }` gives `Mode::ALL`, `Mode::NAMES`, `name()`, `Display`, `FromStr` (errors list the
-/// names) and serde by name.
+/// names), [`Named`] and serde by name.
 #[macro_export]
 macro_rules! named_enum {
     (
@@ -44,6 +50,10 @@ macro_rules! named_enum {
                     $(Self::$variant => $text),+
                 }
             }
+        }
+
+        impl $crate::names::Named for $name {
+            const NAMES: &'static [&'static str] = &[$($text),+];
         }
 
         impl ::std::fmt::Display for $name {

@@ -10,7 +10,7 @@ use millpose_core::correct::lstm::features::FEATURES;
 use millpose_core::correct::lstm::model::{LstmState, LstmWeights};
 use millpose_core::correct::lstm::net::LstmNet;
 use millpose_core::correct::lstm::{Lstm, LstmConfig, LstmModel};
-use millpose_core::correct::{Corrector, LmOnly, Method};
+use millpose_core::correct::{Corrector, LmOnly, Method, MethodName};
 use millpose_core::dataset::{self, Process};
 use millpose_core::eval::paper::paper_figures;
 use millpose_core::eval::{self, CrossValidationConfig};
@@ -305,7 +305,7 @@ fn damaged_model_files_are_refused_with_a_reason() {
 fn too_few_rows_bad_settings_and_non_finite_inputs_are_errors() {
     let recording = recording_with_memory(200, 6);
     let method = Lstm::new(quick_config(0));
-    assert_eq!(method.name(), "lstm");
+    assert_eq!(method.name(), MethodName::Lstm);
     assert_eq!(method.min_training_rows(), 32);
     match method.train(&recording.samples[..31], &NoProgress) {
         Err(Error::TooFewRows { required: 32, actual: 31, .. }) => {}
@@ -423,7 +423,7 @@ fn hole_milling_beats_the_papers_lstm() {
     let recording = dataset::load_process(&dir, Process::HoleMilling).unwrap();
     let result =
         eval::evaluate(&recording, &Lstm::default(), &CrossValidationConfig::default(), &NoProgress).unwrap();
-    let paper = paper_figures("hole-milling", "lstm").unwrap();
+    let paper = paper_figures("hole-milling", MethodName::Lstm).unwrap();
     let m = result.metric;
     eprintln!(
         "hole-milling: E_T {:.3} mm (paper {}), E_R {:.4} deg (paper {}), train {:.1} s per split",

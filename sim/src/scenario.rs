@@ -46,7 +46,9 @@ use serde::{Deserialize, Serialize};
 
 use millpose_core::camera::Camera;
 use millpose_core::camera::CameraFile;
+use millpose_core::correct::MethodName;
 use millpose_core::dataset::Process;
+use millpose_core::eval::PAPER_TRAIN_FRACTIONS;
 use millpose_core::pose::MM_PER_M;
 use millpose_core::target::Target;
 use millpose_core::target::five_face::FiveFaceConfig;
@@ -68,11 +70,9 @@ pub struct ScenarioFile {
     /// What it shows, one line.
     #[serde(default)]
     pub description: String,
-    /// What the run does: `machining` (the process, default) or `target-calibration` (the paper's
-    /// calibration motion for `millpose refine-target`: the target turned +-30 deg about its x, y and z axes
-    /// from the process's start pose, `duration_s * sample_rate_hz` still frames).
-    #[serde(default = "default_kind")]
-    pub kind: String,
+    /// What the run does.
+    #[serde(default)]
+    pub kind: ScenarioKind,
     /// The process machined.
     pub process: String,
     /// Length of the run, s.
@@ -142,8 +142,17 @@ impl CalibrationSection {
     }
 }
 
-fn default_kind() -> String {
-    "machining".to_string()
+millpose_core::named_enum! {
+    /// What a scenario's run does.
+    #[derive(Default)]
+    pub enum ScenarioKind ("scenario kind") {
+        /// Machine the process with the camera watching (the default).
+        #[default]
+        Machining = "machining",
+        /// The paper's calibration motion for `millpose refine-target`: the target turned +-30 deg about
+        /// its x, y and z axes from the process's start pose, `duration_s * sample_rate_hz` still frames.
+        TargetCalibration = "target-calibration",
+    }
 }
 
 fn default_sample_rate() -> f64 {
@@ -262,18 +271,15 @@ impl ErrorsSection {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct EvaluationSection {
-    /// Correction methods by name (see `millpose evaluate --help`).
-    pub methods: Vec<String>,
+    /// Correction methods (see `millpose evaluate --help`).
+    pub methods: Vec<MethodName>,
     /// Training fractions of the time-series cross validation.
     pub train_fractions: Vec<f64>,
 }
 
 impl Default for EvaluationSection {
     fn default() -> Self {
-        Self {
-            methods: ["lm", "ekf", "snfir-paper", "snfir", "lstm"].map(String::from).to_vec(),
-            train_fractions: vec![0.3, 0.5, 0.7],
-        }
+        Self { methods: MethodName::DEFAULT.to_vec(), train_fractions: PAPER_TRAIN_FRACTIONS.to_vec() }
     }
 }
 
@@ -415,9 +421,6 @@ impl Scenario {
         file.sensor.validate()?;
         file.errors.validate().map_err(bad)?;
         file.calibration.validate().map_err(bad)?;
-        if !["machining", "target-calibration"].contains(&file.kind.as_str()) {
-            return Err(bad(format!("kind = \"{}\" is not machining or target-calibration", file.kind)));
-        }
         if !(file.sample_rate_hz.is_finite() && file.sample_rate_hz > 0.0 && file.sample_rate_hz <= 100.0) {
             return Err(bad(format!("sample_rate_hz = {} is not in (0, 100]", file.sample_rate_hz)));
         }

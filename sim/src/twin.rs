@@ -7,10 +7,11 @@
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use rand::rngs::ChaCha8Rng;
-use serde::Serialize;
 
 use millpose_core::camera::Camera;
 use millpose_core::image::GrayImage;
+use millpose_core::io::run::DrawnErrors;
+use millpose_core::io::truth::MarkerTruth;
 use millpose_core::pipeline::{Calibration, SampleSchedule};
 use millpose_core::pose::MM_PER_M;
 use millpose_core::progress::Progress;
@@ -23,11 +24,21 @@ use crate::Result;
 use crate::cell::Cell;
 use crate::machining::{MachiningConfig, MachiningRun, MachiningSample, last_sample_time, simulate};
 use crate::process::paths::ProcessSpec;
-use crate::render::rig::{CameraRig, MarkerTruth};
+use crate::render::rig::CameraRig;
 use crate::scenario::{ErrorsSection, Scenario};
 
-/// Rate of the kept machining samples: the frames' exposures interpolate between them.
+/// Rate of the kept machining samples at least: the frames' exposures interpolate between them.
 pub const MACHINING_SAMPLE_RATE_HZ: f64 = 100.0;
+
+/// The machining run of `scenario` over `duration_s`: its process and seed, samples kept at
+/// [`MACHINING_SAMPLE_RATE_HZ`] or the camera's frame rate if that is higher.
+pub fn machining_config(scenario: &Scenario, duration_s: f64) -> MachiningConfig {
+    let mut config = MachiningConfig::new(ProcessSpec::of(scenario.process), duration_s);
+    config.seed = scenario.file.seed;
+    config.tracker.seed = scenario.file.seed;
+    config.sample_rate_hz = MACHINING_SAMPLE_RATE_HZ.max(scenario.file.sensor.frame_rate_hz);
+    config
+}
 
 /// The reported tool frame in the tool's: turned half a turn about x, so that while the tool points down into
 /// the part the reported frame's axes line up with FB's and its roll, pitch and yaw stay near zero (the
@@ -37,27 +48,6 @@ pub fn tool_from_reported() -> Isometry3<f64> {
         Translation3::identity(),
         UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
     )
-}
-
-/// The errors drawn for one scenario (what the calibration got wrong), for reports.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct DrawnErrors {
-    /// Calibrated minus true focal lengths, pixels.
-    pub focal_length_px: [f64; 2],
-    /// Calibrated minus true principal point, pixels.
-    pub principal_point_px: [f64; 2],
-    /// Calibrated minus true k1.
-    pub distortion_k1: f64,
-    /// Camera-to-base calibration error: position mm, rotation deg.
-    pub camera_to_base_mm: f64,
-    /// See `camera_to_base_mm`.
-    pub camera_to_base_deg: f64,
-    /// Target-to-tool calibration error: position mm, rotation deg.
-    pub target_to_tool_mm: f64,
-    /// See `target_to_tool_mm`.
-    pub target_to_tool_deg: f64,
-    /// Largest corner displacement of the built target from its design, mm.
-    pub target_corner_max_mm: f64,
 }
 
 /// The simulated cell of a scenario, after its machining run.
@@ -162,10 +152,7 @@ impl Twin {
     pub fn prepare(scenario: Scenario, duration_s: Option<f64>) -> Result<Self> {
         let duration = duration_s.unwrap_or(scenario.file.duration_s);
         let cell = scenario.cell();
-        let mut config = MachiningConfig::new(ProcessSpec::of(scenario.process), duration);
-        config.seed = scenario.file.seed;
-        config.tracker.seed = scenario.file.seed;
-        config.sample_rate_hz = MACHINING_SAMPLE_RATE_HZ;
+        let config = machining_config(&scenario, duration);
         let run = MachiningRun { samples: Vec::new(), steps: 0 };
         let fb_from_camera = scenario.fb_from_camera(&cell)?;
 

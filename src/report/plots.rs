@@ -5,12 +5,13 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use anyhow::{Context, Result, anyhow, bail};
+use millpose_core::correct::MethodName;
 use millpose_core::eval::MethodResult;
 use millpose_core::eval::metric::axis_errors;
 use millpose_core::pose::{MM_PER_M, XyzRpy};
 use plotters::prelude::*;
 
-use crate::evaluate::ProcessReport;
+use super::ProcessResults;
 
 const SIZE: (u32, u32) = (1400, 1000);
 /// Font files tried for the labels, after `$MILLPOSE_FONT`.
@@ -22,7 +23,7 @@ const FONT_CANDIDATES: [&str; 4] = [
 ];
 
 /// Writes the plots of every process into `dir`; returns the files written.
-pub fn write_all(dir: &Path, reports: &[ProcessReport]) -> Result<Vec<PathBuf>> {
+pub fn write_all(dir: &Path, reports: &[ProcessResults]) -> Result<Vec<PathBuf>> {
     ensure_font()?;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut written = Vec::new();
@@ -70,7 +71,7 @@ fn plotted_split(m: &MethodResult) -> Option<&millpose_core::eval::SplitResult> 
     m.splits.iter().max_by_key(|s| s.train_rows)
 }
 
-fn color(index: usize, method: &str) -> RGBColor {
+fn color(index: usize, method: MethodName) -> RGBColor {
     const PALETTE: [RGBColor; 6] = [
         RGBColor(31, 119, 180),
         RGBColor(214, 39, 40),
@@ -79,7 +80,7 @@ fn color(index: usize, method: &str) -> RGBColor {
         RGBColor(255, 127, 14),
         RGBColor(23, 190, 207),
     ];
-    if method == "lm" { RGBColor(150, 150, 150) } else { PALETTE[index % PALETTE.len()] }
+    if method == MethodName::Lm { RGBColor(150, 150, 150) } else { PALETTE[index % PALETTE.len()] }
 }
 
 fn bounds(series: &[Vec<(f64, f64)>]) -> (f64, f64) {
@@ -94,7 +95,7 @@ fn bounds(series: &[Vec<(f64, f64)>]) -> (f64, f64) {
     (lo - pad, hi + pad)
 }
 
-fn position_plot(path: &Path, report: &ProcessReport) -> Result<()> {
+fn position_plot(path: &Path, report: &ProcessResults) -> Result<()> {
     let Some(first) = report.methods.first().and_then(plotted_split) else { bail!("no split to plot") };
     let start = first.train_rows;
     let period = report.recording.sample_period_secs;
@@ -121,7 +122,7 @@ fn position_plot(path: &Path, report: &ProcessReport) -> Result<()> {
                     .enumerate()
                     .map(|(i, p)| (time(i), p.position_m[axis] * MM_PER_M))
                     .collect();
-                lines.push((m.method.clone(), color(index, &m.method), line));
+                lines.push((m.method.to_string(), color(index, m.method), line));
             }
         }
         let axis_name = ["X", "Y", "Z"][axis];
@@ -133,7 +134,7 @@ fn position_plot(path: &Path, report: &ProcessReport) -> Result<()> {
 
 fn axis_error_plot(
     path: &Path,
-    report: &ProcessReport,
+    report: &ProcessResults,
     first_axis: usize,
     names: [&str; 3],
     unit: &str,
@@ -162,7 +163,7 @@ fn axis_error_plot(
                     ((split.train_rows + i) as f64 * period, axis_errors(e, &t.truth)[first_axis + k])
                 })
                 .collect();
-            lines.push((m.method.clone(), color(index, &m.method), line));
+            lines.push((m.method.to_string(), color(index, m.method), line));
         }
         draw_panel(area, &format!("{} error ({unit})", names[k]), &lines)?;
     }

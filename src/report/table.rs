@@ -4,10 +4,12 @@ use std::fmt::Write;
 
 use millpose_core::eval::paper::paper_figures;
 
-use crate::evaluate::ProcessReport;
+use millpose_core::correct::MethodName;
+
+use super::ProcessResults;
 
 /// Renders every process's table.
-pub fn render(reports: &[ProcessReport], fractions: &[f64]) -> String {
+pub fn render(reports: &[ProcessResults], fractions: &[f64]) -> String {
     let mut out = String::new();
     let fractions: Vec<String> = fractions.iter().map(|f| format!("{:.0}", f * 100.0)).collect();
     for report in reports {
@@ -37,10 +39,10 @@ pub fn render(reports: &[ProcessReport], fractions: &[f64]) -> String {
             "max mm",
             "train s"
         );
-        let lm = report.methods.iter().find(|m| m.method == "lm").map(|m| m.metric.et_mm);
-        let paper_lm = paper_figures(&report.process, "lm").map(|m| m.et_mm);
+        let lm = report.methods.iter().find(|m| m.method == MethodName::Lm).map(|m| m.metric.et_mm);
+        let paper_lm = paper_figures(&report.process, MethodName::Lm).map(|m| m.et_mm);
         for m in &report.methods {
-            let paper = paper_figures(&report.process, &m.method);
+            let paper = paper_figures(&report.process, m.method);
             let paper_cols = paper.map_or_else(
                 || format!("{:>6} {:>5} {:>6} {:>5}", "-", "-", "-", "-"),
                 |p| format!("{:>6.2} {:>5.2} {:>6.2} {:>5.2}", p.et_mm, p.et_std_mm, p.er_deg, p.er_std_deg),
@@ -49,15 +51,19 @@ pub fn render(reports: &[ProcessReport], fractions: &[f64]) -> String {
                 (Some(v), Some(b)) if b > 0.0 => format!("{:+.1} %", 100.0 * (v / b - 1.0)),
                 _ => "-".to_string(),
             };
-            let ours_gain = if m.method == "lm" { "-".to_string() } else { gain(Some(m.metric.et_mm), lm) };
-            let paper_gain =
-                if m.method == "lm" { "-".to_string() } else { gain(paper.map(|p| p.et_mm), paper_lm) };
+            let ours_gain =
+                if m.method == MethodName::Lm { "-".to_string() } else { gain(Some(m.metric.et_mm), lm) };
+            let paper_gain = if m.method == MethodName::Lm {
+                "-".to_string()
+            } else {
+                gain(paper.map(|p| p.et_mm), paper_lm)
+            };
             let train_secs: f64 =
                 m.splits.iter().map(|s| s.train_secs).sum::<f64>() / m.splits.len().max(1) as f64;
             let _ = writeln!(
                 out,
                 "{:<12} {:>8.3} {:>7.3} {:>8.3} {:>7.3} | {} | {:>8} {:>8} | {:>7.2} {:>7.2} | {:>7.3}",
-                m.method,
+                m.method.name(),
                 m.metric.et_mm,
                 m.metric.et_std_mm,
                 m.metric.er_deg,

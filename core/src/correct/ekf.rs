@@ -29,7 +29,7 @@ pub mod filter;
 pub mod fit;
 
 use crate::Result;
-use crate::correct::{Corrector, Method};
+use crate::correct::{Corrector, Method, MethodName};
 use crate::progress::Progress;
 use crate::recording::Sample;
 
@@ -58,8 +58,8 @@ pub struct Ekf {
 }
 
 impl Method for Ekf {
-    fn name(&self) -> String {
-        "ekf".to_string()
+    fn name(&self) -> MethodName {
+        MethodName::Ekf
     }
 
     /// Enough rows for the 28-column torque model on each half of the training rows.

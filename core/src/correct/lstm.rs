@@ -28,7 +28,7 @@ pub mod model;
 pub mod net;
 pub mod train;
 
-use crate::correct::{Corrector, Method};
+use crate::correct::{Corrector, Method, MethodName};
 use crate::progress::Progress;
 use crate::recording::Sample;
 use crate::{Error, Result};
@@ -156,8 +156,8 @@ impl Lstm {
 }
 
 impl Method for Lstm {
-    fn name(&self) -> String {
-        "lstm".to_string()
+    fn name(&self) -> MethodName {
+        MethodName::Lstm
     }
 
     /// Two windows' worth of rows (and at least 16): fewer leave too few distinct windows to learn from

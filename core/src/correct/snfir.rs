@@ -21,7 +21,7 @@ pub mod solve;
 pub mod stlsq;
 
 use crate::correct::features::{INPUTS, OUTPUTS, paper_inputs, paper_outputs};
-use crate::correct::{Corrector, Method};
+use crate::correct::{Corrector, Method, MethodName};
 use crate::eval::metric::quantile_sorted;
 use crate::progress::Progress;
 use crate::recording::Sample;
@@ -72,8 +72,8 @@ pub struct JumpGuard {
 /// Settings of SNFIR training.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SnfirConfig {
-    /// Name in reports (`snfir-paper`, `snfir`).
-    pub name: String,
+    /// Name in reports.
+    pub name: MethodName,
     /// The library.
     pub library: LibraryShape,
     /// Standardise each input with the training mean and standard deviation.
@@ -90,7 +90,7 @@ impl SnfirConfig {
     /// The paper's method, unchanged.
     pub fn paper() -> Self {
         Self {
-            name: "snfir-paper".to_string(),
+            name: MethodName::SnfirPaper,
             library: LibraryShape::Paper { lags: 1 },
             standardise: false,
             residual: false,
@@ -115,7 +115,7 @@ impl SnfirConfig {
     ///   ([`ridge_cv`]). 1e6 effectively removes the quadratic terms, which hole-milling ends up choosing.
     pub fn improved() -> Self {
         Self {
-            name: "snfir".to_string(),
+            name: MethodName::Snfir,
             library: LibraryShape::Improved { pose_lags: 8, torque_lags: 1 },
             standardise: true,
             residual: true,
@@ -224,7 +224,7 @@ impl Snfir {
             });
         }
         Ok(SnfirModel::from_dense(
-            &config.name,
+            config.name.name(),
             library,
             scaling,
             jump_threshold_mm,
@@ -281,8 +281,8 @@ fn fit_variable_statistics(library: &mut Library, values: &mut [f64]) {
 }
 
 impl Method for Snfir {
-    fn name(&self) -> String {
-        self.config.name.clone()
+    fn name(&self) -> MethodName {
+        self.config.name
     }
 
     /// At least as many equations as library columns (for the cross validation: in its first fold),

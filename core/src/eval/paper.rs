@@ -2,6 +2,7 @@
 //! reports. These are the paper's measurements, not ours: nothing in millpose derives a result from them.
 
 use super::PaperMetric;
+use crate::correct::MethodName;
 
 /// The paper's figures for one method on one process.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -58,9 +59,9 @@ pub const PAPER_ROWS: [PaperRow; 24] = [
     row("milling-pitch", "snfir", 1.54, 0.18, 1.40, 0.19),
 ];
 
-/// The paper's figures for `method` on `process`; a method name like `snfir-paper` maps to its family.
-pub fn paper_figures(process: &str, method: &str) -> Option<PaperMetric> {
-    let family = method.split('-').next().unwrap_or(method);
+/// The paper's figures for `method` on `process` (a variant such as `snfir-paper` has its family's).
+pub fn paper_figures(process: &str, method: MethodName) -> Option<PaperMetric> {
+    let family = method.paper_family();
     PAPER_ROWS.iter().find(|r| r.process == process && r.method == family).map(|r| r.metric)
 }
 
@@ -70,9 +71,9 @@ mod tests {
 
     #[test]
     fn lookup_maps_variants_to_their_family() {
-        assert_eq!(paper_figures("milling-roll", "snfir-paper").map(|m| m.et_mm), Some(0.59));
-        assert_eq!(paper_figures("milling-1", "lm").map(|m| m.er_std_deg), Some(0.43));
-        assert!(paper_figures("milling-1", "nothing").is_none());
+        assert_eq!(paper_figures("milling-roll", MethodName::SnfirPaper).map(|m| m.et_mm), Some(0.59));
+        assert_eq!(paper_figures("milling-1", MethodName::Lm).map(|m| m.er_std_deg), Some(0.43));
+        assert!(paper_figures("somewhere", MethodName::Lm).is_none());
     }
 
     /// The table above must say what the shared reference file says (when the shared folder is present).
@@ -90,7 +91,7 @@ mod tests {
         for (process, methods) in results {
             for (method, figures) in methods.as_table().unwrap() {
                 let f = |k: &str| figures[k].as_float().unwrap();
-                let ours = paper_figures(process, method).unwrap();
+                let ours = paper_figures(process, method.parse().unwrap()).unwrap();
                 assert_eq!(
                     (ours.et_mm, ours.er_deg, ours.et_std_mm, ours.er_std_deg),
                     (f("et"), f("er"), f("et_std"), f("er_std")),

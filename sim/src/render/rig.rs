@@ -5,10 +5,9 @@
 use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
 use rand::RngExt;
 use rand::rngs::ChaCha8Rng;
-use serde::Serialize;
 
 use millpose_core::camera::Camera;
-use millpose_core::pose::MM_PER_M;
+use millpose_core::io::truth::MarkerTruth;
 use millpose_core::random::{FrameStream, Stream, standard_normal};
 use millpose_core::target::Target;
 
@@ -61,46 +60,6 @@ pub fn pose_at(
     let translation = pa.translation.vector.lerp(&pb.translation.vector, t);
     let rotation = pa.rotation.slerp(&pb.rotation, t);
     Some(Isometry3::from_parts(Translation3::from(translation), rotation))
-}
-
-/// One marker's truth in a frame (the layout of ../shared/reference/marker_cases, plus what a test needs to
-/// judge how hard the marker is).
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct MarkerTruth {
-    /// Dictionary id.
-    pub id: u32,
-    /// Projected outer corners, OpenCV order, pixels (centres at integers), at mid-exposure.
-    pub corners_px: [[f64; 2]; 4],
-    /// Angle between the marker's normal and the line of sight to it, degrees.
-    pub view_angle_deg: f64,
-    /// Shortest projected side, pixels.
-    pub side_px: f64,
-    /// Something hides part of it (its centre is in sight).
-    pub occluded: bool,
-    /// Its quiet zone is visible all round too (nothing touches it in the image).
-    pub clear: bool,
-}
-
-/// The target's pose in the camera frame, as the truth files write it.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct PoseTruth {
-    /// Rotation matrix, rows.
-    pub rotation: [[f64; 3]; 3],
-    /// Translation, mm.
-    pub translation_mm: [f64; 3],
-}
-
-impl PoseTruth {
-    /// From an isometry in metres.
-    pub fn of(pose: &Isometry3<f64>) -> Self {
-        let r = pose.rotation.to_rotation_matrix();
-        let m = r.matrix();
-        let t = pose.translation.vector * MM_PER_M;
-        Self {
-            rotation: std::array::from_fn(|i| std::array::from_fn(|j| m[(i, j)])),
-            translation_mm: [t.x, t.y, t.z],
-        }
-    }
 }
 
 /// A delivered frame.

@@ -1,15 +1,19 @@
 //! `millpose render`: the twin camera's frames of a scenario, with exact truth, in the layout of the shared
 //! marker cases, so that any detector (OpenCV's included) can be checked on them.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
+use millpose_core::io::truth::{
+    CORNER_CONVENTION, RENDER_SUMMARY_FORMAT, RenderSummary, TRUTH_FORMAT, TRUTH_KIND, TruthFile, TruthImage,
+    TruthMeta,
+};
+use millpose_core::io::{self, PoseMm};
 use millpose_core::progress::Progress;
-use millpose_sim::machining::{MachiningConfig, simulate};
-use millpose_sim::process::paths::ProcessSpec;
-use millpose_sim::render::rig::{CameraRig, MarkerTruth, PoseTruth};
+use millpose_sim::machining::simulate;
+use millpose_sim::render::rig::CameraRig;
 use millpose_sim::scenario::Scenario;
-use serde::Serialize;
+use millpose_sim::twin::machining_config;
 
 use crate::progress::TerminalProgress;
 
@@ -18,7 +22,8 @@ use crate::progress::TerminalProgress;
 /// The robot machines the scenario's process; the fixed camera's frames of the target on the end effector
 /// are rendered offscreen with wgpu (on the CPU in CI: Mesa's lavapipe or llvmpipe; WGPU_BACKEND=vulkan or
 /// gl picks one) and exposed through the sensor model (shot and read noise, gain, quantisation, motion blur,
-/// defocus, vignetting, per-face lighting, timestamps, drops).
+/// defocus, vignetting, per-face lighting, timestamps, drops). The cell is the design (no construction or
+/// calibration errors): the frames are of the scenario's camera and target as given.
 ///
 /// DIR receives frame_NNN.png (8-bit grey, or 16-bit with the value in the top bits at 10 and 12 bits; a
 /// dropped frame leaves its number out), the camera.toml and target.toml used, and truth.json: per image
@@ -51,40 +56,6 @@ pub struct RenderArgs {
     json: bool,
 }
 
-#[derive(Serialize)]
-struct TruthImage {
-    path: String,
-    frame: usize,
-    time_s: f64,
-    camera_from_target: PoseTruth,
-    markers: Vec<MarkerTruth>,
-}
-
-#[derive(Serialize)]
-struct TruthMeta {
-    kind: &'static str,
-    scenario: String,
-    process: String,
-    seed: u64,
-    noise_free: bool,
-    width: u32,
-    height: u32,
-    bit_depth: u32,
-    frame_rate_hz: f64,
-    exposure_s: f64,
-    render_passes: u32,
-    adapter: String,
-    dropped: Vec<usize>,
-    fb_from_camera: PoseTruth,
-    corner_convention: &'static str,
-}
-
-#[derive(Serialize)]
-struct Truth {
-    meta: TruthMeta,
-    images: Vec<TruthImage>,
-}
-
 pub fn run(args: &RenderArgs) -> Result<()> {
     if args.frames == 0 {
         bail!("--frames must be at least 1");
@@ -108,10 +79,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let machined_s = (needed_s + 0.5).min(scenario.file.duration_s);
     progress.job(format!("simulating {} for {machined_s:.1} s", scenario.process.name()));
     let cell = scenario.cell();
-    let mut config = MachiningConfig::new(ProcessSpec::of(scenario.process), machined_s);
-    config.seed = scenario.file.seed;
-    config.sample_rate_hz = 100.0f64.max(fps);
-    let run = simulate(&cell, &config, &progress).context("simulating the machining run")?;
+    let run = simulate(&cell, &machining_config(&scenario, machined_s), &progress)
+        .context("simulating the machining run")?;
     progress.job_done();
 
     let fb_from_camera = scenario.fb_from_camera(&cell)?;
@@ -137,9 +106,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         std::fs::write(&path, png).with_context(|| format!("writing {}", path.display()))?;
         images.push(TruthImage {
             path: name,
-            frame: index,
+            frame: Some(index),
             time_s,
-            camera_from_target: PoseTruth::of(&frame.camera_from_target),
+            camera_from_target: PoseMm::of(&frame.camera_from_target),
             markers: frame.markers,
         });
         progress.advance(1);
@@ -151,9 +120,12 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     scenario.target.save(&args.out.join("target.toml"))?;
     let visible: usize = images.iter().map(|i| i.markers.len()).sum();
     let delivered = images.len();
-    let truth = Truth {
-        meta: TruthMeta {
-            kind: "millpose-render",
+    let truth = TruthFile {
+        format: io::format(TRUTH_FORMAT),
+        kind: TRUTH_KIND.to_string(),
+        scenario: scenario.file.name.clone(),
+        meta: Some(TruthMeta {
+            kind: TRUTH_KIND.to_string(),
             scenario: scenario.file.name.clone(),
             process: scenario.process.name().to_string(),
             seed: scenario.file.seed,
@@ -166,22 +138,23 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             render_passes: scenario.file.render.passes,
             adapter: rig.adapter().to_string(),
             dropped: dropped.clone(),
-            fb_from_camera: PoseTruth::of(&fb_from_camera),
-            corner_convention: "outer black-border corners, OpenCV order (TL, TR, BR, BL), pixel centres at integers",
-        },
+            fb_from_camera: PoseMm::of(&fb_from_camera),
+            corner_convention: CORNER_CONVENTION.to_string(),
+        }),
         images,
     };
-    write_json(&args.out.join("truth.json"), &truth)?;
+    io::write_json(&args.out.join("truth.json"), &truth)?;
     if args.json {
-        let summary = serde_json::json!({
-            "out": args.out,
-            "frames": args.frames,
-            "delivered": delivered,
-            "dropped": dropped,
-            "visible_markers": visible,
-            "adapter": rig.adapter(),
-        });
-        crate::output::line(&serde_json::to_string_pretty(&summary)?)?;
+        let summary = RenderSummary {
+            format: io::format(RENDER_SUMMARY_FORMAT),
+            out: args.out.display().to_string(),
+            frames: args.frames,
+            delivered,
+            dropped,
+            visible_markers: visible,
+            adapter: rig.adapter().to_string(),
+        };
+        crate::output::line(&io::to_json(&summary)?)?;
     } else {
         eprintln!(
             "wrote {delivered} frames ({} dropped, {visible} visible markers) to {} on {}",
@@ -191,9 +164,4 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         );
     }
     Ok(())
-}
-
-fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
-    let text = serde_json::to_string_pretty(value)?;
-    std::fs::write(path, text).with_context(|| format!("writing {}", path.display()))
 }

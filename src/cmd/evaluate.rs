@@ -1,15 +1,15 @@
 //! `millpose evaluate`: the paper's protocol on recorded data.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use millpose_core::correct::{Corrector, Method};
+use millpose_core::correct::{MethodName, MethodOptions};
 use millpose_core::dataset::{self, FileKind, Process};
-use millpose_core::eval::{self, CrossValidationConfig, MethodResult};
-use millpose_core::recording::Recording;
+use millpose_core::eval::{CrossValidationConfig, PAPER_TRAIN_FRACTIONS};
 
+use crate::cmd::named;
 use crate::progress::TerminalProgress;
-use crate::report;
+use crate::report::{self, evaluate_recording};
 
 /// Evaluate correction methods on recorded data with the paper's protocol.
 ///
@@ -35,24 +35,25 @@ pub struct EvaluateArgs {
     process: Vec<String>,
 
     /// Methods, comma separated: lm (uncorrected), ekf, snfir-paper (the paper's SNFIR exactly), snfir
-    /// (improved), lstm (the paper's LSTM, trained with candle: about 15 s per split here).
-    #[arg(long, value_name = "LIST", default_value = "lm,ekf,snfir-paper,snfir,lstm", value_delimiter = ',')]
-    method: Vec<String>,
+    /// (improved), lstm (the paper's LSTM, trained with candle; the slowest to train).
+    #[arg(long, value_name = "LIST", value_parser = named::<MethodName>(), value_delimiter = ',',
+          default_values_t = MethodName::DEFAULT.to_vec())]
+    method: Vec<MethodName>,
 
     /// LSTM state size (the paper: 10 for fixed orientation, 20 for changing orientation).
-    #[arg(long, value_name = "N", default_value_t = crate::methods::MethodOptions::default().lstm_state)]
+    #[arg(long, value_name = "N", default_value_t = MethodOptions::default().lstm_state)]
     lstm_state: usize,
 
     /// LSTM training iterations (Adam steps on mini-batches of 128 windows of 32 samples).
-    #[arg(long, value_name = "N", default_value_t = crate::methods::MethodOptions::default().lstm_iterations)]
+    #[arg(long, value_name = "N", default_value_t = MethodOptions::default().lstm_iterations)]
     lstm_iterations: usize,
 
     /// Seed of the LSTM's initialisation, mini-batches and input noise (same seed, same model).
-    #[arg(long, value_name = "N", default_value_t = crate::methods::MethodOptions::default().seed)]
+    #[arg(long, value_name = "N", default_value_t = MethodOptions::default().seed)]
     seed: u64,
 
     /// Training fractions of the time-series cross validation, comma separated, each in (0, 1).
-    #[arg(long, value_name = "LIST", default_value = "0.3,0.5,0.7", value_delimiter = ',')]
+    #[arg(long, value_name = "LIST", value_delimiter = ',', default_values_t = PAPER_TRAIN_FRACTIONS.to_vec())]
     train_fractions: Vec<f64>,
 
     /// Print one JSON document on stdout instead of the table.
@@ -68,28 +69,15 @@ pub struct EvaluateArgs {
     save_models: Option<PathBuf>,
 }
 
-/// The results of one process.
-pub struct ProcessReport {
-    /// Process name.
-    pub process: String,
-    /// The recording (for plots).
-    pub recording: Recording,
-    /// One result per method, in the order asked.
-    pub methods: Vec<MethodResult>,
-}
-
 pub fn run(args: &EvaluateArgs) -> Result<()> {
     if !args.dataset.is_dir() {
         bail!("--dataset {}: no such folder", args.dataset.display());
     }
     let processes = select_processes(args)?;
-    let options = crate::methods::MethodOptions {
-        lstm_state: args.lstm_state,
-        lstm_iterations: args.lstm_iterations,
-        seed: args.seed,
-    };
+    let options =
+        MethodOptions { lstm_state: args.lstm_state, lstm_iterations: args.lstm_iterations, seed: args.seed };
     let methods =
-        args.method.iter().map(|name| crate::methods::method(name, &options)).collect::<Result<Vec<_>>>()?;
+        args.method.iter().map(|name| name.build(&options)).collect::<millpose_core::Result<Vec<_>>>()?;
     let cv = CrossValidationConfig { train_fractions: args.train_fractions.clone() };
     let progress = TerminalProgress::new((processes.len() * methods.len()) as u64);
     if let Some(dir) = &args.save_models {
@@ -118,44 +106,11 @@ pub fn run(args: &EvaluateArgs) -> Result<()> {
         }
     }
     if args.json {
-        crate::output::line(&serde_json::to_string_pretty(&report::json::document(&reports))?)?;
+        crate::output::line(&millpose_core::io::to_json(&report::document(&reports))?)?;
     } else {
         crate::output::stdout(&report::table::render(&reports, &args.train_fractions))?;
     }
     Ok(())
-}
-
-/// Trains and validates every method on one recording (saving each trained model into `save_models` if
-/// given, naming the files on stderr when `announce`).
-pub fn evaluate_recording(
-    name: &str,
-    recording: Recording,
-    methods: &[Box<dyn Method>],
-    cv: &CrossValidationConfig,
-    progress: &TerminalProgress,
-    save_models: Option<&Path>,
-    announce: bool,
-) -> Result<ProcessReport> {
-    let mut results = Vec::with_capacity(methods.len());
-    for method in methods {
-        progress.job(format!("{name} {}", method.name()));
-        let mut save = |fraction: f64, corrector: &dyn Corrector| -> millpose_core::Result<()> {
-            if let Some(dir) = save_models {
-                let stem = format!("{name}_{}_train{:02.0}", method.name(), fraction * 100.0);
-                for path in corrector.save(dir, &stem)? {
-                    if announce {
-                        eprintln!("wrote {}", path.display());
-                    }
-                }
-            }
-            Ok(())
-        };
-        let result = eval::evaluate_with(&recording, method.as_ref(), cv, progress, &mut save)
-            .with_context(|| format!("evaluating {} on {name}", method.name()))?;
-        progress.job_done();
-        results.push(result);
-    }
-    Ok(ProcessReport { process: name.to_string(), recording, methods: results })
 }
 
 fn select_processes(args: &EvaluateArgs) -> Result<Vec<Process>> {

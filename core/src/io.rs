@@ -1,0 +1,87 @@
+//! The files millpose writes and another command or a user reads: each is one serde type here, used by
+//! the writer and by every reader (the commands, the tests, users' programs through the crate), and
+//! versioned by its `format` field (`"millpose-<what>/<version>"`; a file without one is from before the
+//! field existed, and reads as version 1). Field names never change: users' scripts read them.
+//!
+//! | file | type | written by | read by |
+//! |---|---|---|---|
+//! | `truth.json` | [`truth::TruthFile`] | `render`, `run` (calibration) | tests, `refine-target`, scripts |
+//! | `recording.json` | [`posed_images::PosedImages`] | `run` (calibration) | `refine-target` |
+//! | `detect --json` | [`detections::DetectionsFile`] | `detect` | `refine-target --detections` |
+//! | `pose --json` | [`detections::PosesFile`] | `pose` | scripts, `../shared/checks` |
+//! | `report.json`, `run --json`, `evaluate --json` | [`report::ReportDocument`] | `run`, `evaluate` | tests, checks |
+//! | `run --json` of a calibration | [`run::CalibrationRunDocument`] | `run` | scripts |
+//! | `refine-target --json` | [`refine::RefineDocument`] | `refine-target` | scripts |
+//! | `render --json` | [`truth::RenderSummary`] | `render` | scripts |
+//!
+//! Poses in files are [`pose_mm::PoseMm`]: a rotation matrix by rows and a translation in mm.
+
+pub mod detections;
+pub mod pose_mm;
+pub mod posed_images;
+pub mod refine;
+pub mod report;
+pub mod run;
+pub mod truth;
+
+use std::path::Path;
+
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::{Error, Result};
+
+pub use pose_mm::PoseMm;
+
+/// The largest JSON file read, bytes (a recording of 100 000 images with every marker is far below it).
+pub const MAX_JSON_BYTES: u64 = 1 << 30;
+
+/// Whether a file of format `found` (`None`: from before the field existed) can be read as `expected`.
+pub fn check_format(found: Option<&str>, expected: &str) -> std::result::Result<(), String> {
+    match found {
+        None => Ok(()),
+        Some(f) if f == expected => Ok(()),
+        Some(f) => Err(format!("its format is `{f}`; this millpose reads `{expected}`")),
+    }
+}
+
+/// A format field as written: `Some(format)`.
+pub fn format(name: &str) -> Option<String> {
+    Some(name.to_string())
+}
+
+/// Reads a JSON file of type `T` (at most [`MAX_JSON_BYTES`]), naming the file in errors.
+pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
+    use std::io::Read;
+    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
+    let mut text = String::new();
+    file.take(MAX_JSON_BYTES + 1).read_to_string(&mut text).map_err(|e| Error::io(path, e))?;
+    if text.len() as u64 > MAX_JSON_BYTES {
+        return Err(Error::config(path.display().to_string(), format!("larger than {MAX_JSON_BYTES} bytes")));
+    }
+    serde_json::from_str(&text).map_err(|e| Error::config(path.display().to_string(), e.to_string()))
+}
+
+/// Writes `value` as pretty-printed JSON.
+pub fn write_json(path: &Path, value: &impl Serialize) -> Result<()> {
+    let text = to_json(value)?;
+    std::fs::write(path, text).map_err(|e| Error::io(path, e))
+}
+
+/// `value` as pretty-printed JSON text.
+pub fn to_json(value: &impl Serialize) -> Result<String> {
+    serde_json::to_string_pretty(value).map_err(|e| Error::config("JSON", e.to_string()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn formats_of_other_versions_are_refused_and_missing_ones_read() {
+        assert!(check_format(None, "millpose-truth/1").is_ok());
+        assert!(check_format(Some("millpose-truth/1"), "millpose-truth/1").is_ok());
+        let error = check_format(Some("millpose-truth/2"), "millpose-truth/1").unwrap_err();
+        assert!(error.contains("millpose-truth/2"), "{error}");
+    }
+}

@@ -1,0 +1,115 @@
+//! The markers found in image files: `detect --json` ([`DetectionsFile`], which `refine-target
+//! --detections` reads) and `pose --json` ([`PosesFile`]).
+
+use nalgebra::Point2;
+use serde::{Deserialize, Serialize};
+
+use super::PoseMm;
+use crate::aruco::Detection;
+
+/// The `format` of `detect --json`.
+pub const DETECTIONS_FORMAT: &str = "millpose-detections/1";
+/// The `format` of `pose --json`.
+pub const POSES_FORMAT: &str = "millpose-poses/1";
+
+/// One detected marker.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct MarkerCorners {
+    /// Dictionary id.
+    pub id: u32,
+    /// Outer corners, OpenCV order, pixels (centres at integers).
+    pub corners_px: [[f64; 2]; 4],
+}
+
+impl MarkerCorners {
+    /// A detection's id and corners.
+    pub fn of(d: &Detection) -> Self {
+        Self { id: d.id, corners_px: d.corners_px.map(|p| [p.x, p.y]) }
+    }
+
+    /// The detection (without the detector's diagnostics); an error for a non-finite corner.
+    pub fn to_detection(&self) -> Result<Detection, String> {
+        if !self.corners_px.iter().flatten().all(|v| v.is_finite()) {
+            return Err(format!("marker {} has non-finite corners", self.id));
+        }
+        Ok(Detection {
+            id: self.id,
+            corners_px: self.corners_px.map(|[x, y]| Point2::new(x, y)),
+            bit_errors: 0,
+            edge_rms_px: None,
+        })
+    }
+}
+
+/// `detect --json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct DetectionsFile {
+    /// [`DETECTIONS_FORMAT`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub format: Option<String>,
+    /// One entry per image, in the order given.
+    pub images: Vec<ImageDetections>,
+}
+
+/// The markers of one image.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ImageDetections {
+    /// The image file as given.
+    pub path: String,
+    /// Width, pixels (absent when it could not be read).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub width: Option<usize>,
+    /// Height, pixels.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub height: Option<usize>,
+    /// Time the detection took, s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detect_secs: Option<f64>,
+    /// Why the image could not be read.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// The markers found.
+    pub markers: Vec<MarkerCorners>,
+}
+
+/// `pose --json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PosesFile {
+    /// [`POSES_FORMAT`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub format: Option<String>,
+    /// One entry per image, in the order given.
+    pub images: Vec<ImagePose>,
+}
+
+/// The target's pose in one image.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ImagePose {
+    /// The image file as given.
+    pub path: String,
+    /// Time the detection took, s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub detect_secs: Option<f64>,
+    /// Why the image could not be read, or could not be used.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub error: Option<String>,
+    /// The markers found.
+    pub markers: Vec<MarkerCorners>,
+    /// `camera_from_target` (`None`: no pose).
+    pub camera_from_target: Option<PoseMm>,
+    /// Time the pose took, s.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub pose_secs: Option<f64>,
+    /// RMS reprojection error of the corners used, pixels.
+    #[serde(default)]
+    pub reprojection_rms_px: Option<f64>,
+    /// Markers that contributed corners.
+    #[serde(default)]
+    pub markers_used: Option<usize>,
+    /// LM iterations of the final solve.
+    #[serde(default)]
+    pub iterations: Option<usize>,
+    /// Whether the final solve converged.
+    #[serde(default)]
+    pub converged: Option<bool>,
+}

@@ -1,0 +1,45 @@
+//! The commands, one file each: what the user typed in, the core and the twin at work, the report out.
+
+pub mod detect;
+pub mod evaluate;
+pub mod pose;
+pub mod refine_target;
+pub mod render;
+pub mod run;
+pub mod target;
+
+use std::marker::PhantomData;
+
+use clap::builder::{PossibleValue, TypedValueParser};
+use millpose_core::names::Named;
+
+/// A clap parser for a named enum of the core (a method, a junction mode, ...): its names listed in
+/// `--help`, a wrong one refused with the core's message, which lists them.
+pub fn named<T: Named + Clone + Send + Sync>() -> NamedParser<T> {
+    NamedParser(PhantomData)
+}
+
+/// See [`named`].
+#[derive(Clone, Copy, Debug)]
+pub struct NamedParser<T>(PhantomData<T>);
+
+impl<T: Named + Clone + Send + Sync> TypedValueParser for NamedParser<T> {
+    type Value = T;
+
+    fn parse_ref(
+        &self,
+        _cmd: &clap::Command,
+        arg: Option<&clap::Arg>,
+        value: &std::ffi::OsStr,
+    ) -> Result<T, clap::Error> {
+        let text = value.to_string_lossy();
+        text.parse::<T>().map_err(|e| {
+            let what = arg.map_or_else(String::new, |a| format!("{a}: "));
+            clap::Error::raw(clap::error::ErrorKind::InvalidValue, format!("{what}{e}\n"))
+        })
+    }
+
+    fn possible_values(&self) -> Option<Box<dyn Iterator<Item = PossibleValue> + '_>> {
+        Some(Box::new(T::NAMES.iter().map(|name| PossibleValue::new(*name))))
+    }
+}

@@ -1,0 +1,106 @@
+//! `millpose detect`: markers in image files.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Result, bail};
+use millpose_core::aruco::{Detector, DetectorConfig};
+use millpose_core::camera::Camera;
+use millpose_core::image::GrayImage;
+use millpose_core::io::detections::{DETECTIONS_FORMAT, DetectionsFile, ImageDetections, MarkerCorners};
+
+/// Detect ArUco markers (DICT_4X4_100) and their subpixel corners in images.
+///
+/// Corners are in pixels with pixel centres at integer coordinates (OpenCV's convention), in OpenCV's
+/// order: top-left, top-right, bottom-right, bottom-left of the marker image. Colour images are converted
+/// to grey, 16-bit ones scaled to 8 bits. An image that cannot be read is reported (on stderr, and with an
+/// "error" field in the JSON) and the others are still processed; the exit status is then 1.
+///
+/// Example: millpose detect frame_*.png --json > markers.json
+#[derive(clap::Args, Debug)]
+pub struct DetectArgs {
+    /// Image files (PNG, JPEG, BMP, PNM, TIFF).
+    #[arg(required = true, value_name = "IMAGE")]
+    images: Vec<PathBuf>,
+
+    /// Camera file (camera.toml or an OpenCV calibration): refine corners on straight edges in
+    /// undistorted coordinates (use it when the lens has noticeable distortion).
+    #[arg(long, value_name = "FILE")]
+    camera: Option<PathBuf>,
+
+    /// Print one JSON document on stdout instead of the text report.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Reads an image for `detect` and `pose`.
+pub fn load(path: &Path) -> Result<GrayImage> {
+    Ok(GrayImage::load(path)?)
+}
+
+pub fn run(args: &DetectArgs) -> Result<()> {
+    let camera = args.camera.as_deref().map(Camera::load).transpose()?;
+    let mut detector: Option<Detector> = None;
+    let mut detections = Vec::new();
+    let mut images = Vec::with_capacity(args.images.len());
+    let mut failures = 0;
+    for path in &args.images {
+        let image = match load(path) {
+            Ok(image) => image,
+            Err(e) => {
+                eprintln!("error: {e:#}");
+                failures += 1;
+                images.push(ImageDetections {
+                    path: path.display().to_string(),
+                    width: None,
+                    height: None,
+                    detect_secs: None,
+                    error: Some(format!("{e:#}")),
+                    markers: Vec::new(),
+                });
+                continue;
+            }
+        };
+        let detector = detector
+            .get_or_insert_with(|| Detector::new(DetectorConfig::default(), image.width, image.height));
+        let started = Instant::now();
+        detector.detect(&image.view(), camera.as_ref(), &mut detections);
+        let detect_secs = started.elapsed().as_secs_f64();
+        if !args.json {
+            let s = detector.stats();
+            let mut text = format!(
+                "{}: {} markers in {:.3} ms ({} candidates: {} not quadrilateral, {} low contrast, {} bad border, {} no code)\n",
+                path.display(),
+                detections.len(),
+                detect_secs * 1e3,
+                s.components,
+                s.not_quad,
+                s.low_contrast,
+                s.bad_border,
+                s.no_code
+            );
+            for d in &detections {
+                let corners: Vec<String> =
+                    d.corners_px.iter().map(|p| format!("({:.3}, {:.3})", p.x, p.y)).collect();
+                text.push_str(&format!("  id {:3}  {}\n", d.id, corners.join(" ")));
+            }
+            crate::output::stdout(&text)?;
+        }
+        images.push(ImageDetections {
+            path: path.display().to_string(),
+            width: Some(image.width),
+            height: Some(image.height),
+            detect_secs: Some(detect_secs),
+            error: None,
+            markers: detections.iter().map(MarkerCorners::of).collect(),
+        });
+    }
+    if args.json {
+        let file = DetectionsFile { format: millpose_core::io::format(DETECTIONS_FORMAT), images };
+        crate::output::line(&millpose_core::io::to_json(&file)?)?;
+    }
+    if failures > 0 {
+        bail!("{failures} of {} images could not be read", args.images.len());
+    }
+    Ok(())
+}
