@@ -15,46 +15,25 @@ use crate::{Error, Result};
 
 pub use mat::{read_n_by_6, write_matrix, write_n_by_6};
 
-/// The paper's six processes, with the file suffix each uses.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Process {
-    /// NAS 979 milling, first pass (suffix `1`).
-    Milling1,
-    /// NAS 979 milling, second pass (suffix `2`).
-    Milling2,
-    /// Helical hole milling (suffix `3`).
-    HoleMilling,
-    /// Free-form milling with the tool rolling (suffix `Roll`).
-    MillingRoll,
-    /// Free-form milling with the tool yawing (suffix `Yaw`).
-    MillingYaw,
-    /// Free-form milling with the tool pitching (suffix `Pitch`).
-    MillingPitch,
+crate::named_enum! {
+    /// The paper's six processes, with the file suffix each uses.
+    pub enum Process ("process") {
+        /// NAS 979 milling, first pass (suffix `1`).
+        Milling1 = "milling-1",
+        /// NAS 979 milling, second pass (suffix `2`).
+        Milling2 = "milling-2",
+        /// Helical hole milling (suffix `3`).
+        HoleMilling = "hole-milling",
+        /// Free-form milling with the tool rolling (suffix `Roll`).
+        MillingRoll = "milling-roll",
+        /// Free-form milling with the tool yawing (suffix `Yaw`).
+        MillingYaw = "milling-yaw",
+        /// Free-form milling with the tool pitching (suffix `Pitch`).
+        MillingPitch = "milling-pitch",
+    }
 }
 
 impl Process {
-    /// All processes in the paper's order.
-    pub const ALL: [Process; 6] = [
-        Process::Milling1,
-        Process::Milling2,
-        Process::HoleMilling,
-        Process::MillingRoll,
-        Process::MillingYaw,
-        Process::MillingPitch,
-    ];
-
-    /// The name used on the command line and in reports.
-    pub fn name(self) -> &'static str {
-        match self {
-            Process::Milling1 => "milling-1",
-            Process::Milling2 => "milling-2",
-            Process::HoleMilling => "hole-milling",
-            Process::MillingRoll => "milling-roll",
-            Process::MillingYaw => "milling-yaw",
-            Process::MillingPitch => "milling-pitch",
-        }
-    }
-
     /// The file suffix (`Camera_LM_Milling_<suffix>.mat`).
     pub fn suffix(self) -> &'static str {
         match self {
@@ -74,7 +53,7 @@ impl Process {
 
     /// The process with this name.
     pub fn from_name(name: &str) -> Result<Self> {
-        Self::ALL.into_iter().find(|p| p.name() == name).ok_or_else(|| Error::UnknownProcess {
+        Self::ALL.iter().copied().find(|p| p.name() == name).ok_or_else(|| Error::UnknownProcess {
             name: name.to_string(),
             known: Self::ALL.iter().map(|p| p.name().to_string()).collect(),
         })

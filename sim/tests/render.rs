@@ -21,13 +21,17 @@ use millpose_sim::render::{FrameScene, RenderSettings, Renderer, Sensor, SensorC
 use millpose_sim::scenario::Scenario;
 use nalgebra::{Isometry3, Point2, Point3, Translation3, UnitQuaternion, Vector3};
 
+/// A short milling-1 scenario rendered with 16 passes (noise-free frames to be judged to hundredths of a
+/// pixel want the full anti-aliasing).
 fn scenario(extra: &str) -> Scenario {
-    let text = format!("name = \"test\"\nprocess = \"milling-1\"\nduration_s = 4.0\nseed = 3\n{extra}");
+    let text = format!(
+        "name = \"test\"\nprocess = \"milling-1\"\nduration_s = 4.0\nseed = 3\n[render]\npasses = 16\n{extra}"
+    );
     Scenario::parse(&text, Path::new("test.toml")).unwrap()
 }
 
 fn run(scenario: &Scenario) -> MachiningRun {
-    let mut config = MachiningConfig::new(ProcessSpec::of(scenario.process), scenario.file.duration_s);
+    let mut config = MachiningConfig::new(ProcessSpec::of(scenario.file.process), scenario.file.duration_s);
     config.sample_rate_hz = 100.0;
     simulate(&Cell::default(), &config, &NoProgress).unwrap()
 }

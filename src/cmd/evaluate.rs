@@ -116,7 +116,8 @@ pub fn run(args: &EvaluateArgs) -> Result<()> {
 fn select_processes(args: &EvaluateArgs) -> Result<Vec<Process>> {
     if args.process.iter().any(|p| p == "all") {
         let present: Vec<Process> = Process::ALL
-            .into_iter()
+            .iter()
+            .copied()
             .filter(|p| {
                 [FileKind::CameraLm, FileKind::GroundTruth, FileKind::Torques]
                     .iter()

@@ -77,7 +77,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let progress = TerminalProgress::new(2);
     // Only the seconds the frames need are machined; the camera stands where the full run puts it.
     let machined_s = (needed_s + 0.5).min(scenario.file.duration_s);
-    progress.job(format!("simulating {} for {machined_s:.1} s", scenario.process.name()));
+    progress.job(format!("simulating {} for {machined_s:.1} s", scenario.file.process.name()));
     let cell = scenario.cell();
     let run = simulate(&cell, &machining_config(&scenario, machined_s), &progress)
         .context("simulating the machining run")?;
@@ -127,7 +127,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         meta: Some(TruthMeta {
             kind: TRUTH_KIND.to_string(),
             scenario: scenario.file.name.clone(),
-            process: scenario.process.name().to_string(),
+            process: scenario.file.process.name().to_string(),
             seed: scenario.file.seed,
             noise_free: args.noise_free,
             width: scenario.camera.width,

@@ -74,6 +74,11 @@ pub struct RunArgs {
     #[arg(long)]
     no_recording: bool,
 
+    /// Print the scenario's whole resolved configuration (every field with its value, defaults included;
+    /// `--duration` applied) as a scenario file, and run nothing: saved, it runs the same as the scenario.
+    #[arg(long)]
+    print_config: bool,
+
     /// Threads that render, expose and judge camera frames ahead of the detector, each with its own
     /// renderer (default: the machine's cores). The frames are the same whatever the count.
     #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..=16))]
@@ -93,6 +98,9 @@ pub fn run(args: &RunArgs) -> Result<()> {
     {
         bail!("--duration {d}: must be a positive number of seconds");
     }
+    if args.print_config {
+        return crate::output::stdout(&scenario.resolved_toml(args.duration)?);
+    }
     if scenario.file.kind == ScenarioKind::TargetCalibration {
         return calibration::run(args, scenario);
     }
@@ -107,7 +115,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let name = scenario.file.name.clone();
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("runs").join(&name));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let process = scenario.process;
+    let process = scenario.file.process;
     let fractions = scenario.file.evaluation.train_fractions.clone();
 
     let progress = TerminalProgress::new(2 + methods.len() as u64);

@@ -39,3 +39,21 @@ pub fn poisson<R: Rng + ?Sized>(mean: f64, rng: &mut R) -> f64 {
     }
     mean + mean.sqrt() * standard_normal(rng)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn poisson_mean_and_variance() {
+        let mut rng = crate::random::Stream::Torques.rng(7);
+        for mean in [0.5, 4.0, 25.0, 400.0] {
+            let n = 40_000;
+            let draws: Vec<f64> = (0..n).map(|_| poisson(mean, &mut rng)).collect();
+            let m = draws.iter().sum::<f64>() / n as f64;
+            let v = draws.iter().map(|d| (d - m).powi(2)).sum::<f64>() / (n - 1) as f64;
+            assert!((m - mean).abs() < 4.0 * (mean / n as f64).sqrt(), "mean {m} vs {mean}");
+            assert!((v / mean - 1.0).abs() < 0.05, "variance {v} vs {mean}");
+        }
+    }
+}

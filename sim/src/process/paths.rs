@@ -247,7 +247,7 @@ mod tests {
 
     #[test]
     fn every_process_has_a_path_of_the_requested_length() {
-        for process in Process::ALL {
+        for &process in Process::ALL {
             let spec = ProcessSpec::of(process);
             let path = spec.toolpath(120.0);
             assert!(path.duration_secs() >= 120.0, "{}: {}", process.name(), path.duration_secs());

@@ -90,7 +90,7 @@ pub fn run(args: &RunArgs, scenario: Scenario) -> Result<()> {
         meta: Some(TruthMeta {
             kind: TRUTH_KIND.to_string(),
             scenario: name.clone(),
-            process: twin.scenario.process.name().to_string(),
+            process: twin.scenario.file.process.name().to_string(),
             seed: file.seed,
             noise_free: args.noise_free,
             width: twin.camera.width,

@@ -1,0 +1,248 @@
+//! The sections of a scenario file, each with the defaults of the paper's cell.
+
+use std::path::PathBuf;
+
+use serde::{Deserialize, Serialize};
+
+use millpose_core::camera::CameraFile;
+use millpose_core::correct::MethodName;
+use millpose_core::eval::PAPER_TRAIN_FRACTIONS;
+
+use crate::render::gpu::RenderSettings;
+
+/// `[calibration]`: the calibration motion of a `target-calibration` scenario.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CalibrationSection {
+    /// How far each sweep turns the target about its x, y and z axes, degrees (the paper's 30).
+    pub amplitude_deg: f64,
+    /// The sweeps are repeated with the target first turned about its own z axis by each of these angles,
+    /// degrees, the frames shared out among them: `[0]` is the paper's motion; `[0, 90, 180, 270]` shows
+    /// every side face to the camera, so that every marker is seen over a wide range of directions.
+    pub headings_deg: Vec<f64>,
+}
+
+impl Default for CalibrationSection {
+    fn default() -> Self {
+        Self { amplitude_deg: 30.0, headings_deg: vec![0.0] }
+    }
+}
+
+impl CalibrationSection {
+    pub(super) fn validate(&self) -> Result<(), String> {
+        if !(self.amplitude_deg.is_finite() && (0.0..=90.0).contains(&self.amplitude_deg)) {
+            return Err(format!("calibration.amplitude_deg = {} is outside [0, 90]", self.amplitude_deg));
+        }
+        if self.headings_deg.is_empty() || !self.headings_deg.iter().all(|h| h.is_finite()) {
+            return Err("calibration.headings_deg needs at least one finite angle".to_string());
+        }
+        Ok(())
+    }
+}
+
+/// `[cell]`: where things are; every field defaults to the cell of [`Cell::default`].
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellSection {
+    /// The robot base's origin in FB, mm.
+    pub base_mm: Option<[f64; 3]>,
+    /// The robot base's rotation about FB's z, degrees.
+    pub base_yaw_deg: Option<f64>,
+    /// The laser tracker's origin in FB, mm.
+    pub tracker_mm: Option<[f64; 3]>,
+    /// The tracker's rotation about FB's z, degrees.
+    pub tracker_yaw_deg: Option<f64>,
+    /// The target's origin in the flange frame, mm.
+    pub target_on_flange_mm: Option<[f64; 3]>,
+    /// The target's orientation on the flange (roll, pitch, yaw about x, y, z), degrees.
+    pub target_on_flange_rpy_deg: Option<[f64; 3]>,
+    /// The tool tip's distance from the flange along its axis, mm.
+    pub tool_length_mm: Option<f64>,
+}
+
+/// `[errors]`: standard deviations of the construction and calibration errors that make the camera's pose
+/// wrong in the real cell. Each is drawn once per scenario from the seed: the renderer sees the true cell,
+/// the pipeline the calibrated one. Zero everything for a perfectly calibrated cell.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ErrorsSection {
+    /// Position of each printed face of the target (its markers move together), per axis, mm.
+    pub target_face_position_mm: f64,
+    /// Orientation of each face about its centre, per axis, degrees.
+    pub target_face_rotation_deg: f64,
+    /// Where each flat marker's print lies on its face: every corner moved within the face by this, per
+    /// axis, mm (the print shifted, turned and stretched along its sides, a rectangle still; a tilted
+    /// marker's print ends at its wedge's low edge, so it only moves with its face).
+    pub target_print_mm: f64,
+    /// Relative error of the calibrated focal lengths.
+    pub focal_length_rel: f64,
+    /// Error of the calibrated principal point, per axis, pixels.
+    pub principal_point_px: f64,
+    /// Error of the calibrated first radial distortion coefficient.
+    pub distortion_k1: f64,
+    /// Camera-to-base (hand-eye) calibration, position per axis, mm.
+    pub camera_to_base_mm: f64,
+    /// Camera-to-base calibration, rotation per axis, degrees.
+    pub camera_to_base_deg: f64,
+    /// Target-to-tool calibration, position per axis, mm.
+    pub target_to_tool_mm: f64,
+    /// Target-to-tool calibration, rotation per axis, degrees.
+    pub target_to_tool_deg: f64,
+}
+
+impl Default for ErrorsSection {
+    /// Typical of a careful shop-floor setup: a 3D-printed body with stuck-on markers, a checkerboard
+    /// calibration of the lens, a hand-eye calibration against the tracker.
+    fn default() -> Self {
+        Self {
+            target_face_position_mm: 0.3,
+            target_face_rotation_deg: 0.3,
+            target_print_mm: 0.0,
+            focal_length_rel: 0.002,
+            principal_point_px: 1.0,
+            distortion_k1: 0.005,
+            camera_to_base_mm: 1.0,
+            camera_to_base_deg: 0.05,
+            target_to_tool_mm: 0.5,
+            target_to_tool_deg: 0.1,
+        }
+    }
+}
+
+impl ErrorsSection {
+    /// No error at all.
+    pub fn none() -> Self {
+        Self {
+            target_face_position_mm: 0.0,
+            target_face_rotation_deg: 0.0,
+            target_print_mm: 0.0,
+            focal_length_rel: 0.0,
+            principal_point_px: 0.0,
+            distortion_k1: 0.0,
+            camera_to_base_mm: 0.0,
+            camera_to_base_deg: 0.0,
+            target_to_tool_mm: 0.0,
+            target_to_tool_deg: 0.0,
+        }
+    }
+
+    pub(super) fn validate(&self) -> Result<(), String> {
+        let fields = [
+            ("target_face_position_mm", self.target_face_position_mm, 10.0),
+            ("target_face_rotation_deg", self.target_face_rotation_deg, 10.0),
+            ("target_print_mm", self.target_print_mm, 1.0),
+            ("focal_length_rel", self.focal_length_rel, 0.2),
+            ("principal_point_px", self.principal_point_px, 100.0),
+            ("distortion_k1", self.distortion_k1, 0.5),
+            ("camera_to_base_mm", self.camera_to_base_mm, 100.0),
+            ("camera_to_base_deg", self.camera_to_base_deg, 10.0),
+            ("target_to_tool_mm", self.target_to_tool_mm, 100.0),
+            ("target_to_tool_deg", self.target_to_tool_deg, 10.0),
+        ];
+        for (name, value, max) in fields {
+            if !(value.is_finite() && (0.0..=max).contains(&value)) {
+                return Err(format!("[errors] {name} = {value} is not in [0, {max}]"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `[evaluation]`: what `millpose run` trains and validates, with `evaluate`'s protocol.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct EvaluationSection {
+    /// Correction methods (see `millpose evaluate --help`).
+    pub methods: Vec<MethodName>,
+    /// Training fractions of the time-series cross validation.
+    pub train_fractions: Vec<f64>,
+}
+
+impl Default for EvaluationSection {
+    fn default() -> Self {
+        Self { methods: MethodName::DEFAULT.to_vec(), train_fractions: PAPER_TRAIN_FRACTIONS.to_vec() }
+    }
+}
+
+/// `[recording]`: how much of the run the rerun recording keeps.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RecordingSection {
+    /// Log every this many camera frames with its image and detections (0: none).
+    pub image_every: usize,
+    /// Log the robot's links every this many samples.
+    pub robot_every: usize,
+}
+
+impl Default for RecordingSection {
+    fn default() -> Self {
+        Self { image_every: 20, robot_every: 1 }
+    }
+}
+
+/// `[camera]`: the model (a file or inline intrinsics) and the placement.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CameraSection {
+    /// A camera file (millpose TOML or an OpenCV calibration), relative to the scenario.
+    pub file: Option<PathBuf>,
+    /// Inline intrinsics (when there is no file), `[camera.intrinsics]`: the fields of a camera.toml.
+    pub intrinsics: Option<CameraFile>,
+    /// Explicit placement: the camera centre in FB, mm.
+    pub position_mm: Option<[f64; 3]>,
+    /// Explicit placement: the point it looks at in FB, mm.
+    pub look_at_mm: Option<[f64; 3]>,
+    /// Automatic placement: distance from the centre of the target's travel, mm (default 1500).
+    pub distance_mm: Option<f64>,
+    /// Automatic placement: direction from the target towards the camera in FB (default [0.35, 1, 0.5]).
+    pub direction: Option<[f64; 3]>,
+}
+
+/// The automatic placement of the camera: its distance from the centre of the target's travel (mm) and the
+/// direction from there towards it (FB): 1.5 m away on the +y side of the part, above it.
+pub fn default_camera_placement() -> (f64, [f64; 3]) {
+    (1500.0, [0.35, 1.0, 0.5])
+}
+
+/// `[target]`.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TargetSection {
+    /// A target file, relative to the scenario (default: the paper's five-face target).
+    pub file: Option<PathBuf>,
+    /// White margin around the markers on the printed body, in marker cells.
+    pub quiet_zone_cells: Option<f64>,
+}
+
+/// `[render]`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RenderSection {
+    /// Jittered passes per frame (area samples per pixel), 1..=32.
+    pub passes: u32,
+    /// Ambient share of the light.
+    pub ambient: f64,
+    /// Radiance scale (exposure and aperture).
+    pub exposure_gain: f64,
+    /// Relative spread of the faces' lighting.
+    pub face_gain_spread: f64,
+    /// Mean radiance of the background.
+    pub background: f64,
+}
+
+/// Jittered passes of a scenario's frames: enough for the edges of moving frames, whose exposure samples
+/// the passes also spread over (a still frame, as in a calibration motion, wants more: up to 32).
+pub const SCENARIO_RENDER_PASSES: u32 = 4;
+
+impl Default for RenderSection {
+    fn default() -> Self {
+        let r = RenderSettings::default();
+        Self {
+            passes: SCENARIO_RENDER_PASSES,
+            ambient: r.ambient,
+            exposure_gain: r.exposure_gain,
+            face_gain_spread: 0.08,
+            background: 0.25,
+        }
+    }
+}

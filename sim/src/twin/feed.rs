@@ -1,0 +1,154 @@
+//! The machining samples shared between the thread that simulates and those that read them (the camera's
+//! renderers, the torque and tracker sources): readers wait for the samples they need, so the physics runs
+//! ahead of everything else and every stream is the same as if the run had been simulated first.
+
+use nalgebra::Isometry3;
+
+use millpose_core::recording::JOINTS;
+use millpose_core::sources::{TorqueSource, TrackerSource};
+
+use super::{Twin, tool_from_reported};
+use crate::Result;
+use crate::machining::{MachiningRun, MachiningSample};
+use millpose_core::progress::Progress;
+
+/// The machining samples as the physics takes them, shared between the thread that simulates and those
+/// that read (camera, torques, tracker): readers wait for the samples they need.
+#[derive(Debug, Default)]
+pub struct SampleFeed {
+    state: std::sync::Mutex<FeedState>,
+    grown: std::sync::Condvar,
+}
+
+#[derive(Debug, Default)]
+struct FeedState {
+    samples: Vec<MachiningSample>,
+    finished: bool,
+    failed: Option<String>,
+    cancelled: bool,
+}
+
+/// The samples around a span of time (see [`SampleFeed::window`]).
+#[derive(Debug)]
+pub struct SampleWindow {
+    /// The samples from the last one before the span to the first one after it.
+    pub samples: Vec<MachiningSample>,
+    /// The run's last sample time, once the run has finished (`None` before, or when it kept none).
+    pub end_s: Option<f64>,
+}
+
+impl SampleFeed {
+    /// Simulates the twin's run into the feed (to call on its own thread while others read); returns the
+    /// finished run, whose samples the feed then holds too. Readers waiting when the run fails get its error.
+    pub fn simulate(&self, twin: &Twin, progress: &dyn Progress) -> Result<MachiningRun> {
+        let mut batch = Vec::with_capacity(16);
+        let mut on_sample = |sample: &MachiningSample| {
+            batch.push(*sample);
+            if batch.len() < 16 {
+                return true;
+            }
+            self.extend(&mut batch)
+        };
+        let result = crate::machining::simulate_with(&twin.cell, &twin.machining, progress, &mut on_sample);
+        let mut state = self.lock();
+        state.samples.append(&mut batch);
+        state.finished = true;
+        if let Err(e) = &result {
+            state.failed = Some(format!("the machining run failed: {e}"));
+        }
+        drop(state);
+        self.grown.notify_all();
+        result
+    }
+
+    /// Tells the simulating thread to stop (its run ends with an error), e.g. when the readers failed.
+    pub fn cancel(&self) {
+        self.lock().cancelled = true;
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, FeedState> {
+        // A reader that panicked holding the lock left the samples as they were: they are still valid.
+        self.state.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// Appends `batch` (emptying it); false when the readers cancelled the run.
+    fn extend(&self, batch: &mut Vec<MachiningSample>) -> bool {
+        let mut state = self.lock();
+        state.samples.append(batch);
+        let go_on = !state.cancelled;
+        drop(state);
+        self.grown.notify_all();
+        go_on
+    }
+
+    /// Waits until a sample later than `after_s` exists or the run has finished, then runs `read` on the
+    /// samples so far and whether the run has finished.
+    fn when_past<T>(
+        &self,
+        after_s: f64,
+        read: impl FnOnce(&[MachiningSample], bool) -> T,
+    ) -> std::result::Result<T, String> {
+        let mut state = self.lock();
+        loop {
+            if let Some(e) = &state.failed {
+                return Err(e.clone());
+            }
+            if state.finished || state.samples.last().is_some_and(|s| s.time_secs > after_s) {
+                return Ok(read(&state.samples, state.finished));
+            }
+            state = self.grown.wait(state).unwrap_or_else(std::sync::PoisonError::into_inner);
+        }
+    }
+
+    /// The samples that bracket `[from_s, to_s]` (the last one before `from_s` to the first one after
+    /// `to_s`, as far as they exist), waiting for them: interpolating in them gives what interpolating in the
+    /// whole run gives inside the span.
+    pub fn window(&self, from_s: f64, to_s: f64) -> std::result::Result<SampleWindow, String> {
+        self.when_past(to_s, |samples, finished| {
+            let first = samples.partition_point(|s| s.time_secs < from_s).saturating_sub(1);
+            let last = (samples.partition_point(|s| s.time_secs <= to_s) + 1).min(samples.len());
+            SampleWindow {
+                samples: samples[first..last.max(first)].to_vec(),
+                end_s: if finished { samples.last().map(|s| s.time_secs) } else { Some(f64::INFINITY) },
+            }
+        })
+    }
+
+    /// The sample nearest `time_s` (waiting for the samples around it).
+    fn nearest(&self, time_s: f64) -> millpose_core::Result<MachiningSample> {
+        self.when_past(time_s, |samples, _| nearest(samples, time_s).copied())
+            .map_err(|e| millpose_core::Error::config("machining run", e))?
+    }
+}
+
+/// The controller's torque reports from a [`SampleFeed`] (at the machining samples, nearest in time).
+#[derive(Clone, Copy, Debug)]
+pub struct FedTorques<'a>(pub &'a SampleFeed);
+
+impl TorqueSource for FedTorques<'_> {
+    fn torques_at(&mut self, time_s: f64) -> millpose_core::Result<[f64; JOINTS]> {
+        Ok(self.0.nearest(time_s)?.torques_nm)
+    }
+}
+
+/// The AT960's tool poses through the calibrated frame chain, from a [`SampleFeed`] (at the machining
+/// samples, nearest in time), in the reported tool frame ([`tool_from_reported`]).
+#[derive(Clone, Copy, Debug)]
+pub struct FedTracker<'a>(pub &'a SampleFeed);
+
+impl TrackerSource for FedTracker<'_> {
+    fn fb_from_tool_at(&mut self, time_s: f64) -> millpose_core::Result<Isometry3<f64>> {
+        Ok(self.0.nearest(time_s)?.fb_from_tool_tracker * tool_from_reported())
+    }
+}
+
+fn nearest(samples: &[MachiningSample], time_s: f64) -> millpose_core::Result<&MachiningSample> {
+    let i = samples.partition_point(|s| s.time_secs < time_s);
+    let candidates = [i.checked_sub(1), Some(i)];
+    candidates
+        .into_iter()
+        .flatten()
+        .filter_map(|k| samples.get(k))
+        .min_by(|a, b| (a.time_secs - time_s).abs().total_cmp(&(b.time_secs - time_s).abs()))
+        .ok_or_else(|| millpose_core::Error::config("machining run", "no samples"))
+}

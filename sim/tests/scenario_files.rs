@@ -1,0 +1,56 @@
+//! The shipped scenario files and `--print-config`: each file states only what differs from the paper's
+//! cell, and its resolved configuration, saved anywhere, is the same scenario.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, reason = "tests fail loudly")]
+
+use std::path::{Path, PathBuf};
+
+use millpose_sim::scenario::Scenario;
+
+fn shipped() -> Vec<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 7, "{files:?}");
+    files
+}
+
+#[test]
+fn resolved_configurations_are_the_same_scenarios() {
+    let elsewhere = tempfile::tempdir().unwrap();
+    for path in shipped() {
+        let scenario = Scenario::load(&path).unwrap();
+        let text = scenario.resolved_toml(None).unwrap();
+        let copy = elsewhere.path().join(path.file_name().unwrap());
+        std::fs::write(&copy, &text).unwrap();
+        let again = Scenario::load(&copy).unwrap();
+        // The same cell, camera, target and rig, bit for bit, from another folder.
+        assert_eq!(again.resolved_file(None), scenario.resolved_file(None), "{}", path.display());
+        assert_eq!((again.camera, &again.target), (scenario.camera, &scenario.target), "{}", path.display());
+        assert_eq!(again.rig_config(), scenario.rig_config());
+        let cell = scenario.cell();
+        assert_eq!(again.cell(), cell);
+        assert_eq!(again.fb_from_camera(&cell).unwrap(), scenario.fb_from_camera(&cell).unwrap());
+        // A shorter run resolves with its duration; the camera stands where the full run puts it.
+        let short = scenario.resolved_file(Some(12.0));
+        assert_eq!(short.duration_s, 12.0);
+    }
+}
+
+#[test]
+fn process_scenarios_state_only_their_process_and_seed() {
+    for path in shipped() {
+        let text = std::fs::read_to_string(&path).unwrap();
+        let fields: Vec<&str> =
+            text.lines().map(|l| l.split('#').next().unwrap().trim()).filter(|l| !l.is_empty()).collect();
+        if fields.iter().any(|l| l.starts_with("kind")) {
+            continue; // the calibration states its motion and the cell it needs
+        }
+        let keys: Vec<&str> = fields.iter().map(|l| l.split('=').next().unwrap().trim()).collect();
+        assert_eq!(keys, ["name", "description", "process", "duration_s", "seed"], "{}", path.display());
+    }
+}
