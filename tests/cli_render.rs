@@ -38,8 +38,8 @@ fn render_writes_frames_camera_target_and_truth() {
 
     let truth: TruthFile = millpose_core::io::read_json(&out.join("truth.json")).unwrap();
     let meta = truth.meta.as_ref().unwrap();
-    assert_eq!((truth.kind.as_str(), meta.kind.as_str()), ("millpose-render", "millpose-render"));
-    assert_eq!((truth.scenario.as_str(), meta.scenario.as_str()), ("milling-1", "milling-1"));
+    assert_eq!((truth.header.kind.as_str(), meta.kind.as_str()), ("millpose-render", "millpose-render"));
+    assert_eq!((truth.header.scenario.as_str(), meta.scenario.as_str()), ("milling-1", "milling-1"));
     let images = &truth.images;
     assert_eq!(images.len(), delivered);
     let camera = Camera::load(&out.join("camera.toml")).unwrap();

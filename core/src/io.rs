@@ -36,6 +36,27 @@ pub use pose_mm::PoseMm;
 /// The largest JSON file read, bytes (a recording of 100 000 images with every marker is far below it).
 pub const MAX_JSON_BYTES: u64 = 1 << 30;
 
+/// The fields a file of the twin's frames starts with: its format, what made it, the scenario.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
+pub struct Header {
+    /// `"millpose-<what>/<version>"` (`None`: from before the field existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub format: Option<String>,
+    /// What made it.
+    #[serde(default)]
+    pub kind: String,
+    /// The scenario's name.
+    #[serde(default)]
+    pub scenario: String,
+}
+
+impl Header {
+    /// A header of `format`, made by `kind` for `scenario`.
+    pub fn new(format: &str, kind: &str, scenario: &str) -> Self {
+        Self { format: self::format(format), kind: kind.to_string(), scenario: scenario.to_string() }
+    }
+}
+
 /// Whether a file of format `found` (`None`: from before the field existed) can be read as `expected`.
 pub fn check_format(found: Option<&str>, expected: &str) -> std::result::Result<(), String> {
     match found {

@@ -27,6 +27,7 @@ pub mod random;
 pub mod recording;
 pub mod refine_target;
 pub mod sources;
+pub mod stats;
 pub mod target;
 
 pub use error::{Error, Result};

@@ -33,34 +33,34 @@ pub struct DetectArgs {
     json: bool,
 }
 
-/// Reads an image for `detect` and `pose`.
-pub fn load(path: &Path) -> Result<GrayImage> {
-    Ok(GrayImage::load(path)?)
+/// Reads each image of `paths` in turn: the entry of each is what `read` makes of it or, for one that
+/// cannot be read (said on stderr), what `unreadable` makes of the reason; returns the entries in order and
+/// how many could not be read.
+pub fn each_image<T>(
+    paths: &[PathBuf],
+    mut read: impl FnMut(&Path, GrayImage) -> Result<T>,
+    unreadable: impl Fn(&Path, String) -> T,
+) -> Result<(Vec<T>, usize)> {
+    let (mut entries, mut failures) = (Vec::with_capacity(paths.len()), 0);
+    for path in paths {
+        match GrayImage::load(path) {
+            Ok(image) => entries.push(read(path, image)?),
+            Err(e) => {
+                let e = anyhow::Error::from(e);
+                eprintln!("error: {e:#}");
+                failures += 1;
+                entries.push(unreadable(path, format!("{e:#}")));
+            }
+        }
+    }
+    Ok((entries, failures))
 }
 
 pub fn run(args: &DetectArgs) -> Result<()> {
     let camera = args.camera.as_deref().map(Camera::load).transpose()?;
     let mut detector: Option<Detector> = None;
     let mut detections = Vec::new();
-    let mut images = Vec::with_capacity(args.images.len());
-    let mut failures = 0;
-    for path in &args.images {
-        let image = match load(path) {
-            Ok(image) => image,
-            Err(e) => {
-                eprintln!("error: {e:#}");
-                failures += 1;
-                images.push(ImageDetections {
-                    path: path.display().to_string(),
-                    width: None,
-                    height: None,
-                    detect_secs: None,
-                    error: Some(format!("{e:#}")),
-                    markers: Vec::new(),
-                });
-                continue;
-            }
-        };
+    let read = |path: &Path, image: GrayImage| -> Result<ImageDetections> {
         let detector = detector
             .get_or_insert_with(|| Detector::new(DetectorConfig::default(), image.width, image.height));
         let started = Instant::now();
@@ -86,15 +86,18 @@ pub fn run(args: &DetectArgs) -> Result<()> {
             }
             crate::output::stdout(&text)?;
         }
-        images.push(ImageDetections {
+        Ok(ImageDetections {
             path: path.display().to_string(),
             width: Some(image.width),
             height: Some(image.height),
             detect_secs: Some(detect_secs),
             error: None,
             markers: detections.iter().map(MarkerCorners::of).collect(),
-        });
-    }
+        })
+    };
+    let (images, failures) = each_image(&args.images, read, |path, error| {
+        ImageDetections::unreadable(path.display().to_string(), error)
+    })?;
     if args.json {
         let file = DetectionsFile { format: millpose_core::io::format(DETECTIONS_FORMAT), images };
         crate::output::line(&millpose_core::io::to_json(&file)?)?;

@@ -1,17 +1,18 @@
 //! `millpose pose`: the target's pose in image files.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Result, bail};
 use millpose_core::aruco::{Detector, DetectorConfig};
 use millpose_core::camera::Camera;
+use millpose_core::image::GrayImage;
 use millpose_core::io::PoseMm;
 use millpose_core::io::detections::{ImagePose, MarkerCorners, POSES_FORMAT, PosesFile};
 use millpose_core::pnp::{PoseConfig, PoseEstimator};
 use millpose_core::target::{JunctionMode, Target};
 
-use super::detect::load;
+use super::detect::each_image;
 use crate::cmd::named;
 
 /// Estimate the pose of a marker target in each image: camera_from_target.
@@ -58,29 +59,7 @@ pub fn run(args: &PoseArgs) -> Result<()> {
         Detector::new(DetectorConfig::default(), camera.width as usize, camera.height as usize);
     let mut estimator = PoseEstimator::new(PoseConfig { junctions: args.junctions, ..PoseConfig::default() });
     let mut detections = Vec::new();
-    let mut images = Vec::with_capacity(args.images.len());
-    let mut failures = 0;
-    for path in &args.images {
-        let image = match load(path) {
-            Ok(image) => image,
-            Err(e) => {
-                eprintln!("error: {e:#}");
-                failures += 1;
-                images.push(ImagePose {
-                    path: path.display().to_string(),
-                    detect_secs: None,
-                    error: Some(format!("{e:#}")),
-                    markers: Vec::new(),
-                    camera_from_target: None,
-                    pose_secs: None,
-                    reprojection_rms_px: None,
-                    markers_used: None,
-                    iterations: None,
-                    converged: None,
-                });
-                continue;
-            }
-        };
+    let read = |path: &Path, image: GrayImage| -> Result<ImagePose> {
         if (image.width, image.height) != (camera.width as usize, camera.height as usize) {
             eprintln!(
                 "warning: {} is {} x {}, the camera {} x {}",
@@ -120,7 +99,7 @@ pub fn run(args: &PoseArgs) -> Result<()> {
                 ))?,
             }
         }
-        images.push(ImagePose {
+        Ok(ImagePose {
             path: path.display().to_string(),
             detect_secs: Some(detect_secs),
             error: None,
@@ -131,8 +110,11 @@ pub fn run(args: &PoseArgs) -> Result<()> {
             markers_used: result.as_ref().map(|p| p.markers_used),
             iterations: result.as_ref().map(|p| p.iterations),
             converged: result.as_ref().map(|p| p.converged),
-        });
-    }
+        })
+    };
+    let (images, failures) = each_image(&args.images, read, |path, error| {
+        ImagePose::unreadable(path.display().to_string(), error)
+    })?;
     if args.json {
         let file = PosesFile { format: millpose_core::io::format(POSES_FORMAT), images };
         crate::output::line(&millpose_core::io::to_json(&file)?)?;

@@ -8,7 +8,7 @@ use millpose_core::io::truth::{
     CORNER_CONVENTION, RENDER_SUMMARY_FORMAT, RenderSummary, TRUTH_FORMAT, TRUTH_KIND, TruthFile, TruthImage,
     TruthMeta,
 };
-use millpose_core::io::{self, PoseMm};
+use millpose_core::io::{self, Header, PoseMm};
 use millpose_core::progress::Progress;
 use millpose_sim::machining::simulate;
 use millpose_sim::render::rig::CameraRig;
@@ -121,9 +121,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     let visible: usize = images.iter().map(|i| i.markers.len()).sum();
     let delivered = images.len();
     let truth = TruthFile {
-        format: io::format(TRUTH_FORMAT),
-        kind: TRUTH_KIND.to_string(),
-        scenario: scenario.file.name.clone(),
+        header: Header::new(TRUTH_FORMAT, TRUTH_KIND, &scenario.file.name),
         meta: Some(TruthMeta {
             kind: TRUTH_KIND.to_string(),
             scenario: scenario.file.name.clone(),

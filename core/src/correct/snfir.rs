@@ -22,11 +22,11 @@ pub mod stlsq;
 
 use crate::correct::features::{INPUTS, OUTPUTS, paper_inputs, paper_outputs};
 use crate::correct::{Corrector, Method, MethodName};
-use crate::eval::metric::quantile_sorted;
 use crate::progress::Progress;
 use crate::recording::Sample;
+use crate::stats::quantile_linear;
 use crate::{Error, Result};
-use gram::{GramPlan, NormalEquations};
+use gram::{GramPlan, GramSystem};
 use history::{InputHistory, InputScaling};
 use library::{Library, VariableKind};
 use model::SnfirModel;
@@ -212,7 +212,7 @@ impl Snfir {
         let coefficients = match &config.fit {
             Fit::Stlsq(stlsq_config) => {
                 let plan = GramPlan::new(&library.terms);
-                let ne = NormalEquations::build(&plan, OUTPUTS, design_rows, fill);
+                let ne = GramSystem::build(&plan, OUTPUTS, design_rows, fill);
                 stlsq(&ne, stlsq_config, None)
             }
             Fit::RidgeCv(cv) => ridge_cv::fit(&library, design_rows, cv, &fill)?.coefficients,
@@ -247,7 +247,7 @@ fn jump_threshold(inputs: &[[f64; INPUTS]], guard: JumpGuard) -> f64 {
         return f64::INFINITY;
     }
     steps.sort_by(f64::total_cmp);
-    let threshold = guard.multiple * quantile_sorted(&steps, guard.quantile.clamp(0.0, 1.0));
+    let threshold = guard.multiple * quantile_linear(&steps, guard.quantile.clamp(0.0, 1.0));
     // A training series that never moves has no meaningful threshold: no segments.
     if threshold > 0.0 { threshold } else { f64::INFINITY }
 }

@@ -10,6 +10,7 @@
 //! Euclidean position error and of the geodesic rotation error of each sample.
 
 use crate::pose::{MM_PER_M, XyzRpy, rotation_angle_between_rad, wrap_angle_rad};
+use crate::stats::quantile_linear;
 
 /// The paper's figures for one series.
 #[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -102,19 +103,10 @@ pub fn summarise(values: &mut [f64]) -> Summary {
     let mean = values.iter().sum::<f64>() / n as f64;
     Summary {
         mean,
-        median: quantile_sorted(values, 0.5),
-        p95: quantile_sorted(values, 0.95),
+        median: quantile_linear(values, 0.5),
+        p95: quantile_linear(values, 0.95),
         max: values[n - 1],
     }
-}
-
-/// Quantile `q` in [0, 1] of sorted, non-empty `values` with linear interpolation (numpy's default).
-pub fn quantile_sorted(values: &[f64], q: f64) -> f64 {
-    let position = q * (values.len() - 1) as f64;
-    let below = position.floor() as usize;
-    let above = (below + 1).min(values.len() - 1);
-    let weight = position - below as f64;
-    values[below] * (1.0 - weight) + values[above] * weight
 }
 
 #[cfg(test)]

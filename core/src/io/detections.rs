@@ -72,6 +72,13 @@ pub struct ImageDetections {
     pub markers: Vec<MarkerCorners>,
 }
 
+impl ImageDetections {
+    /// The entry of an image that could not be read, and why.
+    pub fn unreadable(path: String, error: String) -> Self {
+        Self { path, width: None, height: None, detect_secs: None, error: Some(error), markers: Vec::new() }
+    }
+}
+
 /// `pose --json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PosesFile {
@@ -112,4 +119,22 @@ pub struct ImagePose {
     /// Whether the final solve converged.
     #[serde(default)]
     pub converged: Option<bool>,
+}
+
+impl ImagePose {
+    /// The entry of an image that could not be read, and why.
+    pub fn unreadable(path: String, error: String) -> Self {
+        Self {
+            path,
+            detect_secs: None,
+            error: Some(error),
+            markers: Vec::new(),
+            camera_from_target: None,
+            pose_secs: None,
+            reprojection_rms_px: None,
+            markers_used: None,
+            iterations: None,
+            converged: None,
+        }
+    }
 }

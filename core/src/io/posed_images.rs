@@ -5,8 +5,8 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::PoseMm;
 use super::truth::TruthFile;
+use super::{Header, PoseMm};
 
 /// The `format` of posed-image recordings.
 pub const POSED_IMAGES_FORMAT: &str = "millpose-posed-images/1";
@@ -16,15 +16,10 @@ pub const CALIBRATION_KIND: &str = "millpose-target-calibration";
 /// A recording of posed images.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct PosedImages {
-    /// [`POSED_IMAGES_FORMAT`].
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub format: Option<String>,
-    /// What made it ([`CALIBRATION_KIND`] for a twin's calibration run).
-    #[serde(default)]
-    pub kind: String,
-    /// The scenario's name.
-    #[serde(default)]
-    pub scenario: String,
+    /// [`POSED_IMAGES_FORMAT`], what made it ([`CALIBRATION_KIND`] for a twin's calibration run) and the
+    /// scenario's name.
+    #[serde(flatten)]
+    pub header: Header,
     /// The images, in order.
     pub images: Vec<PosedImage>,
 }
@@ -45,9 +40,7 @@ impl From<TruthFile> for PosedImages {
     /// A truth file's frames posed by their true poses.
     fn from(truth: TruthFile) -> Self {
         Self {
-            format: super::format(POSED_IMAGES_FORMAT),
-            kind: truth.kind,
-            scenario: truth.scenario,
+            header: Header { format: super::format(POSED_IMAGES_FORMAT), ..truth.header },
             images: truth
                 .images
                 .into_iter()

@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::PoseMm;
+use super::{Header, PoseMm};
 
 /// The `format` of truth files.
 pub const TRUTH_FORMAT: &str = "millpose-truth/1";
@@ -17,15 +17,9 @@ pub const CORNER_CONVENTION: &str =
 /// A truth file.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TruthFile {
-    /// [`TRUTH_FORMAT`].
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub format: Option<String>,
-    /// [`TRUTH_KIND`].
-    #[serde(default)]
-    pub kind: String,
-    /// The scenario's name.
-    #[serde(default)]
-    pub scenario: String,
+    /// [`TRUTH_FORMAT`], [`TRUTH_KIND`] and the scenario's name.
+    #[serde(flatten)]
+    pub header: Header,
     /// How the frames were made.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub meta: Option<TruthMeta>,

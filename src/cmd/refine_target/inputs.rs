@@ -80,14 +80,14 @@ fn read_recording(dir: &Path) -> Result<(PathBuf, PosedImages)> {
     let recording = dir.join("recording.json");
     if recording.is_file() {
         let file: PosedImages = io::read_json(&recording)?;
-        io::check_format(file.format.as_deref(), POSED_IMAGES_FORMAT)
+        io::check_format(file.header.format.as_deref(), POSED_IMAGES_FORMAT)
             .map_err(|e| anyhow!("{}: {e}", recording.display()))?;
         return Ok((recording, file));
     }
     let truth = dir.join("truth.json");
     if truth.is_file() {
         let file: TruthFile = io::read_json(&truth)?;
-        io::check_format(file.format.as_deref(), TRUTH_FORMAT)
+        io::check_format(file.header.format.as_deref(), TRUTH_FORMAT)
             .map_err(|e| anyhow!("{}: {e}", truth.display()))?;
         return Ok((truth, file.into()));
     }

@@ -13,7 +13,7 @@ use millpose_core::io::run::{
 use millpose_core::io::truth::{
     CORNER_CONVENTION, TRUTH_FORMAT, TRUTH_KIND, TruthFile, TruthImage, TruthMeta,
 };
-use millpose_core::io::{self, PoseMm};
+use millpose_core::io::{self, Header, PoseMm};
 use millpose_core::progress::Progress;
 use millpose_sim::scenario::Scenario;
 use millpose_sim::tracker::Tracker;
@@ -76,17 +76,11 @@ pub fn run(args: &RunArgs, scenario: Scenario) -> Result<()> {
     twin.calibration.camera.save(&out.join("camera.toml"))?;
     twin.calibration.target.save(&out.join("target.toml"))?;
     twin.target.save(&out.join("true_target.toml"))?;
-    let recording = PosedImages {
-        format: io::format(POSED_IMAGES_FORMAT),
-        kind: CALIBRATION_KIND.to_string(),
-        scenario: name.clone(),
-        images: recorded,
-    };
+    let recording =
+        PosedImages { header: Header::new(POSED_IMAGES_FORMAT, CALIBRATION_KIND, &name), images: recorded };
     io::write_json(&out.join("recording.json"), &recording)?;
     let truth = TruthFile {
-        format: io::format(TRUTH_FORMAT),
-        kind: TRUTH_KIND.to_string(),
-        scenario: name.clone(),
+        header: Header::new(TRUTH_FORMAT, TRUTH_KIND, &name),
         meta: Some(TruthMeta {
             kind: TRUTH_KIND.to_string(),
             scenario: name.clone(),

@@ -2,7 +2,7 @@
 //!
 //! Every entry of `G` is a moment of the lagged variables of degree at most four (`z_i z_j * z_k z_l`), and
 //! the 52 975 upper-triangle entries of the paper's 325-column library are only 20 475 distinct moments.
-//! [`GramPlan`] finds one representative column pair per distinct moment; [`NormalEquations::build`]
+//! [`GramPlan`] finds one representative column pair per distinct moment; [`GramSystem::build`]
 //! computes just those dot products, a block of rows at a time (the block's columns stay in L1/L2), and
 //! assembles `G` from them. Sums run in a fixed order, so results do not depend on threads or machines.
 
@@ -91,9 +91,10 @@ struct Group {
     filled: usize,
 }
 
-/// Normal equations of a least-squares problem with several outputs.
+/// The normal equations of a linear least-squares problem with several outputs (its Gram matrix and right-hand
+/// sides; the nonlinear solvers' are [`crate::lsq::NormalEquations`]).
 #[derive(Clone, Debug, PartialEq)]
-pub struct NormalEquations {
+pub struct GramSystem {
     /// Columns (unknowns per output).
     pub columns: usize,
     /// Outputs (right-hand sides).
@@ -108,7 +109,7 @@ pub struct NormalEquations {
     pub output_sum_sq: Vec<f64>,
 }
 
-impl NormalEquations {
+impl GramSystem {
     /// Builds the normal equations over `rows` rows; `fill(row, phi, y)` writes the library row and the
     /// targets of row `row` (`phi` has `plan.columns()` entries, `y` has `outputs`).
     pub fn build(
@@ -264,7 +265,7 @@ mod tests {
         let v =
             |r: usize| -> Vec<f64> { (0..3).map(|i| ((r * 31 + i * 17) % 13) as f64 * 0.3 - 1.7).collect() };
         let y = |r: usize| -> [f64; 2] { [r as f64 * 0.01, ((r * 7) % 5) as f64] };
-        let ne = NormalEquations::build(&plan, 2, rows, |r, phi, out| {
+        let ne = GramSystem::build(&plan, 2, rows, |r, phi, out| {
             library.fill_row(&v(r), phi);
             out.copy_from_slice(&y(r));
         });

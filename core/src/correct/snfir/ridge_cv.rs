@@ -11,9 +11,10 @@
 //! regularised model that is as good, in the spirit of the one-standard-error rule). The final model is
 //! fitted on all blocks with each group's chosen penalty.
 
+use crate::stats::median_midpoint;
 use nalgebra::DMatrix;
 
-use super::gram::{GramPlan, NormalEquations};
+use super::gram::{GramPlan, GramSystem};
 use super::library::{Library, Term};
 use super::solve::SubsetSolver;
 use crate::correct::features::OUTPUTS;
@@ -100,9 +101,9 @@ pub fn fit(
     let plan = GramPlan::new(&library.terms);
     let bounds: Vec<usize> =
         (0..=config.blocks).map(|i| ((i * rows) as f64 / config.blocks as f64).round() as usize).collect();
-    let block_systems: Vec<NormalEquations> = bounds
+    let block_systems: Vec<GramSystem> = bounds
         .windows(2)
-        .map(|w| NormalEquations::build(&plan, OUTPUTS, w[1] - w[0], |r, phi, y| fill(w[0] + r, phi, y)))
+        .map(|w| GramSystem::build(&plan, OUTPUTS, w[1] - w[0], |r, phi, y| fill(w[0] + r, phi, y)))
         .collect();
     let penalties: Vec<Vec<f64>> =
         candidates.iter().map(|&q| penalty_vector(library, config.linear_penalty, q)).collect();
@@ -158,7 +159,7 @@ fn penalty_vector(library: &Library, linear: f64, quadratic: f64) -> Vec<f64> {
         .collect()
 }
 
-fn usable_columns(system: &NormalEquations) -> Vec<usize> {
+fn usable_columns(system: &GramSystem) -> Vec<usize> {
     let p = system.columns;
     (0..p).filter(|&a| system.gram[a * p + a] > 0.0).collect()
 }
@@ -222,32 +223,16 @@ fn choose(scores: &[Vec<[f64; OUTPUTS]>], group: &[usize; 3], tolerance: f64) ->
                     if best > 0.0 { group_score(c, f) / best } else { 1.0 }
                 })
                 .collect();
-            median(&mut ratios)
+            median_midpoint(&mut ratios)
         })
         .collect();
     let best = criteria.iter().copied().fold(f64::INFINITY, f64::min);
     criteria.iter().rposition(|&c| c <= best * (1.0 + tolerance)).unwrap_or(0)
 }
 
-/// Median (mean of the two middle values for an even count; NaN for none).
-fn median(values: &mut [f64]) -> f64 {
-    if values.is_empty() {
-        return f64::NAN;
-    }
-    values.sort_by(f64::total_cmp);
-    let n = values.len();
-    if n % 2 == 1 { values[n / 2] } else { 0.5 * (values[n / 2 - 1] + values[n / 2]) }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn median_of_even_and_odd_counts() {
-        assert_eq!(median(&mut [3.0, 1.0, 2.0]), 2.0);
-        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0]), 2.5);
-    }
 
     #[test]
     fn choose_takes_the_most_regularised_candidate_within_tolerance() {

@@ -7,7 +7,7 @@
 //! rounding, a combination of earlier columns) is dropped and gets coefficient 0, which gives the basic
 //! solution that a rank-revealing QR would give and keeps the solve defined on rank-deficient subsets.
 
-use super::gram::NormalEquations;
+use super::gram::GramSystem;
 
 /// Relative pivot below which a column counts as linearly dependent on the earlier ones.
 const DEPENDENT_PIVOT: f64 = 1e-14;
@@ -30,7 +30,7 @@ impl SubsetSolver {
     /// that is a ridge on the equilibrated system.
     pub fn solve(
         &mut self,
-        system: &NormalEquations,
+        system: &GramSystem,
         active: &[usize],
         rhs_columns: &[usize],
         penalty: Option<&[f64]>,
@@ -221,7 +221,7 @@ mod tests {
                 }
             }
         }
-        let system = NormalEquations { columns: 3, outputs: 1, rows: 5, gram, rhs, output_sum_sq: vec![0.0] };
+        let system = GramSystem { columns: 3, outputs: 1, rows: 5, gram, rhs, output_sum_sq: vec![0.0] };
         let mut solver = SubsetSolver::default();
         let full = solver.solve(&system, &[0, 1, 2], &[0], None);
         assert!(
@@ -231,8 +231,8 @@ mod tests {
         assert!((subset[0][0] - 2.0).abs() < 1e-10 && (subset[0][1] - 3.0).abs() < 1e-10);
     }
 
-    fn two_by_two(gram: [f64; 4], rhs: [f64; 2]) -> NormalEquations {
-        NormalEquations {
+    fn two_by_two(gram: [f64; 4], rhs: [f64; 2]) -> GramSystem {
+        GramSystem {
             columns: 2,
             outputs: 1,
             rows: 2,

@@ -6,7 +6,7 @@
 //! solved again (the result would be identical), and outputs that share an active set share one
 //! factorisation.
 
-use super::gram::NormalEquations;
+use super::gram::GramSystem;
 use super::solve::SubsetSolver;
 
 /// Settings of the thresholding.
@@ -26,7 +26,7 @@ impl Default for StlsqConfig {
 
 /// Runs STLSQ on `ne`; `weights` (one per column, or `None` for all 1) scale the coefficient magnitudes
 /// before the threshold test. Returns the coefficients, `[output][column]`.
-pub fn stlsq(ne: &NormalEquations, config: &StlsqConfig, weights: Option<&[f64]>) -> Vec<Vec<f64>> {
+pub fn stlsq(ne: &GramSystem, config: &StlsqConfig, weights: Option<&[f64]>) -> Vec<Vec<f64>> {
     let p = ne.columns;
     let m = ne.outputs;
     let mut solver = SubsetSolver::default();
@@ -93,7 +93,7 @@ mod tests {
         let library = Library { variables: Vec::new(), terms };
         let plan = GramPlan::new(&library.terms);
         let z = |r: usize| [((r * 37) % 101) as f64 / 50.0 - 1.0, ((r * 53) % 97) as f64 / 48.0 - 1.0];
-        let ne = NormalEquations::build(&plan, 2, 500, |r, phi, y| {
+        let ne = GramSystem::build(&plan, 2, 500, |r, phi, y| {
             let zr = z(r);
             library.fill_row(&zr, phi);
             y[0] = 1.0 + 2.0 * zr[0] - 0.5 * zr[0] * zr[1];
