@@ -46,8 +46,7 @@ enum Command {
 /// Keeps candle's kernels on one thread unless the user chose otherwise: millpose parallelises at a
 /// coarser grain (the cross-validation splits train side by side, the camera frames render while earlier
 /// ones are detected), and the small LSTM's matrix products lose more to splitting than they gain (measured
-/// on 2 cores: three trainings side by side take 36 s of CPU with single-threaded kernels, 49 s with
-/// per-product threading). `RAYON_NUM_THREADS` set by the user is left as it is.
+/// in `docs/correction.md`). `RAYON_NUM_THREADS` set by the user is left as it is.
 #[allow(unsafe_code, reason = "setting an environment variable before any thread starts")]
 fn single_threaded_kernels() {
     if std::env::var_os("RAYON_NUM_THREADS").is_none() {

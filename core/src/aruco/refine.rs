@@ -6,8 +6,8 @@
 //! trough and up to its peak. The edge point is where the profile crosses the level halfway between the
 //! dark side (the marker's black border) and the light side (the white margin), refined by the area under
 //! the profile within the rise; for a symmetric blur that is the true edge whatever the blur, where a corner
-//! detector on the blurred corner is pulled inwards (OpenCV's SUBPIX is biased about 0.26 px towards the
-//! marker centre).
+//! detector on the blurred corner is pulled inwards (OpenCV's SUBPIX is biased towards the marker centre:
+//! `docs/vision.md`).
 //!
 //! The levels are read only where the profile shows them: from the profiles whose trough (peak) stays flat
 //! to the profile's end, on this edge if it has a few, else on the marker's other edges. Where another
@@ -52,10 +52,10 @@ pub struct RefineConfig {
     /// Refine each edge point by the area under its profile (exact for any symmetric blur, independent of
     /// where the edge falls between pixels) after the mid-level crossing; off: the crossing only.
     pub area_estimate: bool,
-    /// Refine again from the refined corners where they moved by more than [`REPEAT_ABOVE_PX`]: on the
-    /// shared marker cases the corner RMS falls from 0.133 to 0.113 px (blurred) and 0.045 to 0.043 px
-    /// (sharp) for about a third more detection time; needed by marginal markers, whose border is hardly
-    /// wider than the coarse quad is off.
+    /// Refine again from the refined corners where they moved by more than [`REPEAT_ABOVE_PX`]: a second
+    /// pass from nearer the edges places them better for about a third more detection time (measured in
+    /// `docs/vision.md`); needed by marginal markers, whose border is hardly wider than the coarse quad is
+    /// off.
     pub repeat: bool,
 }
 

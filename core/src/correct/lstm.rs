@@ -63,9 +63,9 @@ pub struct LstmConfig {
 
 impl Default for LstmConfig {
     /// The recipe: 16 hidden units, windows of 32, batches of 128, 1000 steps at 1e-2, clip 1, noise 0.3,
-    /// jumps above 20 mm, seed 0. 1000 steps is the smallest count tried (300, 500, 1000, 2000) that beats
-    /// the paper's LSTM on E_T and E_R on all four public processes with a margin: 500 steps only just
-    /// beats its E_R on milling-2 (0.0295 against 0.03 deg), 2000 steps change little.
+    /// jumps above 20 mm, seed 0. 1000 steps is the smallest count tried that beats the paper's LSTM on E_T
+    /// and E_R on all four public processes with a margin (the steps against accuracy are in
+    /// `docs/correction.md`).
     fn default() -> Self {
         Self {
             hidden: 16,

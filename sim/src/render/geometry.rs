@@ -73,7 +73,7 @@ impl Face {
 pub struct FaceMarker {
     /// Dictionary id.
     pub id: u32,
-    /// Index of the marker in the core's [`Target::markers`].
+    /// Index of the marker in the core's [`Target::markers`](millpose_core::target::Target::markers).
     pub target_index: usize,
     /// The face it is printed on.
     pub face: usize,

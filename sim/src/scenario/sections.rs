@@ -40,7 +40,7 @@ impl CalibrationSection {
     }
 }
 
-/// `[cell]`: where things are; every field defaults to the cell of [`Cell::default`].
+/// `[cell]`: where things are; every field defaults to the cell of [`Cell::default`](crate::cell::Cell).
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct CellSection {

@@ -14,7 +14,7 @@ pub struct Pipelines {
     pub cover: wgpu::RenderPipeline,
     /// Binds the per-pass uniforms (a dynamic offset per pass).
     pub group: wgpu::BindGroup,
-    /// The per-pass uniforms, [`PASS_STRIDE`] bytes apart.
+    /// The per-pass uniforms, one stride of the dynamic offset apart.
     pub passes: wgpu::Buffer,
 }
 
