@@ -51,7 +51,7 @@ fn json_has_the_documented_shape_and_nothing_else_on_stdout() {
     for name in [MethodName::Ekf, MethodName::Snfir] {
         assert!(et(name) < et(MethodName::Lm), "{name} {} vs lm {}", et(name), et(MethodName::Lm));
     }
-    // The field names users' scripts read (the README's shape), whatever the Rust types call them.
+    // The field names users' scripts read (the shape documented in core::io::report), whatever the Rust types call them.
     let raw: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     let keys = |v: &serde_json::Value| -> Vec<String> {
         let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();

@@ -2,7 +2,7 @@
 //!
 //! Run: `cargo bench -p millpose-core --bench snfir` (dataset from `$MILLPOSE_DATASET`, else
 //! `../shared/dataset`). The side-by-side comparison with pysindy's STLSQ on the same library matrix is
-//! `python3 scripts/compare_pysindy.py` (see the README).
+//! `python3 scripts/compare_pysindy.py` (see docs/correction.md).
 //!
 //! - `train/paper/milling-roll-70`: the paper's SNFIR trained on the first 70 % of milling-roll (32 160 rows,
 //!   325 columns): Gram matrix, 10 thresholding rounds. Goal: under 0.25 s on one core.

@@ -2,7 +2,7 @@
 //!
 //! Run: `cargo bench -p millpose-core --bench vision` (images from `$MILLPOSE_MARKER_CASES`, else
 //! `../shared/reference/marker_cases`). The side-by-side comparison with OpenCV on the same images and in
-//! the same run is `python3 scripts/compare_opencv.py` (see the README).
+//! the same run is `python3 scripts/compare_opencv.py` (see docs/vision.md).
 //!
 //! - `detect/<case>`: one 640 x 480 frame through the whole detector (threshold, components, contours,
 //!   quads, decoding, subpixel corners), one thread, buffers warm.

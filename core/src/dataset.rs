@@ -53,9 +53,9 @@ impl Process {
 
     /// The process with this name.
     pub fn from_name(name: &str) -> Result<Self> {
-        Self::ALL.iter().copied().find(|p| p.name() == name).ok_or_else(|| Error::UnknownProcess {
+        name.parse().map_err(|_| Error::UnknownProcess {
             name: name.to_string(),
-            known: Self::ALL.iter().map(|p| p.name().to_string()).collect(),
+            known: Self::NAMES.iter().map(|n| n.to_string()).collect(),
         })
     }
 }

@@ -5,7 +5,7 @@
 //!
 //! | file | type | written by | read by |
 //! |---|---|---|---|
-//! | `truth.json` | [`truth::TruthFile`] | `render`, `run` (calibration) | tests, `refine-target`, scripts |
+//! | `truth.json` | [`truth::TruthFile`] | `render`, `run` (calibration) | tests, `refine-target`, `../shared/checks` |
 //! | `recording.json` | [`posed_images::PosedImages`] | `run` (calibration) | `refine-target` |
 //! | `detect --json` | [`detections::DetectionsFile`] | `detect` | `refine-target --detections` |
 //! | `pose --json` | [`detections::PosesFile`] | `pose` | scripts, `../shared/checks` |
@@ -53,7 +53,7 @@ pub struct Header {
 impl Header {
     /// A header of `format`, made by `kind` for `scenario`.
     pub fn new(format: &str, kind: &str, scenario: &str) -> Self {
-        Self { format: self::format(format), kind: kind.to_string(), scenario: scenario.to_string() }
+        Self { format: format_tag(format), kind: kind.to_string(), scenario: scenario.to_string() }
     }
 }
 
@@ -66,8 +66,8 @@ pub fn check_format(found: Option<&str>, expected: &str) -> std::result::Result<
     }
 }
 
-/// A format field as written: `Some(format)`.
-pub fn format(name: &str) -> Option<String> {
+/// The `format` field a writer puts in a file of format `name`.
+pub fn format_tag(name: &str) -> Option<String> {
     Some(name.to_string())
 }
 

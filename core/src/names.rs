@@ -53,12 +53,12 @@ macro_rules! named_enum {
         }
 
         impl $crate::names::Named for $name {
-            const NAMES: &'static [&'static str] = &[$($text),+];
+            const NAMES: &'static [&'static str] = <$name>::NAMES;
         }
 
         impl ::std::fmt::Display for $name {
             fn fmt(&self, f: &mut ::std::fmt::Formatter<'_>) -> ::std::fmt::Result {
-                f.write_str(self.name())
+                f.pad(self.name())
             }
         }
 
@@ -107,6 +107,7 @@ mod tests {
     fn names_parse_print_and_serialise_both_ways() {
         assert_eq!("dark-blue".parse::<Colour>(), Ok(Colour::DarkBlue));
         assert_eq!(Colour::Red.to_string(), "red");
+        assert_eq!(format!("{:<5}|", Colour::Red), "red  |", "Display pads like a str");
         assert_eq!(Colour::NAMES, &["red", "dark-blue"]);
         assert_eq!(Colour::ALL, &[Colour::Red, Colour::DarkBlue]);
         let error = "green".parse::<Colour>().unwrap_err().to_string();

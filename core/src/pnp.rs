@@ -1,7 +1,7 @@
 //! The pose of a marker target from its detected corners: `camera_from_target`.
 //!
 //! Start: the previous pose when tracking (kept if it fits the corners), otherwise both IPPE solutions of
-//! the marker that covers the most pixels ([`ippe`], [`starts`]); each start is refined by
+//! the marker that covers the most pixels ([`ippe`], `starts`); each start is refined by
 //! Levenberg-Marquardt over every detected corner of the target ([`reprojection`], solved by
 //! [`crate::lsq`]) and the lowest cost wins, which resolves the planar ambiguity whenever markers of two
 //! planes are seen. Corners whose residual exceeds a robust bound are rejected and the pose refined again
@@ -18,7 +18,7 @@ mod corner_set;
 mod estimator;
 pub mod ippe;
 pub mod reprojection;
-pub mod starts;
+mod starts;
 
 use nalgebra::{Isometry3, Matrix6};
 

@@ -13,6 +13,6 @@ pub mod normal;
 pub mod splitmix;
 pub mod streams;
 
-pub use normal::{poisson, standard_normal};
+pub use normal::standard_normal;
 pub use splitmix::{SplitMix64, mix64};
 pub use streams::{FrameStream, Stream, TrainingStream};

@@ -5,9 +5,9 @@
 //! Two optimisers of the cost of Eq. 28 (the squared reprojection error of every detected corner, each
 //! sample masked to the corners it saw):
 //! - [`RefineMethod::Adam`], the paper's: Adam steps on all corners, one sample at a time, over several
-//!   passes through the samples ([`adam`]);
+//!   passes through the samples (`adam`);
 //! - [`RefineMethod::Lm`]: with the poses fixed by the tracker the markers decouple, so each marker is a
-//!   small least-squares problem over every sample that saw it ([`marker_fit`]: a rigid motion of its CAD
+//!   small least-squares problem over every sample that saw it (`marker_fit`: a rigid motion of its CAD
 //!   square plus an offset per corner, with priors), solved by the shared Levenberg-Marquardt of
 //!   [`crate::lsq`] with Huber weights. At a junction corner ([`crate::target::junction`]: the low edge of a
 //!   wedge) only the residual across the marker's side edge counts ([`RefineConfig::junctions`]); along
@@ -15,19 +15,19 @@
 //!   camera ([`RefineConfig::view_weight_power`]): grazing views place corners worse.
 //!
 //! Optionally, detections that the target's own geometry makes unreliable are left out before either
-//! optimiser sees them ([`view_mask`]). That recovers the printed geometry more closely for the markers
+//! optimiser sees them (`view_mask`). That recovers the printed geometry more closely for the markers
 //! seen well, but refines fewer of them; with [`RefineConfig::min_clean_views`] a marker seen cleanly too
 //! seldom keeps all its detections instead. Keeping every detection (the default) lets the refined corners
 //! absorb the detector's consistent errors too, which is what the pose solved from such images needs.
 //!
 //! Markers seen in fewer than [`RefineConfig::min_views`] samples keep their CAD corners.
 
-pub mod adam;
+mod adam;
 mod config;
-pub mod marker_fit;
+mod marker_fit;
 mod report;
-pub mod sightings;
-pub mod view_mask;
+mod sightings;
+mod view_mask;
 
 use nalgebra::Point3;
 

@@ -217,15 +217,13 @@ impl Scenario {
         Ok(Self { file, path: path.to_path_buf(), camera, target })
     }
 
-    /// The whole file this scenario resolves to, `duration_s` overriding the file's when given: every
-    /// section and field written out with its value (the camera's intrinsics inline, paths absolute), so that
-    /// the file runs the same as the scenario from any folder. The cell's layout stays unset where the
-    /// scenario leaves it to `Cell::default` (its defaults are exact there, not round numbers in mm and
-    /// degrees).
-    pub fn resolved_file(&self, duration_s: Option<f64>) -> ScenarioFile {
+    /// The whole file this scenario resolves to: every section and field written out with its value (the
+    /// camera's intrinsics inline, paths absolute), so that the file runs the same as the scenario from any
+    /// folder. The cell's layout stays unset where the scenario leaves it to `Cell::default` (its defaults
+    /// are exact there, not round numbers in mm and degrees).
+    pub fn resolved_file(&self) -> ScenarioFile {
         let mut file = self.file.clone();
         let dir = self.path.parent().unwrap_or(Path::new("."));
-        file.duration_s = duration_s.unwrap_or(file.duration_s);
         file.camera.file = None;
         file.camera.intrinsics = Some(CameraFile::from(&self.camera));
         if file.camera.position_mm.is_none() {
@@ -239,14 +237,19 @@ impl Scenario {
         file
     }
 
-    /// The resolved file as TOML text (see [`resolved_file`](Self::resolved_file)).
+    /// The resolved file as TOML text (see [`resolved_file`](Self::resolved_file)); with a shorter run's
+    /// `duration_s` a comment says how to run it (the file's own duration stays: the camera is placed for
+    /// the whole run, whatever part of it is machined).
     pub fn resolved_toml(&self, duration_s: Option<f64>) -> Result<String> {
-        let file = self.resolved_file(duration_s);
+        let file = self.resolved_file();
         let text = toml::to_string(&file)
             .map_err(|e| Error::config(format!("scenario {}", self.path.display()), e.to_string()))?;
+        let shorter = duration_s.map_or_else(String::new, |d| {
+            format!("# Run with --duration {d} to machine only the first {d} s, as asked.\n")
+        });
         Ok(format!(
             "# {} resolved from {}: every field with its value (millpose run --print-config).\n\
-             # [cell] fields left out take the default cell's layout.\n{text}",
+             # [cell] fields left out take the default cell's layout.\n{shorter}{text}",
             file.name,
             self.path.display()
         ))

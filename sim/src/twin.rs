@@ -33,12 +33,15 @@ pub use feed::{FedTorques, FedTracker, SampleFeed, SampleWindow};
 pub const MACHINING_SAMPLE_RATE_HZ: f64 = 100.0;
 
 /// The machining run of `scenario` over `duration_s`: its process and seed, samples kept at
-/// [`MACHINING_SAMPLE_RATE_HZ`] or the camera's frame rate if that is higher.
+/// [`MACHINING_SAMPLE_RATE_HZ`] or the camera's frame rate if that is higher (up to the control rate), so
+/// that a fast camera's exposures interpolate between samples no further apart than its frames.
 pub fn machining_config(scenario: &Scenario, duration_s: f64) -> MachiningConfig {
     let mut config = MachiningConfig::new(ProcessSpec::of(scenario.file.process), duration_s);
     config.seed = scenario.file.seed;
     config.tracker.seed = scenario.file.seed;
-    config.sample_rate_hz = MACHINING_SAMPLE_RATE_HZ.max(scenario.file.sensor.frame_rate_hz);
+    let control_rate_hz = 1.0 / config.plant.step_secs;
+    config.sample_rate_hz =
+        MACHINING_SAMPLE_RATE_HZ.max(scenario.file.sensor.frame_rate_hz).min(control_rate_hz);
     config
 }
 
@@ -59,7 +62,7 @@ pub struct Twin {
     pub scenario: Scenario,
     /// The true cell.
     pub cell: Cell,
-    /// The machining run (samples at [`MACHINING_SAMPLE_RATE_HZ`]; empty after [`Twin::prepare`] until
+    /// The machining run (samples at the rate of [`machining_config`]; empty after [`Twin::prepare`] until
     /// the run is simulated).
     pub run: MachiningRun,
     /// The machining run's settings.

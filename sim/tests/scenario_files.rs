@@ -29,15 +29,17 @@ fn resolved_configurations_are_the_same_scenarios() {
         std::fs::write(&copy, &text).unwrap();
         let again = Scenario::load(&copy).unwrap();
         // The same cell, camera, target and rig, bit for bit, from another folder.
-        assert_eq!(again.resolved_file(None), scenario.resolved_file(None), "{}", path.display());
+        assert_eq!(again.resolved_file(), scenario.resolved_file(), "{}", path.display());
         assert_eq!((again.camera, &again.target), (scenario.camera, &scenario.target), "{}", path.display());
         assert_eq!(again.rig_config(), scenario.rig_config());
         let cell = scenario.cell();
         assert_eq!(again.cell(), cell);
         assert_eq!(again.fb_from_camera(&cell).unwrap(), scenario.fb_from_camera(&cell).unwrap());
-        // A shorter run resolves with its duration; the camera stands where the full run puts it.
-        let short = scenario.resolved_file(Some(12.0));
-        assert_eq!(short.duration_s, 12.0);
+        // A shorter run keeps the file's duration (which places the camera) and says how to run it.
+        let short = scenario.resolved_toml(Some(12.0)).unwrap();
+        assert!(short.contains("--duration 12"), "{short}");
+        let again = Scenario::parse(&short, &copy).unwrap();
+        assert_eq!(again.resolved_file(), scenario.resolved_file());
     }
 }
 

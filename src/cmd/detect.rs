@@ -98,12 +98,18 @@ pub fn run(args: &DetectArgs) -> Result<()> {
     let (images, failures) = each_image(&args.images, read, |path, error| {
         ImageDetections::unreadable(path.display().to_string(), error)
     })?;
-    if args.json {
-        let file = DetectionsFile { format: millpose_core::io::format(DETECTIONS_FORMAT), images };
-        crate::output::line(&millpose_core::io::to_json(&file)?)?;
+    let file = DetectionsFile { format: millpose_core::io::format_tag(DETECTIONS_FORMAT), images };
+    finish(args.json.then_some(&file), failures, args.images.len())
+}
+
+/// Prints `document` (the `--json` output, if asked for) and fails when some of the `total` images could
+/// not be read.
+pub fn finish(document: Option<&impl serde::Serialize>, failures: usize, total: usize) -> Result<()> {
+    if let Some(document) = document {
+        crate::output::line(&millpose_core::io::to_json(document)?)?;
     }
     if failures > 0 {
-        bail!("{failures} of {} images could not be read", args.images.len());
+        bail!("{failures} of {total} images could not be read");
     }
     Ok(())
 }

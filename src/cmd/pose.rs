@@ -3,7 +3,7 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Result, bail};
+use anyhow::Result;
 use millpose_core::aruco::{Detector, DetectorConfig};
 use millpose_core::camera::Camera;
 use millpose_core::image::GrayImage;
@@ -12,7 +12,7 @@ use millpose_core::io::detections::{ImagePose, MarkerCorners, POSES_FORMAT, Pose
 use millpose_core::pnp::{PoseConfig, PoseEstimator};
 use millpose_core::target::{JunctionMode, Target};
 
-use super::detect::each_image;
+use super::detect::{each_image, finish};
 use crate::cmd::named;
 
 /// Estimate the pose of a marker target in each image: camera_from_target.
@@ -115,12 +115,6 @@ pub fn run(args: &PoseArgs) -> Result<()> {
     let (images, failures) = each_image(&args.images, read, |path, error| {
         ImagePose::unreadable(path.display().to_string(), error)
     })?;
-    if args.json {
-        let file = PosesFile { format: millpose_core::io::format(POSES_FORMAT), images };
-        crate::output::line(&millpose_core::io::to_json(&file)?)?;
-    }
-    if failures > 0 {
-        bail!("{failures} of {} images could not be read", args.images.len());
-    }
-    Ok(())
+    let file = PosesFile { format: millpose_core::io::format_tag(POSES_FORMAT), images };
+    finish(args.json.then_some(&file), failures, args.images.len())
 }

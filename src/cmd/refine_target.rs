@@ -125,7 +125,7 @@ pub fn run(args: &RefineArgs) -> Result<()> {
         None => None,
     };
     let doc = RefineDocument {
-        format: io::format(REFINE_FORMAT),
+        format: io::format_tag(REFINE_FORMAT),
         samples_used: report.samples_used,
         samples_skipped: SkippedSamples {
             few_corners: report.samples_skipped_few_corners,

@@ -144,7 +144,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     io::write_json(&args.out.join("truth.json"), &truth)?;
     if args.json {
         let summary = RenderSummary {
-            format: io::format(RENDER_SUMMARY_FORMAT),
+            format: io::format_tag(RENDER_SUMMARY_FORMAT),
             out: args.out.display().to_string(),
             frames: args.frames,
             delivered,

@@ -74,8 +74,9 @@ pub struct RunArgs {
     #[arg(long)]
     no_recording: bool,
 
-    /// Print the scenario's whole resolved configuration (every field with its value, defaults included;
-    /// `--duration` applied) as a scenario file, and run nothing: saved, it runs the same as the scenario.
+    /// Print the scenario's whole resolved configuration (every field with its value, defaults included) as
+    /// a scenario file, and run nothing: saved, it runs the same as the scenario (with the same
+    /// `--duration`, which a comment repeats).
     #[arg(long)]
     print_config: bool,
 

@@ -27,17 +27,6 @@ impl MethodName {
     /// The methods `run` and `evaluate` train when not told otherwise: all of them.
     pub const DEFAULT: &'static [Self] = Self::ALL;
 
-    /// One line for `--help` and tables.
-    pub fn description(self) -> &'static str {
-        match self {
-            Self::Lm => "the camera's LM pose, uncorrected",
-            Self::Ekf => "extended Kalman filter with LM and torque measurements",
-            Self::SnfirPaper => "the paper's SNFIR exactly: raw inputs, 325 columns, lambda 1e-4, 10 rounds",
-            Self::Snfir => "improved SNFIR (see the README)",
-            Self::Lstm => "one-layer LSTM on the LM pose, torques and LM velocity (paper Section 2.3)",
-        }
-    }
-
     /// The family whose figures the paper reports (`snfir-paper` and `snfir` are both its SNFIR).
     pub fn paper_family(self) -> &'static str {
         match self {

@@ -1,11 +1,10 @@
 //! `recording.json`: images whose `camera_from_target` is known from the laser tracker through the
 //! calibrated chain (the paper's Eq. 30), what `refine-target` reads. A calibration `run` writes it; a real
 //! cell's recording in the same layout works alike (`{"images": [{"path": .., "camera_from_target": ..}]}`
-//! is enough).
+//! is enough), and so does any truth.json, read for its images' paths and poses.
 
 use serde::{Deserialize, Serialize};
 
-use super::truth::TruthFile;
 use super::{Header, PoseMm};
 
 /// The `format` of posed-image recordings.
@@ -36,20 +35,25 @@ pub struct PosedImage {
     pub camera_from_target: Option<PoseMm>,
 }
 
-impl From<TruthFile> for PosedImages {
-    /// A truth file's frames posed by their true poses.
-    fn from(truth: TruthFile) -> Self {
-        Self {
-            header: Header { format: super::format(POSED_IMAGES_FORMAT), ..truth.header },
-            images: truth
-                .images
-                .into_iter()
-                .map(|i| PosedImage {
-                    path: i.path,
-                    time_s: Some(i.time_s),
-                    camera_from_target: Some(i.camera_from_target),
-                })
-                .collect(),
-        }
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::panic, reason = "tests fail loudly")]
+    use super::*;
+
+    #[test]
+    fn a_minimal_recording_and_the_shared_marker_cases_truth_read_as_posed_images() {
+        let minimal = r#"{"images": [{"path": "a.png"}, {"path": "b.png", "camera_from_target":
+            {"rotation": [[1, 0, 0], [0, 1, 0], [0, 0, 1]], "translation_mm": [0, 0, 900]}}]}"#;
+        let file: PosedImages = serde_json::from_str(minimal).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(file.images.len(), 2);
+        assert!(file.images[0].camera_from_target.is_none() && file.images[1].camera_from_target.is_some());
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../../shared/reference/marker_cases/cube/truth.json");
+        let Ok(text) = std::fs::read_to_string(&path) else {
+            eprintln!("skipped: {} not present", path.display());
+            return;
+        };
+        let cube: PosedImages = serde_json::from_str(&text).unwrap_or_else(|e| panic!("{e}"));
+        assert!(!cube.images.is_empty() && cube.images.iter().all(|i| i.camera_from_target.is_some()));
     }
 }

@@ -49,7 +49,7 @@ impl ReportDocument {
     /// The evaluation's document, without a run's sections.
     pub fn new(processes: Vec<ProcessReport>) -> Self {
         Self {
-            format: super::format(REPORT_FORMAT),
+            format: super::format_tag(REPORT_FORMAT),
             processes,
             scenario: None,
             detection: None,

@@ -1,6 +1,8 @@
 //! `truth.json`: what the twin's camera really saw in each frame it wrote (by `render` and by a
-//! calibration `run`), in the layout of `../shared/reference/marker_cases`, so that any detector can be
-//! scored on the frames.
+//! calibration `run`): the layout of `../shared/reference/marker_cases` (its `images` with each marker's
+//! `id` and `corners_px` and the `camera_from_target`) with more fields, so that any detector can be scored
+//! on the frames with the same scripts. The shared cases' own files carry fewer fields; they read as
+//! [`super::posed_images::PosedImages`].
 
 use serde::{Deserialize, Serialize};
 
@@ -27,7 +29,8 @@ pub struct TruthFile {
     pub images: Vec<TruthImage>,
 }
 
-/// How the frames of a truth file were made.
+/// How the frames of a truth file were made (`kind` and `scenario` repeat the header's: readers of
+/// either place exist).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TruthMeta {
     /// [`TRUTH_KIND`].

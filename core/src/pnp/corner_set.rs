@@ -158,7 +158,7 @@ impl CornerSet {
     pub fn residual_count(&self) -> usize {
         (self.correspondences.iter().zip(&self.active))
             .filter(|(_, a)| **a)
-            .map(|(c, _)| if c.counted == crate::target::Counted::Whole { 2 } else { 1 })
+            .map(|(c, _)| c.counted.residuals())
             .sum()
     }
 }

@@ -101,21 +101,21 @@ struct MarkerProblem<'a> {
 }
 
 impl MarkerEvidence<'_> {
-    /// Each sighting of corner `k` of `corners`: its residual with its Jacobian with respect to the corner,
-    /// how it counts and its weight (skipping those behind the camera, which `visit` never sees).
+    /// `visit` on each sighting of `corners`: the corner `k`, its residual and Jacobian with respect to the
+    /// corner, how it counts and its weight. A sighting behind the camera ends the visit (`false`) when
+    /// `strict`, and is passed over otherwise.
     fn each(
         &self,
         corners: &[Point3<f64>; 4],
-        mut visit: impl FnMut(usize, Vector2<f64>, &Matrix2x3<f64>, &Counted, f64) -> bool,
+        strict: bool,
+        mut visit: impl FnMut(usize, Vector2<f64>, &Matrix2x3<f64>, &Counted, f64),
     ) -> bool {
         for (k, list) in self.sightings.iter().enumerate() {
             for (((s, uv), counted), weight) in list.iter().zip(&self.counted[k]).zip(&self.weights[k]) {
-                let Some((r, j_point)) = corner_residual(self.camera, &self.poses[*s], &corners[k], uv)
-                else {
-                    return false;
-                };
-                if !visit(k, r, &j_point, counted, *weight) {
-                    return false;
+                match corner_residual(self.camera, &self.poses[*s], &corners[k], uv) {
+                    Some((r, j_point)) => visit(k, r, &j_point, counted, *weight),
+                    None if strict => return false,
+                    None => {}
                 }
             }
         }
@@ -130,11 +130,10 @@ impl Problem<18> for MarkerProblem<'_> {
         let corners = marker_corners(self.evidence.cad, x);
         let turn = turn_jacobian(self.evidence.cad, x);
         let mut equations = NormalEquations::new();
-        let defined = self.evidence.each(&corners, |k, r, j_point, counted, weight| {
+        let defined = self.evidence.each(&corners, true, |k, r, j_point, counted, weight| {
             let j = j_point * corner_jacobian(&turn[k], k);
             let (rows, n) = counted.rows(&r, &j);
             equations.add(&rows[..n], weight, &self.huber);
-            true
         });
         if !defined {
             return NormalEquations::undefined();
@@ -187,12 +186,11 @@ pub fn refine_marker(evidence: MarkerEvidence<'_>, config: &RefineConfig) -> Ref
     // The corners' covariance: the measured residual's variance (weighted: that of a face-on view, which
     // the weights scale) times the inverse normal matrix, carried to each corner.
     let (mut sum, mut weighted, mut n) = (0.0, 0.0, 0usize);
-    evidence.each(&corners, |_, r, _, counted, weight| {
+    evidence.each(&corners, false, |_, r, _, counted, weight| {
         let squared = counted.residual(r).norm_squared();
         sum += squared;
         weighted += weight * squared;
-        n += if *counted == Counted::Whole { 2 } else { 1 };
-        true
+        n += counted.residuals();
     });
     let residual_px = (sum / n.max(1) as f64).sqrt();
     let variance = (weighted / n.max(1) as f64).max(1e-6);

@@ -60,6 +60,14 @@ impl Counted {
         }
     }
 
+    /// How many scalar residuals a corner counted so gives: both pixel axes, or the one direction across.
+    pub fn residuals(&self) -> usize {
+        match self {
+            Self::Whole => 2,
+            Self::Across(_) => 1,
+        }
+    }
+
     /// The part of `residual` that counts.
     pub fn residual(&self, residual: Vector2<f64>) -> Vector2<f64> {
         match self {
@@ -78,10 +86,10 @@ impl Counted {
     ) -> ([Row<C>; 2], usize) {
         let row = |r: usize| -> [f64; C] { std::array::from_fn(|k| jacobian[(r, k)]) };
         match self {
-            Self::Whole => ([(row(0), residual.x), (row(1), residual.y)], 2),
+            Self::Whole => ([(row(0), residual.x), (row(1), residual.y)], self.residuals()),
             Self::Across(n) => {
                 let across = std::array::from_fn(|k| n.x * jacobian[(0, k)] + n.y * jacobian[(1, k)]);
-                ([(across, n.x * residual.x + n.y * residual.y), ([0.0; C], 0.0)], 1)
+                ([(across, n.x * residual.x + n.y * residual.y), ([0.0; C], 0.0)], self.residuals())
             }
         }
     }

@@ -7,15 +7,15 @@
 //! 16-bit integer targets and their copies are fast. Painter's order is exact for the target's convex faces
 //! and the wedges standing on them; the CPU ray caster in `geometry` is the reference it is tested against.
 //!
-//! Parts: the device ([`device`]), the pipelines ([`pipelines`]), the meshes ([`mesh`]), the frame's region
-//! and draw order ([`draw_order`]), the per-pass uniforms ([`uniforms`]).
+//! Parts: the device (`device`), the pipelines (`pipelines`), the meshes (`mesh`), the frame's region and
+//! draw order (`draw_order`), the per-pass uniforms (`uniforms`), the readback (`readback`).
 
-pub mod device;
-pub mod draw_order;
-pub mod mesh;
-pub mod pipelines;
+mod device;
+mod draw_order;
+mod mesh;
+mod pipelines;
 mod readback;
-pub mod uniforms;
+mod uniforms;
 
 use std::sync::{Arc, Mutex};
 
@@ -26,11 +26,12 @@ use millpose_core::camera::Camera;
 use super::geometry::SceneGeometry;
 use crate::{Error, Result};
 use device::{Gpu, render_error};
-use draw_order::{DrawItem, Region, grid_rays, scene_hull};
+use draw_order::{DrawItem, grid_rays, scene_hull};
 use mesh::{VERTEX_BYTES, build_mesh};
 use pipelines::Pipelines;
 
 pub use device::available_adapters;
+pub use draw_order::Region;
 pub use uniforms::jitter;
 
 /// Passes (jitter positions and times in the exposure) per frame at most.

@@ -11,7 +11,7 @@ use millpose_core::camera::Camera;
 use millpose_core::image::GrayImage;
 use millpose_core::io::detections::{DETECTIONS_FORMAT, DetectionsFile, MarkerCorners};
 use millpose_core::io::posed_images::{POSED_IMAGES_FORMAT, PosedImages};
-use millpose_core::io::truth::{TRUTH_FORMAT, TruthFile};
+use millpose_core::io::truth::TRUTH_FORMAT;
 use millpose_core::io::{self};
 use millpose_core::refine_target::Observation;
 
@@ -84,12 +84,14 @@ fn read_recording(dir: &Path) -> Result<(PathBuf, PosedImages)> {
             .map_err(|e| anyhow!("{}: {e}", recording.display()))?;
         return Ok((recording, file));
     }
+    // A truth file (the twin's, or the shared marker cases', which carry fewer fields) read for its
+    // images' paths and poses only.
     let truth = dir.join("truth.json");
     if truth.is_file() {
-        let file: TruthFile = io::read_json(&truth)?;
+        let file: PosedImages = io::read_json(&truth)?;
         io::check_format(file.header.format.as_deref(), TRUTH_FORMAT)
             .map_err(|e| anyhow!("{}: {e}", truth.display()))?;
-        return Ok((truth, file.into()));
+        return Ok((truth, file));
     }
     bail!("--recording {}: no recording.json (or truth.json) there", dir.display())
 }

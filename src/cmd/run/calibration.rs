@@ -103,7 +103,7 @@ pub fn run(args: &RunArgs, scenario: Scenario) -> Result<()> {
     io::write_json(&out.join("truth.json"), &truth)?;
     let path = |file: &str| out.join(file).display().to_string();
     let doc = CalibrationRunDocument {
-        format: io::format(CALIBRATION_RUN_FORMAT),
+        format: io::format_tag(CALIBRATION_RUN_FORMAT),
         scenario: CalibrationScenario {
             name,
             kind: file.kind.to_string(),
