@@ -43,3 +43,21 @@ impl<T: Named + Clone + Send + Sync> TypedValueParser for NamedParser<T> {
         Some(Box::new(T::NAMES.iter().map(|name| PossibleValue::new(*name))))
     }
 }
+
+/// A clap parser for a whole number of at least `min`, which says so for a negative or a fractional value
+/// (clap's own reads `-1` as an unknown flag and `1.5` as a bad digit).
+pub fn whole<T>(min: u64) -> impl TypedValueParser<Value = T>
+where
+    T: TryFrom<u64> + Clone + Send + Sync + 'static,
+{
+    move |text: &str| -> Result<T, String> {
+        let value: i128 = text.trim().parse().map_err(|_| format!("`{text}` is not a whole number"))?;
+        if value < i128::from(min) {
+            return Err(format!("{value} must be a whole number of at least {min}"));
+        }
+        u64::try_from(value)
+            .ok()
+            .and_then(|v| T::try_from(v).ok())
+            .ok_or_else(|| format!("{value} is too large"))
+    }
+}

@@ -212,7 +212,8 @@ fn lstm_flags_seed_and_saved_models() {
     let out = millpose(&["evaluate", "--dataset", d, "--method", "lstm", "--lstm-state", "0"]);
     assert!(!out.status.success());
     assert!(
-        String::from_utf8_lossy(&out.stderr).contains("LSTM"),
+        String::from_utf8_lossy(&out.stderr)
+            .contains("--lstm-state <N>': 0 must be a whole number of at least 1"),
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );

@@ -107,8 +107,10 @@ fn unreadable_images_are_reported_and_the_rest_processed() {
     assert_eq!(out.status.code(), Some(1));
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("bad.png") && !stderr.contains("panicked"), "{stderr}");
+    assert_eq!(stderr.matches("bad.png").count(), 1, "the file named once: {stderr}");
     let doc: DetectionsFile = serde_json::from_slice(&out.stdout).unwrap();
-    assert!(doc.images[0].error.as_deref().unwrap().contains("decode"));
+    let error = doc.images[0].error.as_deref().unwrap();
+    assert!(error.contains("cannot read the header"), "{error}");
     assert_eq!(doc.images[1].markers[0].id, 7);
     let missing =
         millpose(&["pose", "--camera", "/nonexistent.toml", "--target", "/x.toml", frame.to_str().unwrap()]);

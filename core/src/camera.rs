@@ -14,6 +14,7 @@
 //! so the centre of a 640 x 480 image is (319.5, 239.5). Focal lengths and principal point are in pixels.
 
 mod file;
+mod validate;
 
 use nalgebra::{Matrix2, Matrix2x3, Point2, Point3, Vector2, Vector3};
 
@@ -207,21 +208,6 @@ impl Camera {
     /// [`undistort_pixel`](Self::undistort_pixel).
     pub fn distort_pixel(&self, ideal: &Point2<f64>) -> Point2<f64> {
         self.distort_normalised(&self.distorted_from_pixel(ideal))
-    }
-
-    /// Checks the values: finite, positive focal lengths and size.
-    pub fn validate(&self) -> Result<(), String> {
-        let values = [self.fx, self.fy, self.cx, self.cy, self.skew];
-        if values.iter().chain(self.distortion.to_array().iter()).any(|v| !v.is_finite()) {
-            return Err("non-finite intrinsics or distortion".to_string());
-        }
-        if self.fx <= 0.0 || self.fy <= 0.0 {
-            return Err(format!("focal lengths must be positive (fx {}, fy {})", self.fx, self.fy));
-        }
-        if self.width == 0 || self.height == 0 {
-            return Err(format!("image size {} x {} is empty", self.width, self.height));
-        }
-        Ok(())
     }
 }
 

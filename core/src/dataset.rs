@@ -13,7 +13,7 @@ use crate::pose::XyzRpy;
 use crate::recording::{DATASET_SAMPLE_PERIOD_SECS, Recording, Sample};
 use crate::{Error, Result};
 
-pub use mat::{read_n_by_6, write_matrix, write_n_by_6};
+pub use mat::{decode_n_by_6, read_n_by_6, write_matrix, write_n_by_6};
 
 crate::named_enum! {
     /// The paper's six processes, with the file suffix each uses.
@@ -104,6 +104,9 @@ pub fn load_suffix(dir: &Path, suffix: &str, name: &str) -> Result<Recording> {
     let lm = read_n_by_6(&lm_path, &FileKind::CameraLm.variable(suffix))?;
     let truth = read_n_by_6(&truth_path, &FileKind::GroundTruth.variable(suffix))?;
     let torques = read_n_by_6(&torque_path, &FileKind::Torques.variable(suffix))?;
+    check_plausible(&lm_path, &lm, POSE_BOUNDS)?;
+    check_plausible(&truth_path, &truth, POSE_BOUNDS)?;
+    check_plausible(&torque_path, &torques, [MAX_TORQUE_NM; 6])?;
     if lm.len() != truth.len() || lm.len() != torques.len() {
         return Err(Error::RowCountMismatch {
             process: name.to_string(),
@@ -126,6 +129,42 @@ pub fn load_suffix(dir: &Path, suffix: &str, name: &str) -> Result<Recording> {
         })
         .collect();
     Ok(Recording { name: name.to_string(), sample_period_secs: DATASET_SAMPLE_PERIOD_SECS, samples })
+}
+
+/// Largest position a pose file may hold, mm (a robot cell is a few metres across).
+const MAX_POSITION_MM: f64 = 1.0e5;
+/// Largest angle a pose file may hold, degrees (angles unwrapped over a long run stay far below).
+const MAX_ANGLE_DEG: f64 = 1.0e5;
+/// Largest joint torque a torque file may hold, N m (a KR240's largest is about 10^4).
+const MAX_TORQUE_NM: f64 = 1.0e6;
+/// Per column of a pose file, the largest magnitude it may hold.
+const POSE_BOUNDS: [f64; 6] =
+    [MAX_POSITION_MM, MAX_POSITION_MM, MAX_POSITION_MM, MAX_ANGLE_DEG, MAX_ANGLE_DEG, MAX_ANGLE_DEG];
+
+/// Refuses a file whose values cannot be a recording: one beyond its column's bound, or nothing but zeros
+/// (a placeholder, not a measurement).
+fn check_plausible(path: &Path, rows: &[[f64; 6]], bounds: [f64; 6]) -> Result<()> {
+    for (r, row) in rows.iter().enumerate() {
+        for (c, (value, bound)) in row.iter().zip(&bounds).enumerate() {
+            if value.abs() > *bound {
+                return Err(Error::config(
+                    path.display().to_string(),
+                    format!(
+                        "{value} at row {}, column {} is beyond {bound}: not a recording in mm, deg and N m",
+                        r + 1,
+                        c + 1
+                    ),
+                ));
+            }
+        }
+    }
+    if !rows.is_empty() && rows.iter().flatten().all(|v| *v == 0.0) {
+        return Err(Error::config(
+            path.display().to_string(),
+            format!("all {} rows are zero: not a recording", rows.len()),
+        ));
+    }
+    Ok(())
 }
 
 /// Writes a recording as the three files of the layout with `suffix` into `dir` (created if missing).

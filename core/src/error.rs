@@ -9,12 +9,21 @@ pub type Result<T, E = Error> = std::result::Result<T, E>;
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// A file could not be read or written.
-    #[error("{}: {source}", path.display())]
+    #[error("{}: {error}", path.display())]
     Io {
         /// The file.
         path: PathBuf,
-        /// What the operating system said.
-        source: std::io::Error,
+        /// What the operating system said (part of the message, not a separate cause: said once).
+        error: std::io::Error,
+    },
+
+    /// A file is larger than anything of its kind can sensibly be (see [`crate::limits`]).
+    #[error("{}: larger than {limit_bytes} bytes, the most this kind of file may have", path.display())]
+    TooLarge {
+        /// The file.
+        path: PathBuf,
+        /// The limit.
+        limit_bytes: u64,
     },
 
     /// A file is not a MATLAB v5 MAT-file, or it is damaged.
@@ -27,14 +36,16 @@ pub enum Error {
     },
 
     /// A MAT-file does not hold the variable the dataset layout names.
-    #[error("{}: no variable named `{expected}` (found: {})", path.display(), found.join(", "))]
+    #[error("{}: no variable named `{expected}` (it holds: {})", path.display(), crate::error::listed(holds))]
     MissingVariable {
         /// The file.
         path: PathBuf,
         /// The variable the layout expects.
         expected: String,
-        /// The variables the file holds.
+        /// The names of the variables the file holds.
         found: Vec<String>,
+        /// What each of them is (`tau: a 100 x 6 double matrix`).
+        holds: Vec<String>,
     },
 
     /// A matrix has the wrong shape or element type.
@@ -162,12 +173,25 @@ pub enum Error {
 
 impl Error {
     /// An I/O error on `path`.
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
-        Self::Io { path: path.into(), source }
+    pub fn io(path: impl Into<PathBuf>, error: std::io::Error) -> Self {
+        Self::Io { path: path.into(), error }
     }
 
     /// An invalid configuration field.
     pub fn config(field: impl Into<String>, reason: impl Into<String>) -> Self {
         Self::InvalidConfig { field: field.into(), reason: reason.into() }
     }
+}
+
+/// Items of a list an error names: the first eight, then how many more.
+pub(crate) fn listed(items: &[String]) -> String {
+    const SHOWN: usize = 8;
+    if items.is_empty() {
+        return "nothing".to_string();
+    }
+    let mut out = items.iter().take(SHOWN).cloned().collect::<Vec<_>>().join(", ");
+    if items.len() > SHOWN {
+        out.push_str(&format!(" and {} more", items.len() - SHOWN));
+    }
+    out
 }

@@ -21,6 +21,10 @@ pub use metric::{PaperMetric, PerSampleStats, Summary, paper_metric, per_sample_
 /// The paper's training fractions.
 pub const PAPER_TRAIN_FRACTIONS: [f64; 3] = [0.3, 0.5, 0.7];
 
+/// The fewest validation rows a split may have: fewer give a mean and a standard deviation that say
+/// nothing (one row has a standard deviation of zero).
+pub const MIN_VALIDATION_ROWS: usize = 30;
+
 /// Settings of the cross validation.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CrossValidationConfig {
@@ -40,6 +44,11 @@ impl CrossValidationConfig {
         if self.train_fractions.is_empty() {
             return Err(Error::config("train fractions", "at least one fraction is needed"));
         }
+        for (i, a) in self.train_fractions.iter().enumerate() {
+            if self.train_fractions[..i].contains(a) {
+                return Err(Error::config("train fractions", format!("{a} is given twice")));
+            }
+        }
         self.train_fractions
             .iter()
             .map(|&fraction| {
@@ -54,12 +63,16 @@ impl CrossValidationConfig {
                         actual: rows,
                     });
                 }
-                if train >= rows {
-                    return Err(Error::TooFewRows {
-                        what: format!("a validation part after {:.0} % of the rows", fraction * 100.0),
-                        required: train + 1,
-                        actual: rows,
-                    });
+                let validation = rows - train.min(rows);
+                if validation < MIN_VALIDATION_ROWS {
+                    return Err(Error::config(
+                        format!("train fraction {fraction}"),
+                        format!(
+                            "leaves {validation} of the {rows} rows to validate on; a split needs at least \
+                             {MIN_VALIDATION_ROWS} (fractions up to {:.4} on these rows)",
+                            1.0 - MIN_VALIDATION_ROWS as f64 / rows as f64
+                        ),
+                    ));
                 }
                 Ok(train)
             })
@@ -245,5 +258,20 @@ mod tests {
             CrossValidationConfig { train_fractions: vec![] }.split_rows(100, 1, "x"),
             Err(Error::InvalidConfig { .. })
         ));
+        let twice = CrossValidationConfig { train_fractions: vec![0.5, 0.5] };
+        assert!(matches!(twice.split_rows(1000, 1, "x"), Err(Error::InvalidConfig { .. })));
+    }
+
+    #[test]
+    fn split_rows_keep_enough_rows_to_validate_on() {
+        // 0.99999 of 19295 rows leaves one row: a standard deviation of zero that means nothing.
+        let greedy = CrossValidationConfig { train_fractions: vec![0.99999] };
+        let message = greedy.split_rows(19295, 1, "x").unwrap_err().to_string();
+        assert!(
+            message.contains("train fraction 0.99999") && message.contains("leaves 1 of the 19295"),
+            "{message}"
+        );
+        let fine = CrossValidationConfig { train_fractions: vec![0.9] };
+        assert_eq!(fine.split_rows(300, 1, "x").unwrap(), vec![270]);
     }
 }

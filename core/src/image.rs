@@ -5,10 +5,7 @@ use std::path::Path;
 
 use crate::{Error, Result};
 
-/// Largest accepted image side, pixels (a guard against decompression bombs and absurd buffers).
-pub const MAX_SIDE: u32 = 16384;
-/// Largest decoded allocation accepted while reading a file, bytes.
-const MAX_DECODE_BYTES: u64 = 512 * 1024 * 1024;
+use crate::limits::{MAX_DECODED_IMAGE_BYTES, MAX_IMAGE_PIXELS, MAX_IMAGE_SIDE_PX};
 
 /// A borrowed 8-bit grey image, row-major with a row stride (>= width).
 #[derive(Clone, Copy, Debug)]
@@ -90,7 +87,7 @@ impl GrayImage {
     /// Reads an image file (PNG, JPEG, BMP, PNM, TIFF): colour is converted to luminance, 16-bit samples
     /// are scaled to 8 bits. Damaged, empty or oversized files give an error naming the file.
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
+        let bytes = crate::limits::read_capped(path, crate::limits::MAX_IMAGE_FILE_BYTES)?;
         Self::decode(&bytes).map_err(|reason| Error::BadImage { path: path.to_path_buf(), reason })
     }
 
@@ -99,16 +96,27 @@ impl GrayImage {
         if bytes.is_empty() {
             return Err("empty file".to_string());
         }
-        let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes))
-            .with_guessed_format()
-            .map_err(|e| format!("cannot read: {e}"))?;
+        let open = || {
+            image::ImageReader::new(std::io::Cursor::new(bytes))
+                .with_guessed_format()
+                .map_err(|e| format!("cannot read: {e}"))
+        };
+        let mut reader = open()?;
         if reader.format().is_none() {
             return Err("not an image in a supported format (PNG, JPEG, BMP, PNM, TIFF)".to_string());
         }
+        // The header's size, checked before anything is decoded or allocated.
+        let (w, h) = open()?.into_dimensions().map_err(|e| format!("cannot read the header: {e}"))?;
+        if w > MAX_IMAGE_SIDE_PX || h > MAX_IMAGE_SIDE_PX || u64::from(w) * u64::from(h) > MAX_IMAGE_PIXELS {
+            return Err(format!(
+                "{w} x {h} pixels is larger than the limit ({MAX_IMAGE_SIDE_PX} pixels a side, \
+                 {MAX_IMAGE_PIXELS} pixels in all)"
+            ));
+        }
         let mut limits = image::Limits::default();
-        limits.max_image_width = Some(MAX_SIDE);
-        limits.max_image_height = Some(MAX_SIDE);
-        limits.max_alloc = Some(MAX_DECODE_BYTES);
+        limits.max_image_width = Some(MAX_IMAGE_SIDE_PX);
+        limits.max_image_height = Some(MAX_IMAGE_SIDE_PX);
+        limits.max_alloc = Some(MAX_DECODED_IMAGE_BYTES);
         reader.limits(limits);
         let decoded = reader.decode().map_err(|e| format!("cannot decode: {e}"))?;
         let gray = decoded.into_luma8();
@@ -176,6 +184,27 @@ mod tests {
         for cut in [8, 20, png.len() - 5] {
             assert!(GrayImage::decode(&png[..cut]).is_err(), "truncated at {cut}");
         }
+    }
+
+    #[test]
+    fn oversized_images_are_refused_with_their_size_before_decoding() {
+        let mut png = Vec::new();
+        image::write_buffer_with_format(
+            &mut std::io::Cursor::new(&mut png),
+            &vec![0u8; 20000],
+            1,
+            20000,
+            image::ExtendedColorType::L8,
+            image::ImageFormat::Png,
+        )
+        .unwrap();
+        let error = GrayImage::decode(&png).unwrap_err();
+        assert!(error.contains("1 x 20000 pixels") && error.contains("16384"), "{error}");
+        // A header claiming 60000 x 60000 in a 100-byte file (a bomb) is refused the same way.
+        let mut pgm = b"P5 60000 60000 255\n".to_vec();
+        pgm.extend_from_slice(&[0; 80]);
+        let error = GrayImage::decode(&pgm).unwrap_err();
+        assert!(error.contains("60000 x 60000"), "{error}");
     }
 
     #[test]

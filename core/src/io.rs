@@ -33,9 +33,6 @@ use crate::{Error, Result};
 
 pub use pose_mm::PoseMm;
 
-/// The largest JSON file read, bytes (a recording of 100 000 images with every marker is far below it).
-pub const MAX_JSON_BYTES: u64 = 1 << 30;
-
 /// The fields a file of the twin's frames starts with: its format, what made it, the scenario.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, serde::Deserialize)]
 pub struct Header {
@@ -62,7 +59,9 @@ pub fn check_format(found: Option<&str>, expected: &str) -> std::result::Result<
     match found {
         None => Ok(()),
         Some(f) if f == expected => Ok(()),
-        Some(f) => Err(format!("its format is `{f}`; this millpose reads `{expected}`")),
+        Some(f) => {
+            Err(format!("its format is {}; this millpose reads `{expected}`", crate::limits::shown(f)))
+        }
     }
 }
 
@@ -71,16 +70,12 @@ pub fn format_tag(name: &str) -> Option<String> {
     Some(name.to_string())
 }
 
-/// Reads a JSON file of type `T` (at most [`MAX_JSON_BYTES`]), naming the file in errors.
+/// Reads a JSON file of type `T` (at most [`MAX_JSON_FILE_BYTES`](crate::limits::MAX_JSON_FILE_BYTES)),
+/// naming the file in errors.
 pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
-    use std::io::Read;
-    let file = std::fs::File::open(path).map_err(|e| Error::io(path, e))?;
-    let mut text = String::new();
-    file.take(MAX_JSON_BYTES + 1).read_to_string(&mut text).map_err(|e| Error::io(path, e))?;
-    if text.len() as u64 > MAX_JSON_BYTES {
-        return Err(Error::config(path.display().to_string(), format!("larger than {MAX_JSON_BYTES} bytes")));
-    }
-    serde_json::from_str(&text).map_err(|e| Error::config(path.display().to_string(), e.to_string()))
+    let bytes = crate::limits::read_capped(path, crate::limits::MAX_JSON_FILE_BYTES)?;
+    serde_json::from_slice(&bytes)
+        .map_err(|e| Error::config(path.display().to_string(), crate::limits::capped(&e.to_string())))
 }
 
 /// Writes `value` as pretty-printed JSON.

@@ -16,6 +16,7 @@ pub mod error;
 pub mod eval;
 pub mod image;
 pub mod io;
+pub mod limits;
 pub mod linalg;
 pub mod lsq;
 pub mod names;

@@ -5,7 +5,7 @@
 
 /// A name that is not one of an enum's.
 #[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
-#[error("unknown {what} `{given}` (known: {})", known.join(", "))]
+#[error("unknown {what} {} (known: {})", crate::limits::shown(given), known.join(", "))]
 pub struct UnknownName {
     /// What was named (`method`, `junction mode`, ...).
     pub what: &'static str,

@@ -124,17 +124,18 @@ impl Target {
 
     /// Reads `target.toml`.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::limits::read_text_capped(path, crate::limits::MAX_TEXT_FILE_BYTES)?;
         Self::parse(&text).map_err(|reason| Error::BadTargetFile { path: path.to_path_buf(), reason })
     }
 
     /// Parses the text of a `target.toml`, checking every marker.
     pub fn parse(text: &str) -> std::result::Result<Self, String> {
-        let file: TargetFile = toml::from_str(text).map_err(|e| format!("not a target.toml: {e}"))?;
+        let file: TargetFile = toml::from_str(text)
+            .map_err(|e| format!("not a target.toml: {}", crate::limits::toml_error(&e, text)))?;
         if file.dictionary != DICTIONARY_NAME {
             return Err(format!(
-                "dictionary `{}` is not supported (only {DICTIONARY_NAME})",
-                file.dictionary
+                "dictionary {} is not supported (only {DICTIONARY_NAME})",
+                crate::limits::shown(&file.dictionary)
             ));
         }
         if file.markers.is_empty() {
@@ -150,6 +151,14 @@ impl Target {
             }
             if m.corners_mm.iter().flatten().any(|v| !v.is_finite()) {
                 return Err(format!("marker {}: non-finite corner", m.id));
+            }
+            let limit_mm = crate::limits::MAX_TARGET_EXTENT_M * MM_PER_M;
+            if let Some(v) = m.corners_mm.iter().flatten().find(|v| v.abs() > limit_mm) {
+                return Err(format!(
+                    "marker {}: corner coordinate {v} mm is further than {limit_mm} mm from the target's origin \
+                     (corners are in millimetres)",
+                    m.id
+                ));
             }
             let corners_m = m.corners_mm.map(|c| Point3::new(c[0], c[1], c[2]) / MM_PER_M);
             let marker = TargetMarker { id: m.id, corners_m, junction: m.junction };

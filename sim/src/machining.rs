@@ -173,10 +173,10 @@ pub fn simulate_with(
     progress: &dyn Progress,
     on_sample: &mut dyn FnMut(&MachiningSample) -> bool,
 ) -> Result<MachiningRun> {
-    if !(config.duration_secs > 0.0 && config.duration_secs.is_finite()) {
+    if !(config.duration_secs > 0.0 && config.duration_secs <= millpose_core::limits::MAX_DURATION_S) {
         return Err(Error::config(
             "duration_secs",
-            format!("{} is not a positive duration", config.duration_secs),
+            format!("{} s is not in (0, {}] s", config.duration_secs, millpose_core::limits::MAX_DURATION_S),
         ));
     }
     if !(config.sample_rate_hz > 0.0 && config.sample_rate_hz <= 1.0 / config.plant.step_secs) {

@@ -51,6 +51,7 @@ use serde::{Deserialize, Serialize};
 
 use millpose_core::camera::{Camera, CameraFile};
 use millpose_core::dataset::Process;
+use millpose_core::limits::{MAX_DURATION_S, check_file_name};
 use millpose_core::target::Target;
 use millpose_core::target::five_face::FiveFaceConfig;
 
@@ -160,17 +161,18 @@ pub fn default_camera() -> Camera {
 impl Scenario {
     /// Reads and checks a scenario file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text =
-            std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        let text = millpose_core::limits::read_text_capped(path, millpose_core::limits::MAX_TEXT_FILE_BYTES)?;
         Self::parse(&text, path)
     }
 
     /// Parses scenario text (`path` names the file in errors and anchors relative paths).
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
         let bad = |reason: String| Error::config(format!("scenario {}", path.display()), reason);
-        let file: ScenarioFile = toml::from_str(text).map_err(|e| bad(e.to_string()))?;
-        if !(file.duration_s.is_finite() && file.duration_s > 0.0 && file.duration_s <= 10_000.0) {
-            return Err(bad(format!("duration_s = {} is not in (0, 10000]", file.duration_s)));
+        let file: ScenarioFile =
+            toml::from_str(text).map_err(|e| bad(millpose_core::limits::toml_error(&e, text)))?;
+        check_file_name(&file.name).map_err(|e| bad(format!("name {e}")))?;
+        if !(file.duration_s.is_finite() && file.duration_s > 0.0 && file.duration_s <= MAX_DURATION_S) {
+            return Err(bad(format!("duration_s = {} is not in (0, {MAX_DURATION_S}]", file.duration_s)));
         }
         let dir = path.parent().unwrap_or(Path::new("."));
         let camera = match (&file.camera.file, &file.camera.intrinsics) {
@@ -199,21 +201,23 @@ impl Scenario {
         if file.evaluation.methods.is_empty() {
             return Err(bad("[evaluation] methods is empty".into()));
         }
+        if let Some(twice) = file
+            .evaluation
+            .methods
+            .iter()
+            .enumerate()
+            .find_map(|(i, m)| file.evaluation.methods[..i].contains(m).then_some(m))
+        {
+            return Err(bad(format!("[evaluation] methods names {twice} twice")));
+        }
         if let Some(f) = file.evaluation.train_fractions.iter().find(|f| !(**f > 0.0 && **f < 1.0)) {
             return Err(bad(format!("[evaluation] train_fractions: {f} is not in (0, 1)")));
         }
-        if let Some(l) = file.cell.tool_length_mm
-            && !(l.is_finite() && (0.0..=2000.0).contains(&l))
-        {
-            return Err(bad(format!("[cell] tool_length_mm = {l} is not in [0, 2000]")));
-        }
+        file.cell.validate().map_err(bad)?;
+        file.target.validate().map_err(bad)?;
+        file.render.validate().map_err(bad)?;
         let c = &file.camera;
-        if c.position_mm.is_some() != c.look_at_mm.is_some() {
-            return Err(bad("[camera] needs both position_mm and look_at_mm (or neither)".into()));
-        }
-        if c.position_mm.is_some() && (c.distance_mm.is_some() || c.direction.is_some()) {
-            return Err(bad("[camera] takes either position_mm/look_at_mm or distance_mm/direction".into()));
-        }
+        c.validate_placement().map_err(bad)?;
         Ok(Self { file, path: path.to_path_buf(), camera, target })
     }
 

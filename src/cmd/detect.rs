@@ -33,23 +33,43 @@ pub struct DetectArgs {
     json: bool,
 }
 
+/// Whether `image` is of `camera`'s size: the intrinsics of another size put every ray elsewhere.
+pub fn fits_camera(image: &GrayImage, camera: &Camera) -> std::result::Result<(), String> {
+    if (image.width, image.height) == (camera.width as usize, camera.height as usize) {
+        return Ok(());
+    }
+    Err(format!(
+        "the image is {} x {} pixels, the camera's {} x {}: its intrinsics do not apply",
+        image.width, image.height, camera.width, camera.height
+    ))
+}
+
 /// Reads each image of `paths` in turn: the entry of each is what `read` makes of it or, for one that
-/// cannot be read (said on stderr), what `unreadable` makes of the reason; returns the entries in order and
-/// how many could not be read.
+/// cannot be read or used (`read` says why; said on stderr), what `unreadable` makes of the reason; returns
+/// the entries in order and how many failed.
 pub fn each_image<T>(
     paths: &[PathBuf],
-    mut read: impl FnMut(&Path, GrayImage) -> Result<T>,
+    mut read: impl FnMut(&Path, GrayImage) -> Result<std::result::Result<T, String>>,
     unreadable: impl Fn(&Path, String) -> T,
 ) -> Result<(Vec<T>, usize)> {
     let (mut entries, mut failures) = (Vec::with_capacity(paths.len()), 0);
     for path in paths {
-        match GrayImage::load(path) {
-            Ok(image) => entries.push(read(path, image)?),
-            Err(e) => {
-                let e = anyhow::Error::from(e);
-                eprintln!("error: {e:#}");
+        let outcome = match GrayImage::load(path) {
+            Ok(image) => read(path, image)?,
+            Err(e) => Err(format!("{:#}", anyhow::Error::from(e))),
+        };
+        match outcome {
+            Ok(entry) => entries.push(entry),
+            Err(reason) => {
+                // A reading error names the file already; a reason from `read` does not.
+                let shown = path.display().to_string();
+                if reason.starts_with(&shown) {
+                    eprintln!("error: {reason}");
+                } else {
+                    eprintln!("error: {shown}: {reason}");
+                }
                 failures += 1;
-                entries.push(unreadable(path, format!("{e:#}")));
+                entries.push(unreadable(path, reason));
             }
         }
     }
@@ -60,7 +80,12 @@ pub fn run(args: &DetectArgs) -> Result<()> {
     let camera = args.camera.as_deref().map(Camera::load).transpose()?;
     let mut detector: Option<Detector> = None;
     let mut detections = Vec::new();
-    let read = |path: &Path, image: GrayImage| -> Result<ImageDetections> {
+    let read = |path: &Path, image: GrayImage| -> Result<std::result::Result<ImageDetections, String>> {
+        if let Some(camera) = &camera
+            && let Err(e) = fits_camera(&image, camera)
+        {
+            return Ok(Err(e));
+        }
         let detector = detector
             .get_or_insert_with(|| Detector::new(DetectorConfig::default(), image.width, image.height));
         let started = Instant::now();
@@ -86,14 +111,14 @@ pub fn run(args: &DetectArgs) -> Result<()> {
             }
             crate::output::stdout(&text)?;
         }
-        Ok(ImageDetections {
+        Ok(Ok(ImageDetections {
             path: path.display().to_string(),
             width: Some(image.width),
             height: Some(image.height),
             detect_secs: Some(detect_secs),
             error: None,
             markers: detections.iter().map(MarkerCorners::of).collect(),
-        })
+        }))
     };
     let (images, failures) = each_image(&args.images, read, |path, error| {
         ImageDetections::unreadable(path.display().to_string(), error)
@@ -109,7 +134,7 @@ pub fn finish(document: Option<&impl serde::Serialize>, failures: usize, total: 
         crate::output::line(&millpose_core::io::to_json(document)?)?;
     }
     if failures > 0 {
-        bail!("{failures} of {total} images could not be read");
+        bail!("{failures} of {total} images could not be read or used");
     }
     Ok(())
 }

@@ -7,7 +7,7 @@ use millpose_core::correct::{MethodName, MethodOptions};
 use millpose_core::dataset::{self, FileKind, Process};
 use millpose_core::eval::{CrossValidationConfig, PAPER_TRAIN_FRACTIONS};
 
-use crate::cmd::named;
+use crate::cmd::{named, whole};
 use crate::progress::TerminalProgress;
 use crate::report::{self, evaluate_recording};
 
@@ -41,19 +41,23 @@ pub struct EvaluateArgs {
     method: Vec<MethodName>,
 
     /// LSTM state size (the paper: 10 for fixed orientation, 20 for changing orientation).
-    #[arg(long, value_name = "N", default_value_t = MethodOptions::default().lstm_state)]
+    #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = whole::<usize>(1),
+          default_value_t = MethodOptions::default().lstm_state)]
     lstm_state: usize,
 
     /// LSTM training iterations (Adam steps on mini-batches of 128 windows of 32 samples).
-    #[arg(long, value_name = "N", default_value_t = MethodOptions::default().lstm_iterations)]
+    #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = whole::<usize>(1),
+          default_value_t = MethodOptions::default().lstm_iterations)]
     lstm_iterations: usize,
 
     /// Seed of the LSTM's initialisation, mini-batches and input noise (same seed, same model).
-    #[arg(long, value_name = "N", default_value_t = MethodOptions::default().seed)]
+    #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = whole::<u64>(0),
+          default_value_t = MethodOptions::default().seed)]
     seed: u64,
 
     /// Training fractions of the time-series cross validation, comma separated, each in (0, 1).
-    #[arg(long, value_name = "LIST", value_delimiter = ',', default_values_t = PAPER_TRAIN_FRACTIONS.to_vec())]
+    #[arg(long, value_name = "LIST", value_delimiter = ',', allow_negative_numbers = true,
+          default_values_t = PAPER_TRAIN_FRACTIONS.to_vec())]
     train_fractions: Vec<f64>,
 
     /// Print one JSON document on stdout instead of the table.
@@ -74,6 +78,11 @@ pub fn run(args: &EvaluateArgs) -> Result<()> {
         bail!("--dataset {}: no such folder", args.dataset.display());
     }
     let processes = select_processes(args)?;
+    for (i, method) in args.method.iter().enumerate() {
+        if args.method[..i].contains(method) {
+            bail!("--method: {} is given twice", method.name());
+        }
+    }
     let options =
         MethodOptions { lstm_state: args.lstm_state, lstm_iterations: args.lstm_iterations, seed: args.seed };
     let methods =
@@ -133,5 +142,11 @@ fn select_processes(args: &EvaluateArgs) -> Result<Vec<Process>> {
         }
         return Ok(present);
     }
-    args.process.iter().map(|name| Process::from_name(name).map_err(Into::into)).collect()
+    let chosen = args.process.iter().map(|name| Process::from_name(name)).collect::<Result<Vec<_>, _>>()?;
+    for (i, process) in chosen.iter().enumerate() {
+        if chosen[..i].contains(process) {
+            bail!("--process: {} is given twice", process.name());
+        }
+    }
+    Ok(chosen)
 }

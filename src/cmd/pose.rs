@@ -12,7 +12,7 @@ use millpose_core::io::detections::{ImagePose, MarkerCorners, POSES_FORMAT, Pose
 use millpose_core::pnp::{PoseConfig, PoseEstimator};
 use millpose_core::target::{JunctionMode, Target};
 
-use super::detect::{each_image, finish};
+use super::detect::{each_image, finish, fits_camera};
 use crate::cmd::named;
 
 /// Estimate the pose of a marker target in each image: camera_from_target.
@@ -59,16 +59,9 @@ pub fn run(args: &PoseArgs) -> Result<()> {
         Detector::new(DetectorConfig::default(), camera.width as usize, camera.height as usize);
     let mut estimator = PoseEstimator::new(PoseConfig { junctions: args.junctions, ..PoseConfig::default() });
     let mut detections = Vec::new();
-    let read = |path: &Path, image: GrayImage| -> Result<ImagePose> {
-        if (image.width, image.height) != (camera.width as usize, camera.height as usize) {
-            eprintln!(
-                "warning: {} is {} x {}, the camera {} x {}",
-                path.display(),
-                image.width,
-                image.height,
-                camera.width,
-                camera.height
-            );
+    let read = |path: &Path, image: GrayImage| -> Result<std::result::Result<ImagePose, String>> {
+        if let Err(e) = fits_camera(&image, &camera) {
+            return Ok(Err(e));
         }
         let started = Instant::now();
         detector.detect(&image.view(), Some(&camera), &mut detections);
@@ -99,7 +92,7 @@ pub fn run(args: &PoseArgs) -> Result<()> {
                 ))?,
             }
         }
-        Ok(ImagePose {
+        Ok(Ok(ImagePose {
             path: path.display().to_string(),
             detect_secs: Some(detect_secs),
             error: None,
@@ -110,7 +103,7 @@ pub fn run(args: &PoseArgs) -> Result<()> {
             markers_used: result.as_ref().map(|p| p.markers_used),
             iterations: result.as_ref().map(|p| p.iterations),
             converged: result.as_ref().map(|p| p.converged),
-        })
+        }))
     };
     let (images, failures) = each_image(&args.images, read, |path, error| {
         ImagePose::unreadable(path.display().to_string(), error)

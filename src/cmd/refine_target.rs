@@ -13,7 +13,7 @@ use millpose_core::pose::MM_PER_M;
 use millpose_core::refine_target::{RefineConfig, RefineMethod, RefineReport, corner_rms_m, refine_target};
 use millpose_core::target::{JunctionMode, Target};
 
-use crate::cmd::named;
+use crate::cmd::{named, whole};
 
 /// Refine a marker target's corner positions with poses from the laser tracker (paper Section 2.5).
 ///
@@ -63,22 +63,23 @@ pub struct RefineArgs {
     /// 60 recovers the printed corners of the markers seen well more closely (and refines fewer); the
     /// default keeps every detection, whose consistent errors the refined corners then absorb, which gives
     /// the better pose from images of the same camera.
-    #[arg(long, value_name = "DEG", default_value_t = RefineConfig::default().max_view_angle_deg)]
+    #[arg(long, value_name = "DEG", allow_negative_numbers = true, default_value_t = RefineConfig::default().max_view_angle_deg)]
     max_view_angle: f64,
     /// Leave out detections of a marker with another marker's print nearer its outline in the image than
     /// this many of its cells (0: keep them).
-    #[arg(long, value_name = "CELLS", default_value_t = RefineConfig::default().min_gap_cells)]
+    #[arg(long, value_name = "CELLS", allow_negative_numbers = true, default_value_t = RefineConfig::default().min_gap_cells)]
     min_gap: f64,
     /// With --max-view-angle or --min-gap: a marker with fewer detections than this that pass them keeps
     /// all its detections (0: the masks apply to every marker, and those seen cleanly too seldom keep
     /// their CAD corners).
-    #[arg(long, value_name = "N", default_value_t = RefineConfig::default().min_clean_views)]
+    #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = whole::<usize>(0),
+          default_value_t = RefineConfig::default().min_clean_views)]
     min_clean_views: usize,
     /// How far a corner may lie from its marker's square moved rigidly, mm (1 sigma per axis; lm): the
     /// print's own distortion (0.05: true to about 0.1 % of a 40 mm marker). It keeps the markers seen in
     /// few images square and places junction corners along their side edges; raise it for a print that
     /// is stretched or bent.
-    #[arg(long, value_name = "MM", default_value_t = RefineConfig::default().shape_prior_mm)]
+    #[arg(long, value_name = "MM", allow_negative_numbers = true, default_value_t = RefineConfig::default().shape_prior_mm)]
     shape_prior: f64,
     /// How a junction corner's detections count (lm): `across` (only across the marker's side edge through
     /// it) or `point` (all of the residual). A junction corner stands on another face of the target (the
@@ -93,7 +94,7 @@ pub struct RefineArgs {
     /// Weigh each detection by cos^P of its marker's view angle (lm; 0: all alike): corners seen at grazing
     /// angles are placed worse, so the views nearer face-on fix the corners (how the default was chosen:
     /// docs/target-refinement.md).
-    #[arg(long, value_name = "P", default_value_t = RefineConfig::default().view_weight_power)]
+    #[arg(long, value_name = "P", allow_negative_numbers = true, default_value_t = RefineConfig::default().view_weight_power)]
     view_weight: f64,
     /// Print one JSON document on stdout.
     #[arg(long)]
@@ -103,8 +104,6 @@ pub struct RefineArgs {
 pub fn run(args: &RefineArgs) -> Result<()> {
     let camera = Camera::load(&args.camera)?;
     let target = Target::load(&args.target)?;
-    let inputs::Observations { path, observations, no_pose, unreadable } =
-        inputs::observations(&camera, &args.recording, args.detections.as_deref())?;
     let config = RefineConfig {
         method: args.method,
         max_view_angle_deg: args.max_view_angle,
@@ -115,9 +114,20 @@ pub fn run(args: &RefineArgs) -> Result<()> {
         view_weight_power: args.view_weight,
         ..RefineConfig::default()
     };
+    config.validate()?; // before the recording is read
+    let inputs::Observations { path, observations, no_pose, unreadable } =
+        inputs::observations(&camera, &args.recording, args.detections.as_deref())?;
     let clock = std::time::Instant::now();
-    let (refined, report) = refine_target(&camera, &target, &observations, &config)
-        .with_context(|| format!("refining {} with {}", args.target.display(), path.display()))?;
+    let (refined, report) = refine_target(&camera, &target, &observations, &config).with_context(|| {
+        format!(
+            "refining {} with {} ({} samples read; before that, {} skipped without pose and {} unreadable)",
+            args.target.display(),
+            path.display(),
+            observations.len(),
+            no_pose,
+            unreadable
+        )
+    })?;
     let secs = clock.elapsed().as_secs_f64();
     refined.save(&args.out)?;
     let corner_rms_mm = match &args.truth {

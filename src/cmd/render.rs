@@ -40,7 +40,7 @@ pub struct RenderArgs {
     scenario: PathBuf,
 
     /// Frames to render, from the start of the run at the sensor's frame rate.
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = crate::cmd::whole::<usize>(1))]
     frames: usize,
 
     /// Output folder (created if missing; existing frames are overwritten).

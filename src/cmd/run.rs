@@ -58,7 +58,7 @@ pub struct RunArgs {
     pub json: bool,
 
     /// Machine only this many seconds of the scenario (a shorter run of the same cell).
-    #[arg(long, value_name = "SECONDS")]
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub duration: Option<f64>,
 
     /// Render noise-free frames (the optics still apply).
@@ -82,7 +82,7 @@ pub struct RunArgs {
 
     /// Threads that render, expose and judge camera frames ahead of the detector, each with its own
     /// renderer (default: the machine's cores). The frames are the same whatever the count.
-    #[arg(long, value_name = "N", value_parser = clap::value_parser!(u16).range(1..=16))]
+    #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = clap::value_parser!(u16).range(1..=16))]
     render_threads: Option<u16>,
 }
 
@@ -95,9 +95,13 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let scenario =
         Scenario::load(&args.scenario).with_context(|| format!("reading {}", args.scenario.display()))?;
     if let Some(d) = args.duration
-        && !(d.is_finite() && d > 0.0)
+        && !(d.is_finite() && d > 0.0 && d <= scenario.file.duration_s)
     {
-        bail!("--duration {d}: must be a positive number of seconds");
+        bail!(
+            "--duration {d}: must be a positive number of seconds, at most the scenario's {} s (duration_s of {})",
+            scenario.file.duration_s,
+            args.scenario.display()
+        );
     }
     if args.print_config {
         return crate::output::stdout(&scenario.resolved_toml(args.duration)?);

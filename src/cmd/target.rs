@@ -20,11 +20,11 @@ pub struct TargetArgs {
     out: Option<PathBuf>,
 
     /// Marker side, mm.
-    #[arg(long, default_value_t = 40.0, value_name = "MM")]
+    #[arg(long, default_value_t = 40.0, value_name = "MM", allow_negative_numbers = true)]
     marker_mm: f64,
 
     /// Tilt of the wedge markers to their face, degrees.
-    #[arg(long, default_value_t = 60.0, value_name = "DEG")]
+    #[arg(long, default_value_t = 60.0, value_name = "DEG", allow_negative_numbers = true)]
     tilt_deg: f64,
 }
 

@@ -81,7 +81,7 @@ fn bad(path: &Path, reason: impl Into<String>) -> Error {
 impl Camera {
     /// Reads a camera file: `camera.toml`, or an OpenCV calibration in YAML (`%YAML` header) or JSON.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
+        let text = crate::limits::read_text_capped(path, crate::limits::MAX_TEXT_FILE_BYTES)?;
         let camera = Self::parse(&text).map_err(|reason| bad(path, reason))?;
         camera.validate().map_err(|reason| bad(path, reason))?;
         Ok(camera)
@@ -96,7 +96,8 @@ impl Camera {
         if trimmed.starts_with("%YAML") || trimmed.contains("camera_matrix") {
             return parse_opencv_yaml(text);
         }
-        let file: CameraFile = toml::from_str(text).map_err(|e| format!("not a camera.toml: {e}"))?;
+        let file: CameraFile = toml::from_str(text)
+            .map_err(|e| format!("not a camera.toml: {}", crate::limits::toml_error(&e, text)))?;
         Ok(Camera::from(&file))
     }
 
@@ -203,7 +204,7 @@ fn yaml_matrix_data(text: &str, key: &str) -> Option<std::result::Result<Vec<f64
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
-        .map(|s| s.parse::<f64>().map_err(|_| format!("{key}: `{s}` is not a number")))
+        .map(|s| s.parse::<f64>().map_err(|_| format!("{key}: {} is not a number", crate::limits::shown(s))))
         .collect();
     Some(values)
 }

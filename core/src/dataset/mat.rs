@@ -1,26 +1,18 @@
 //! Reading and writing N x 6 float64 matrices in MATLAB v5 MAT-files.
 //!
-//! Reading uses the `matfile` crate after a structural pre-scan of our own: the pre-scan checks the header
-//! and that every top-level element is a (possibly compressed) matrix, so that damaged or unusual files
-//! give a clear error here instead of reaching code paths of the crate that print to stdout. Writing is a
-//! small uncompressed v5 writer (the crate only reads), checked by reading back.
+//! Reading parses the format itself ([`parse`]), bounded by [`crate::limits`] before anything is allocated
+//! or inflated, and says what a file holds where it is not what the dataset needs. Writing is a small
+//! uncompressed v5 writer, checked by reading back.
 
-use std::io::{Read, Write};
+mod parse;
+
+use std::io::Write;
 use std::path::Path;
 
+use crate::limits::{MAX_MAT_FILE_BYTES, MAX_MAT_ROWS, read_capped};
 use crate::{Error, Result};
+use parse::{HEADER_BYTES, MI_DOUBLE, MI_INT8, MI_INT32, MI_MATRIX, MI_UINT32, MX_DOUBLE_CLASS, MatBytes};
 
-/// Size of the MAT-file header (text, subsystem offset, version, endian indicator).
-const HEADER_BYTES: usize = 128;
-/// Element tag types of the v5 format (MATLAB's "MAT-File Format", Table 1-1).
-const MI_INT8: u32 = 1;
-const MI_INT32: u32 = 5;
-const MI_UINT32: u32 = 6;
-const MI_DOUBLE: u32 = 9;
-const MI_MATRIX: u32 = 14;
-const MI_COMPRESSED: u32 = 15;
-/// Array class of a double matrix.
-const MX_DOUBLE_CLASS: u32 = 6;
 /// Columns of every dataset matrix.
 const COLUMNS: usize = 6;
 
@@ -28,40 +20,44 @@ fn not_mat(path: &Path, reason: impl Into<String>) -> Error {
     Error::NotMatFile { path: path.to_path_buf(), reason: reason.into() }
 }
 
-/// Reads variable `variable` of `path`, which must be a real float64 N x 6 matrix with finite values.
+/// Reads variable `variable` of `path`, which must be a real double N x 6 matrix of finite values.
 pub fn read_n_by_6(path: &Path, variable: &str) -> Result<Vec<[f64; COLUMNS]>> {
-    let bytes = std::fs::read(path).map_err(|e| Error::io(path, e))?;
-    prescan(path, &bytes)?;
-    let file = matfile::MatFile::parse(bytes.as_slice()).map_err(|e| not_mat(path, e.to_string()))?;
-    let Some(array) = file.find_by_name(variable) else {
+    let bytes = read_capped(path, MAX_MAT_FILE_BYTES)?;
+    decode_n_by_6(&bytes, path, variable)
+}
+
+/// Decodes variable `variable` of the MAT-file `bytes` (named `path` in errors) as [`read_n_by_6`] does.
+pub fn decode_n_by_6(bytes: &[u8], path: &Path, variable: &str) -> Result<Vec<[f64; COLUMNS]>> {
+    let file = MatBytes::new(bytes).map_err(|e| not_mat(path, e))?;
+    let variables = file.variables(variable).map_err(|e| not_mat(path, e))?;
+    let Some(found) = variables.iter().find(|v| v.name == variable) else {
         return Err(Error::MissingVariable {
             path: path.to_path_buf(),
             expected: variable.to_string(),
-            found: file.arrays().iter().map(|a| a.name().to_string()).collect(),
+            found: variables.iter().map(|v| v.name.clone()).collect(),
+            holds: variables
+                .iter()
+                .map(|v| format!("{}: {}", crate::limits::shown(&v.name), v.describe()))
+                .collect(),
         });
     };
     let wrong_shape = |actual: String| Error::WrongShape {
         path: path.to_path_buf(),
         variable: variable.to_string(),
-        expected: "a real float64 N x 6 matrix".to_string(),
+        expected: format!("a real double N x {COLUMNS} matrix (N up to {MAX_MAT_ROWS})"),
         actual,
     };
-    let size = array.size();
-    let &[rows, columns] = size.as_slice() else {
-        return Err(wrong_shape(format!("an array of {} dimensions {size:?}", size.len())));
+    let (&[rows, columns], MX_DOUBLE_CLASS, false) = (found.dims.as_slice(), found.class, found.complex)
+    else {
+        return Err(wrong_shape(found.describe()));
     };
-    if columns != COLUMNS {
-        return Err(wrong_shape(format!("{rows} x {columns}")));
+    if columns != COLUMNS as i64 || rows < 0 || rows as usize > MAX_MAT_ROWS {
+        return Err(wrong_shape(found.describe()));
     }
-    let real = match array.data() {
-        matfile::NumericData::Double { real, imag: None } => real,
-        matfile::NumericData::Double { imag: Some(_), .. } => {
-            return Err(wrong_shape(format!("a complex {rows} x {columns} matrix")));
-        }
-        other => return Err(wrong_shape(format!("a {rows} x {columns} matrix of {}", type_name(other)))),
-    };
-    if real.len() != rows * columns {
-        return Err(wrong_shape(format!("{rows} x {columns} dimensions but {} values", real.len())));
+    let rows = rows as usize;
+    let real = found.real.as_deref().unwrap_or_default();
+    if real.len() != rows * COLUMNS {
+        return Err(wrong_shape(format!("{} with {} values", found.describe(), real.len())));
     }
     // MATLAB stores column-major.
     let mut out = vec![[0.0; COLUMNS]; rows];
@@ -79,90 +75,6 @@ pub fn read_n_by_6(path: &Path, variable: &str) -> Result<Vec<[f64; COLUMNS]>> {
         }
     }
     Ok(out)
-}
-
-fn type_name(data: &matfile::NumericData) -> &'static str {
-    match data {
-        matfile::NumericData::Int8 { .. } => "int8",
-        matfile::NumericData::UInt8 { .. } => "uint8",
-        matfile::NumericData::Int16 { .. } => "int16",
-        matfile::NumericData::UInt16 { .. } => "uint16",
-        matfile::NumericData::Int32 { .. } => "int32",
-        matfile::NumericData::UInt32 { .. } => "uint32",
-        matfile::NumericData::Int64 { .. } => "int64",
-        matfile::NumericData::UInt64 { .. } => "uint64",
-        matfile::NumericData::Single { .. } => "single",
-        matfile::NumericData::Double { .. } => "double",
-    }
-}
-
-/// Checks the header and the top-level element tags.
-fn prescan(path: &Path, bytes: &[u8]) -> Result<()> {
-    if bytes.len() < HEADER_BYTES {
-        return Err(not_mat(path, format!("{} bytes, shorter than the 128-byte header", bytes.len())));
-    }
-    if bytes[..4].iter().all(|b| *b == 0) {
-        return Err(not_mat(path, "a version 4 MAT-file or binary data (v5 header text missing)"));
-    }
-    let big_endian = match &bytes[126..128] {
-        b"IM" => false,
-        b"MI" => true,
-        other => {
-            return Err(not_mat(path, format!("bad endian indicator {other:?} (expected \"IM\" or \"MI\")")));
-        }
-    };
-    if bytes.get(512..516) == Some(b"\x89HDF") {
-        return Err(not_mat(path, "a v7.3 (HDF5) MAT-file; save it with -v7 or -v6"));
-    }
-    let u32_at = |at: usize| -> Option<u32> {
-        let b: [u8; 4] = bytes.get(at..at.checked_add(4)?)?.try_into().ok()?;
-        Some(if big_endian { u32::from_be_bytes(b) } else { u32::from_le_bytes(b) })
-    };
-    let mut at = HEADER_BYTES;
-    let mut elements = 0usize;
-    while at < bytes.len() {
-        let (Some(kind), Some(size)) = (u32_at(at), u32_at(at + 4)) else {
-            return Err(not_mat(path, format!("truncated element tag at byte {at}")));
-        };
-        let size = size as usize;
-        let start = at + 8;
-        let end = start.checked_add(size).filter(|&e| e <= bytes.len()).ok_or_else(|| {
-            not_mat(
-                path,
-                format!("element at byte {at} claims {size} bytes, the file ends at {}", bytes.len()),
-            )
-        })?;
-        match kind {
-            MI_MATRIX => {}
-            MI_COMPRESSED => {
-                let mut head = [0u8; 8];
-                libflate::zlib::Decoder::new(&bytes[start..end])
-                    .and_then(|mut d| d.read_exact(&mut head))
-                    .map_err(|e| not_mat(path, format!("compressed element at byte {at}: {e}")))?;
-                let tag = [head[0], head[1], head[2], head[3]];
-                let inner = if big_endian { u32::from_be_bytes(tag) } else { u32::from_le_bytes(tag) };
-                if inner != MI_MATRIX {
-                    return Err(not_mat(
-                        path,
-                        format!("compressed element at byte {at} holds type {inner}, not a matrix"),
-                    ));
-                }
-            }
-            other => {
-                return Err(not_mat(
-                    path,
-                    format!("top-level element at byte {at} has type {other}, not a matrix"),
-                ));
-            }
-        }
-        elements += 1;
-        // Uncompressed elements are padded to 8 bytes; compressed ones are not.
-        at = if kind == MI_MATRIX { end.div_ceil(8) * 8 } else { end };
-    }
-    if elements == 0 {
-        return Err(not_mat(path, "no variables after the header"));
-    }
-    Ok(())
 }
 
 /// Writes `rows` as the float64 N x 6 matrix `variable` in a new uncompressed MATLAB v5 MAT-file.
@@ -308,5 +220,70 @@ mod tests {
         }
         // Every truncation must be an error (the element size no longer fits).
         assert!(errors >= 200, "only {errors} of 400 damaged files were refused");
+    }
+
+    /// A file of one matrix element built by hand: `class`, `dims`, name `a`, and `data` as element type
+    /// `data_type`; compressed when `compress`.
+    fn hand_made(class: u32, dims: &[i32], data_type: u32, data: &[u8], compress: bool) -> Vec<u8> {
+        let mut payload = Vec::new();
+        push_element(&mut payload, MI_UINT32, &[class.to_le_bytes(), 0u32.to_le_bytes()].concat());
+        let dims: Vec<u8> = dims.iter().flat_map(|d| d.to_le_bytes()).collect();
+        push_element(&mut payload, MI_INT32, &dims);
+        push_element(&mut payload, MI_INT8, b"a");
+        push_element(&mut payload, data_type, data);
+        let mut element = MI_MATRIX.to_le_bytes().to_vec();
+        element.extend_from_slice(&(payload.len() as u32).to_le_bytes());
+        element.extend_from_slice(&payload);
+        let mut file = vec![b' '; 116];
+        file[..6].copy_from_slice(b"MATLAB");
+        file.extend_from_slice(&[0u8; 8]);
+        file.extend_from_slice(&0x0100u16.to_le_bytes());
+        file.extend_from_slice(b"IM");
+        if compress {
+            let mut encoder = libflate::zlib::Encoder::new(Vec::new()).unwrap();
+            encoder.write_all(&element).unwrap();
+            let compressed = encoder.finish().into_result().unwrap();
+            file.extend_from_slice(&15u32.to_le_bytes());
+            file.extend_from_slice(&(compressed.len() as u32).to_le_bytes());
+            file.extend_from_slice(&compressed);
+        } else {
+            file.extend_from_slice(&element);
+        }
+        file
+    }
+
+    fn read_bytes(bytes: &[u8]) -> std::result::Result<Vec<[f64; 6]>, String> {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("h.mat");
+        std::fs::write(&path, bytes).unwrap();
+        read_n_by_6(&path, "a").map_err(|e| e.to_string())
+    }
+
+    #[test]
+    fn hostile_and_unusual_files_say_what_they_hold() {
+        // Doubles stored as int16 values (as MATLAB saves integer-valued arrays) and compressed read fine.
+        let values: Vec<u8> = (0..12i16).flat_map(|v| v.to_le_bytes()).collect();
+        let rows = read_bytes(&hand_made(MX_DOUBLE_CLASS, &[2, 6], 3, &values, true)).unwrap();
+        assert_eq!(rows[1], [1.0, 3.0, 5.0, 7.0, 9.0, 11.0]);
+        let cases: [(Vec<u8>, &str); 6] = [
+            (hand_made(12, &[2, 6], MI_INT32, &[0u8; 48], false), "2 x 6 int32 matrix"),
+            (hand_made(1, &[3, 1], MI_INT32, &[], false), "3 x 1 cell cell array"),
+            (hand_made(MX_DOUBLE_CLASS, &[-1, 6], MI_DOUBLE, &[], false), "dimension -1"),
+            (hand_made(MX_DOUBLE_CLASS, &[i32::MAX, 6], MI_DOUBLE, &[0u8; 48], false), "more values than"),
+            (hand_made(MX_DOUBLE_CLASS, &[65536, 65536], MI_DOUBLE, &[0u8; 48], false), "more values than"),
+            (hand_made(MX_DOUBLE_CLASS, &[3, 6], MI_DOUBLE, &[0u8; 48], false), "with 6 values"),
+        ];
+        for (bytes, needle) in cases {
+            let error = read_bytes(&bytes).unwrap_err();
+            assert!(error.contains(needle), "{needle}: {error}");
+        }
+    }
+
+    #[test]
+    fn a_compressed_bomb_is_refused_before_it_inflates() {
+        // 40 000 000 x 6 zeros compress to about 1.8 MB; the matrix's own header already says it is too big.
+        let bomb = hand_made(MX_DOUBLE_CLASS, &[40_000_000, 6], MI_DOUBLE, &vec![0u8; 1 << 24], true);
+        let error = read_bytes(&bomb).unwrap_err();
+        assert!(error.contains("claims") || error.contains("more values than"), "{error}");
     }
 }

@@ -1,11 +1,17 @@
 //! The markers found in image files: `detect --json` ([`DetectionsFile`], which `refine-target
 //! --detections` reads) and `pose --json` ([`PosesFile`]).
 
+use std::collections::HashMap;
+use std::path::Path;
+
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 
 use super::PoseMm;
 use crate::aruco::Detection;
+use crate::aruco::dictionary::MARKERS;
+use crate::limits::shown;
+use crate::{Error, Result};
 
 /// The `format` of `detect --json`.
 pub const DETECTIONS_FORMAT: &str = "millpose-detections/1";
@@ -28,7 +34,10 @@ impl MarkerCorners {
     }
 
     /// The detection (without the detector's diagnostics); an error for a non-finite corner.
-    pub fn to_detection(&self) -> Result<Detection, String> {
+    pub fn to_detection(&self) -> std::result::Result<Detection, String> {
+        if self.id as usize >= MARKERS {
+            return Err(format!("marker id {} is outside the dictionary (0..{MARKERS})", self.id));
+        }
         if !self.corners_px.iter().flatten().all(|v| v.is_finite()) {
             return Err(format!("marker {} has non-finite corners", self.id));
         }
@@ -77,6 +86,45 @@ impl ImageDetections {
     pub fn unreadable(path: String, error: String) -> Self {
         Self { path, width: None, height: None, detect_secs: None, error: Some(error), markers: Vec::new() }
     }
+}
+
+/// The markers of each image of a `detect --json` file by the image's file name (`None` for an image whose
+/// detection failed), every marker checked; with `camera_size`, an image of another size is refused (its
+/// corners belong to another camera).
+pub fn read_by_name(
+    path: &Path,
+    camera_size: Option<(u32, u32)>,
+) -> Result<HashMap<String, Option<Vec<Detection>>>> {
+    let bad = |reason: String| Error::config(path.display().to_string(), reason);
+    let parsed: DetectionsFile =
+        super::read_json(path).map_err(|e| bad(format!("not the JSON of `millpose detect --json`: {e}")))?;
+    super::check_format(parsed.format.as_deref(), DETECTIONS_FORMAT).map_err(bad)?;
+    let mut by_name = HashMap::with_capacity(parsed.images.len());
+    for (k, image) in parsed.images.into_iter().enumerate() {
+        let name = file_name(&image.path);
+        let markers = (image.markers.iter())
+            .map(MarkerCorners::to_detection)
+            .collect::<std::result::Result<Vec<_>, String>>()
+            .map_err(|e| bad(format!("image {k} ({}): {e}", shown(&image.path))))?;
+        if let (Some((w, h)), Some(iw), Some(ih)) = (camera_size, image.width, image.height)
+            && (iw, ih) != (w as usize, h as usize)
+        {
+            return Err(bad(format!(
+                "image {k} ({}) is {iw} x {ih} pixels, the camera's {w} x {h}: detected with another camera",
+                shown(&image.path)
+            )));
+        }
+        let entry = image.error.is_none().then_some(markers);
+        if by_name.insert(name.clone(), entry).is_some() {
+            return Err(bad(format!("two images are named {}; cannot tell which is which", shown(&name))));
+        }
+    }
+    Ok(by_name)
+}
+
+/// The file name of an image path as recordings and detection files give it.
+pub fn file_name(path: &str) -> String {
+    Path::new(path).file_name().map_or_else(|| path.to_string(), |n| n.to_string_lossy().into_owned())
 }
 
 /// `pose --json`.

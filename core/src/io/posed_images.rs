@@ -3,9 +3,13 @@
 //! cell's recording in the same layout works alike (`{"images": [{"path": .., "camera_from_target": ..}]}`
 //! is enough), and so does any truth.json, read for its images' paths and poses.
 
+use std::path::{Path, PathBuf};
+
 use serde::{Deserialize, Serialize};
 
+use super::truth::TRUTH_FORMAT;
 use super::{Header, PoseMm};
+use crate::{Error, Result};
 
 /// The `format` of posed-image recordings.
 pub const POSED_IMAGES_FORMAT: &str = "millpose-posed-images/1";
@@ -21,6 +25,21 @@ pub struct PosedImages {
     pub header: Header,
     /// The images, in order.
     pub images: Vec<PosedImage>,
+}
+
+/// The posed images of the recording folder `dir`: its recording.json, else its truth.json (posed by the
+/// truth; the twin's, or the shared marker cases', which carry fewer fields). Returns the file read.
+pub fn read_dir(dir: &Path) -> Result<(PathBuf, PosedImages)> {
+    for (name, format) in [("recording.json", POSED_IMAGES_FORMAT), ("truth.json", TRUTH_FORMAT)] {
+        let path = dir.join(name);
+        if path.is_file() {
+            let file: PosedImages = super::read_json(&path)?;
+            super::check_format(file.header.format.as_deref(), format)
+                .map_err(|e| Error::config(path.display().to_string(), e))?;
+            return Ok((path, file));
+        }
+    }
+    Err(Error::config(dir.display().to_string(), "no recording.json (or truth.json) there"))
 }
 
 /// One image and its pose.
@@ -47,8 +66,8 @@ mod tests {
         let file: PosedImages = serde_json::from_str(minimal).unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(file.images.len(), 2);
         assert!(file.images[0].camera_from_target.is_none() && file.images[1].camera_from_target.is_some());
-        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("../../shared/reference/marker_cases/cube/truth.json");
+        let path =
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/reference/marker_cases/cube/truth.json");
         let Ok(text) = std::fs::read_to_string(&path) else {
             eprintln!("skipped: {} not present", path.display());
             return;

@@ -102,31 +102,37 @@ impl RefineConfig {
 
     /// Checks every value, saying which is wrong.
     pub fn validate(&self) -> Result<()> {
-        if self.min_views == 0
-            || self.min_corners == 0
-            || !(self.huber_px > 0.0
-                && self.prior_mm > 0.0
-                && self.shape_prior_mm > 0.0
-                && self.corner_noise_px > 0.0)
-        {
+        for (name, count) in [("min_views", self.min_views), ("min_corners", self.min_corners)] {
+            if count == 0 {
+                return Err(Error::config(name, "must be at least 1 (got 0)"));
+            }
+        }
+        for (name, value) in [
+            ("huber_px", self.huber_px),
+            ("prior_mm", self.prior_mm),
+            ("shape_prior_mm (--shape-prior)", self.shape_prior_mm),
+            ("corner_noise_px", self.corner_noise_px),
+        ] {
+            if !(value > 0.0 && value.is_finite()) {
+                return Err(Error::config(name, format!("must be positive and finite (got {value})")));
+            }
+        }
+        if !(self.max_view_angle_deg > 0.0 && self.max_view_angle_deg <= 90.0) {
             return Err(Error::config(
-                "refine",
-                "min_views, min_corners, huber_px, prior_mm, shape_prior_mm and corner_noise_px must be positive",
+                "max_view_angle_deg (--max-view-angle)",
+                format!("must be in (0, 90] (got {})", self.max_view_angle_deg),
             ));
         }
-        if !(self.max_view_angle_deg > 0.0 && self.max_view_angle_deg <= 90.0 && self.min_gap_cells >= 0.0) {
+        if !(self.min_gap_cells >= 0.0 && self.min_gap_cells.is_finite()) {
             return Err(Error::config(
-                "refine",
-                format!(
-                    "max_view_angle_deg must be in (0, 90] and min_gap_cells at least 0 (got {} and {})",
-                    self.max_view_angle_deg, self.min_gap_cells
-                ),
+                "min_gap_cells (--min-gap)",
+                format!("must be at least 0 and finite (got {})", self.min_gap_cells),
             ));
         }
         if !(self.view_weight_power >= 0.0 && self.view_weight_power <= 16.0) {
             return Err(Error::config(
-                "refine",
-                format!("view_weight_power must be in [0, 16] (got {})", self.view_weight_power),
+                "view_weight_power (--view-weight)",
+                format!("must be in [0, 16] (got {})", self.view_weight_power),
             ));
         }
         Ok(())

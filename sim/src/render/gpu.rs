@@ -122,6 +122,21 @@ impl Renderer {
     pub fn new(camera: &Camera, scene: &SceneGeometry, settings: &RenderSettings) -> Result<Self> {
         validate(camera, scene, settings)?;
         let (width, height) = (camera.width, camera.height);
+        // The adapter's limits first, before anything of the image's size is allocated.
+        let Gpu { device, queue, adapter, errors } = Gpu::open(width, height)?;
+        let readback_bytes =
+            u64::from(padded_row_bytes(width)) * u64::from(height) * u64::from(settings.passes);
+        let max_buffer = device.limits().max_buffer_size;
+        if readback_bytes > max_buffer {
+            return Err(Error::config(
+                "camera",
+                format!(
+                    "a {width} x {height} camera rendered with {} passes needs a {readback_bytes}-byte readback \
+                     buffer; adapter {adapter} allows {max_buffer} (use fewer [render] passes or a smaller image)",
+                    settings.passes
+                ),
+            ));
+        }
         let background = background_image(camera, scene)?;
         let (vertex_bytes, indices, items) = build_mesh(scene);
         if items.len() > MAX_ITEMS {
@@ -131,7 +146,6 @@ impl Renderer {
             ));
         }
         let grid_rays = grid_rays(camera);
-        let Gpu { device, queue, adapter, errors } = Gpu::open(width, height)?;
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let pipelines = Pipelines::new(&device);
         let vertices = device.create_buffer(&wgpu::BufferDescriptor {
@@ -161,7 +175,7 @@ impl Renderer {
         });
         let readback = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("readback"),
-            size: u64::from(padded_row_bytes(width)) * u64::from(height) * settings.passes as u64,
+            size: readback_bytes,
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });

@@ -91,8 +91,7 @@ fn pose(p: &urdf_rs::Pose) -> Isometry3<f64> {
 impl RobotModel {
     /// Reads a URDF file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text =
-            std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_path_buf(), source })?;
+        let text = millpose_core::limits::read_text_capped(path, millpose_core::limits::MAX_TEXT_FILE_BYTES)?;
         Self::from_urdf(&text).map_err(|e| match e {
             Error::BadRobot { reason, .. } => Error::BadRobot { path: Some(path.to_path_buf()), reason },
             other => other,

@@ -246,3 +246,104 @@ impl Default for RenderSection {
         }
     }
 }
+
+/// `value` is finite and within `bound` of zero.
+fn within(value: f64, bound: f64) -> bool {
+    value.is_finite() && value.abs() <= bound
+}
+
+/// Largest distance from the cell's origin a placement may name, mm (a cell is a few metres across).
+const MAX_PLACEMENT_MM: f64 = 100_000.0;
+
+impl CellSection {
+    /// Checks every value given: finite positions within 100 m of the origin, finite angles, a tool of 0 to
+    /// 2000 mm.
+    pub(super) fn validate(&self) -> Result<(), String> {
+        let positions = [
+            ("base_mm", self.base_mm),
+            ("tracker_mm", self.tracker_mm),
+            ("target_on_flange_mm", self.target_on_flange_mm),
+        ];
+        for (name, value) in positions {
+            if let Some(v) = value
+                && !v.iter().all(|x| within(*x, MAX_PLACEMENT_MM))
+            {
+                return Err(format!("[cell] {name} = {v:?} must be finite and within {MAX_PLACEMENT_MM} mm"));
+            }
+        }
+        let angles = [("base_yaw_deg", self.base_yaw_deg), ("tracker_yaw_deg", self.tracker_yaw_deg)];
+        for (name, value) in angles {
+            if let Some(a) = value
+                && !within(a, 360.0)
+            {
+                return Err(format!("[cell] {name} = {a} must be in [-360, 360]"));
+            }
+        }
+        if let Some(rpy) = self.target_on_flange_rpy_deg
+            && !rpy.iter().all(|a| within(*a, 360.0))
+        {
+            return Err(format!("[cell] target_on_flange_rpy_deg = {rpy:?} must each be in [-360, 360]"));
+        }
+        if let Some(l) = self.tool_length_mm
+            && !(l.is_finite() && (0.0..=2000.0).contains(&l))
+        {
+            return Err(format!("[cell] tool_length_mm = {l} is not in [0, 2000]"));
+        }
+        Ok(())
+    }
+}
+
+impl CameraSection {
+    /// Checks the placement: either explicit (both points, finite, apart) or automatic (a positive distance,
+    /// a finite direction), not both.
+    pub(super) fn validate_placement(&self) -> Result<(), String> {
+        if self.position_mm.is_some() != self.look_at_mm.is_some() {
+            return Err("[camera] needs both position_mm and look_at_mm (or neither)".into());
+        }
+        if self.position_mm.is_some() && (self.distance_mm.is_some() || self.direction.is_some()) {
+            return Err("[camera] takes either position_mm/look_at_mm or distance_mm/direction".into());
+        }
+        for (name, point) in [
+            ("position_mm", self.position_mm),
+            ("look_at_mm", self.look_at_mm),
+            ("direction", self.direction),
+        ] {
+            if let Some(p) = point
+                && !p.iter().all(|x| within(*x, MAX_PLACEMENT_MM))
+            {
+                return Err(format!("[camera] {name} = {p:?} must be finite and within {MAX_PLACEMENT_MM}"));
+            }
+        }
+        if let Some(d) = self.distance_mm
+            && !(d.is_finite() && d > 0.0 && d <= MAX_PLACEMENT_MM)
+        {
+            return Err(format!("[camera] distance_mm = {d} is not in (0, {MAX_PLACEMENT_MM}]"));
+        }
+        Ok(())
+    }
+}
+
+impl TargetSection {
+    /// Checks the quiet zone: 0 to 10 cells.
+    pub(super) fn validate(&self) -> Result<(), String> {
+        if let Some(q) = self.quiet_zone_cells
+            && !(q.is_finite() && (0.0..=10.0).contains(&q))
+        {
+            return Err(format!("[target] quiet_zone_cells = {q} is not in [0, 10]"));
+        }
+        Ok(())
+    }
+}
+
+impl RenderSection {
+    /// Checks the lighting (the renderer checks the passes, ambient and exposure gain when it starts).
+    pub(super) fn validate(&self) -> Result<(), String> {
+        if !(self.background.is_finite() && (0.0..=10.0).contains(&self.background)) {
+            return Err(format!("[render] background = {} is not in [0, 10]", self.background));
+        }
+        if !(self.face_gain_spread.is_finite() && (0.0..0.5).contains(&self.face_gain_spread)) {
+            return Err(format!("[render] face_gain_spread = {} is not in [0, 0.5)", self.face_gain_spread));
+        }
+        Ok(())
+    }
+}

@@ -229,7 +229,10 @@ impl From<&TrainingRecord> for TrainingFile {
 
 impl TrainingFile {
     fn to_record(&self, hidden: usize) -> std::result::Result<TrainingRecord, String> {
-        let seed = self.seed.parse().map_err(|e| format!("training seed `{}`: {e}", self.seed))?;
+        let seed = self
+            .seed
+            .parse()
+            .map_err(|e| format!("training seed {}: {e}", crate::limits::shown(&self.seed)))?;
         Ok(TrainingRecord {
             config: LstmConfig {
                 hidden,

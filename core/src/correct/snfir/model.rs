@@ -13,6 +13,7 @@ use crate::correct::Corrector;
 use crate::correct::features::{
     INPUT_NAMES, INPUTS, OUTPUT_NAMES, OUTPUTS, paper_inputs, pose_from_paper_outputs,
 };
+use crate::limits::{shown, shown_names};
 use crate::pose::XyzRpy;
 use crate::recording::Measurement;
 use crate::{Error, Result};
@@ -140,13 +141,17 @@ impl SnfirModel {
     /// Reads a model file, checking every field.
     pub fn load(path: &Path) -> Result<Self> {
         let bad = |reason: String| Error::BadModelFile { path: path.to_path_buf(), reason };
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path, e))?;
-        let file: ModelFile = toml::from_str(&text).map_err(|e| bad(format!("not an SNFIR model: {e}")))?;
+        let text = crate::limits::read_text_capped(path, crate::limits::MAX_TEXT_FILE_BYTES)?;
+        let file: ModelFile = toml::from_str(&text)
+            .map_err(|e| bad(format!("not an SNFIR model: {}", crate::limits::toml_error(&e, &text))))?;
         if file.format != MODEL_FORMAT {
-            return Err(bad(format!("format `{}`, expected `{MODEL_FORMAT}`", file.format)));
+            return Err(bad(format!("format {}, expected `{MODEL_FORMAT}`", shown(&file.format))));
         }
         if file.inputs != INPUT_NAMES {
-            return Err(bad(format!("inputs {:?} differ from this version's {INPUT_NAMES:?}", file.inputs)));
+            return Err(bad(format!(
+                "inputs differ from this version's: {}",
+                shown_names(&file.inputs, &INPUT_NAMES)
+            )));
         }
         let vector = |name: &str, values: &[f64], positive: bool| -> Result<[f64; INPUTS]> {
             let array: [f64; INPUTS] = values
@@ -193,7 +198,7 @@ impl SnfirModel {
         let mut index_of: HashMap<Term, usize> = HashMap::new();
         for (o, (output, expected)) in file.outputs.iter().zip(OUTPUT_NAMES).enumerate() {
             if output.name != expected {
-                return Err(bad(format!("output `{}` where `{expected}` was expected", output.name)));
+                return Err(bad(format!("output {} where `{expected}` was expected", shown(&output.name))));
             }
             if output.terms.len() != output.coefficients.len() {
                 return Err(bad(format!(
@@ -205,7 +210,7 @@ impl SnfirModel {
             }
             for (name, &coefficient) in output.terms.iter().zip(&output.coefficients) {
                 let term = parse_term(name, &by_name)
-                    .ok_or_else(|| bad(format!("output {}: unknown term `{name}`", output.name)))?;
+                    .ok_or_else(|| bad(format!("output {}: unknown term {}", output.name, shown(name))))?;
                 if !coefficient.is_finite() {
                     return Err(bad(format!(
                         "output {}: coefficient of {name} is {coefficient}",
@@ -217,7 +222,7 @@ impl SnfirModel {
                     model.terms.len() - 1
                 });
                 if model.weights[k][o] != 0.0 {
-                    return Err(bad(format!("output {}: term `{name}` appears twice", output.name)));
+                    return Err(bad(format!("output {}: term {} appears twice", output.name, shown(name))));
                 }
                 model.weights[k][o] = coefficient;
             }
@@ -345,11 +350,10 @@ impl From<&Variable> for VariableFile {
 
 impl VariableFile {
     fn to_variable(&self) -> std::result::Result<Variable, String> {
-        let input = INPUT_NAMES
-            .iter()
-            .position(|n| *n == self.input)
-            .ok_or_else(|| format!("variable {}: unknown input `{}`", self.name, self.input))?
-            as u8;
+        let input =
+            INPUT_NAMES.iter().position(|n| *n == self.input).ok_or_else(|| {
+                format!("variable {}: unknown input {}", shown(&self.name), shown(&self.input))
+            })? as u8;
         if self.lag > MAX_LAGS {
             return Err(format!("variable {}: lag {} exceeds {MAX_LAGS}", self.name, self.lag));
         }
@@ -357,7 +361,7 @@ impl VariableFile {
             "lagged" => VariableKind::Lagged { input, lag: self.lag as u8 },
             "clipped" => VariableKind::Clipped { input },
             "difference" => VariableKind::Difference { input },
-            other => return Err(format!("variable {}: unknown kind `{other}`", self.name)),
+            other => return Err(format!("variable {}: unknown kind {}", shown(&self.name), shown(other))),
         };
         if !(self.scale.is_finite() && self.scale > 0.0)
             || self.min.is_nan()
@@ -371,7 +375,7 @@ impl VariableFile {
         }
         let variable = Variable { kind, scale: self.scale, min: self.min, max: self.max };
         if variable.name() != self.name {
-            return Err(format!("variable `{}` is described as `{}`", self.name, variable.name()));
+            return Err(format!("variable {} is described as `{}`", shown(&self.name), variable.name()));
         }
         Ok(variable)
     }

@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device, Tensor};
 
+use crate::limits::{shown, shown_names};
+
 use super::*;
 
 impl LstmModel {
@@ -61,35 +63,41 @@ impl LstmModel {
             _ => path.to_path_buf(),
         };
         let bad = |path: &Path, reason: String| Error::BadModelFile { path: path.to_path_buf(), reason };
-        let text = std::fs::read_to_string(&toml_path).map_err(|e| Error::io(&toml_path, e))?;
-        let file: ModelFile =
-            toml::from_str(&text).map_err(|e| bad(&toml_path, format!("not an LSTM model: {e}")))?;
+        let text = crate::limits::read_text_capped(&toml_path, crate::limits::MAX_TEXT_FILE_BYTES)?;
+        let file: ModelFile = toml::from_str(&text).map_err(|e| {
+            bad(&toml_path, format!("not an LSTM model: {}", crate::limits::toml_error(&e, &text)))
+        })?;
         if file.format != MODEL_FORMAT {
-            return Err(bad(&toml_path, format!("format `{}`, expected `{MODEL_FORMAT}`", file.format)));
+            return Err(bad(
+                &toml_path,
+                format!("format {}, expected `{MODEL_FORMAT}`", shown(&file.format)),
+            ));
         }
         if file.gate_order != GATE_ORDER {
             return Err(bad(
                 &toml_path,
-                format!("gate order `{}`, expected `{GATE_ORDER}`", file.gate_order),
+                format!("gate order {}, expected `{GATE_ORDER}`", shown(&file.gate_order)),
             ));
         }
         if file.inputs != FEATURE_NAMES {
             return Err(bad(
                 &toml_path,
-                format!("inputs {:?} differ from this version's {FEATURE_NAMES:?}", file.inputs),
+                format!("inputs differ from this version's: {}", shown_names(&file.inputs, &FEATURE_NAMES)),
             ));
         }
         if file.outputs != OUTPUT_NAMES {
             return Err(bad(
                 &toml_path,
-                format!("outputs {:?} differ from this version's {OUTPUT_NAMES:?}", file.outputs),
+                format!("outputs differ from this version's: {}", shown_names(&file.outputs, &OUTPUT_NAMES)),
             ));
         }
         if file.hidden == 0 || file.hidden > MAX_HIDDEN {
             return Err(bad(&toml_path, format!("hidden = {} is outside 1..={MAX_HIDDEN}", file.hidden)));
         }
-        if Path::new(&file.weights).file_name().and_then(|n| n.to_str()) != Some(file.weights.as_str()) {
-            return Err(bad(&toml_path, format!("weights `{}` is not a file name", file.weights)));
+        if file.weights.len() > 255
+            || Path::new(&file.weights).file_name().and_then(|n| n.to_str()) != Some(file.weights.as_str())
+        {
+            return Err(bad(&toml_path, format!("weights {} is not a file name", shown(&file.weights))));
         }
         let training = file
             .training
@@ -99,7 +107,7 @@ impl LstmModel {
             .map_err(|e| bad(&toml_path, e))?;
 
         let weights_path = toml_path.with_file_name(&file.weights);
-        let bytes = std::fs::read(&weights_path).map_err(|e| Error::io(&weights_path, e))?;
+        let bytes = crate::limits::read_capped(&weights_path, crate::limits::MAX_WEIGHTS_FILE_BYTES)?;
         let mut tensors = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)
             .map_err(|e| bad(&weights_path, format!("not a safetensors file: {e}")))?;
         let (h, f) = (file.hidden, FEATURES);
@@ -142,7 +150,7 @@ impl LstmModel {
             scale: short(take("targets.scale", &[OUTPUTS])?),
         };
         if let Some(extra) = tensors.keys().min() {
-            return Err(bad(&weights_path, format!("unexpected tensor `{extra}`")));
+            return Err(bad(&weights_path, format!("unexpected tensor {}", shown(extra))));
         }
         Self::new(weights, inputs, targets, training).map_err(|e| bad(&weights_path, e.to_string()))
     }
