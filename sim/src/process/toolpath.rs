@@ -153,11 +153,9 @@ impl Toolpath {
 
     /// The path at time `t` (clamped to the path's span).
     pub fn sample(&self, t: f64) -> PathSample {
-        let Some(index) = self.runs.iter().rposition(|r| r.start_time <= t).or(if self.runs.is_empty() {
-            None
-        } else {
-            Some(0)
-        }) else {
+        // The last run starting at or before `t` (start times only grow), else the first.
+        let started = self.runs.partition_point(|r| r.start_time <= t);
+        let Some(index) = started.checked_sub(1).or(if self.runs.is_empty() { None } else { Some(0) }) else {
             let pose = self.vertices.first().map_or_else(Isometry3::identity, |v| v.workpiece_from_tool);
             return PathSample {
                 workpiece_from_tool: pose,
