@@ -26,6 +26,21 @@ pub struct ProcessResults {
     pub methods: Vec<MethodResult>,
 }
 
+/// The colour of a trajectory or a method's lines, the same in the PNG plots and the rerun recording:
+/// ground truth near black, LM red, each method its own (RGB).
+pub fn colour(name: &str) -> [u8; 3] {
+    match name {
+        "truth" => [40, 40, 40],
+        "lm" => [214, 39, 40],
+        "ekf" => [148, 103, 189],
+        "snfir-paper" => [255, 127, 14],
+        "snfir" => [44, 160, 44],
+        "lstm" => [31, 119, 180],
+        "markers" => [188, 189, 34],
+        _ => [23, 190, 207],
+    }
+}
+
 /// The report document of `results` (without a run's sections).
 pub fn document(results: &[ProcessResults]) -> ReportDocument {
     ReportDocument::new(

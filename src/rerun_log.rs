@@ -1,16 +1,21 @@
 //! The rerun recording of a scenario run: the cell in the fixed base frame (FB, metres, z up), on a time
-//! line `time` of the sample time in seconds.
+//! line `time` of the sample time in seconds, with its dashboard (the blueprint, [`dashboard`]) inside, so
+//! that the viewer opens it laid out.
 //!
 //! Entities:
 //! - `world/robot/link_<i>`: the KR240's links as capsules, moved by their transforms each logged sample;
 //! - `world/target`: the camera target (marker outlines) at its true pose;
 //! - `world/camera`: the fixed camera (true pose) with `world/camera/image`: its pinhole, the frames' images
-//!   and the detected corners (`world/camera/image/corners`);
+//!   the detected corners (`world/camera/image/corners`) and the true ones where the twin knows them
+//!   (`world/camera/image/true_corners`);
 //! - `world/trajectories/<name>`: the tool's path, ground truth (`truth`), `lm` and each correction method
 //!   (validated rows of the largest training split), as 3D lines;
 //! - `world/tool/<name>`: the tool's current position from each of them;
 //! - `errors/position_mm/<method>` and `errors/rotation_deg/<method>`: per-sample errors against the
-//!   tracker, as time series.
+//!   tracker, as time series;
+//! - `detection/markers` and `detection/reprojection_rms_px`: per frame, the markers detected and the RMS
+//!   reprojection error of the LM pose;
+//! - `report/table`: the run's table, as text.
 
 use std::path::Path;
 
@@ -24,17 +29,126 @@ use millpose_core::sources::CameraFrame;
 use millpose_core::target::Target;
 use millpose_sim::robot::{Joints, RobotModel};
 
-/// Colours of the trajectories, by name.
+/// The colour of a trajectory or a method's lines (the PNG plots' too).
 fn colour(name: &str) -> rerun::Color {
-    match name {
-        "truth" => rerun::Color::from_rgb(40, 40, 40),
-        "lm" => rerun::Color::from_rgb(214, 39, 40),
-        "ekf" => rerun::Color::from_rgb(148, 103, 189),
-        "snfir-paper" => rerun::Color::from_rgb(255, 127, 14),
-        "snfir" => rerun::Color::from_rgb(44, 160, 44),
-        "lstm" => rerun::Color::from_rgb(31, 119, 180),
-        _ => rerun::Color::from_rgb(140, 86, 75),
+    let [r, g, b] = crate::report::colour(name);
+    rerun::Color::from_rgb(r, g, b)
+}
+
+/// The views' names, as the viewer shows them.
+pub mod views {
+    /// The whole cell in 3D.
+    pub const CELL: &str = "Cell: robot, target, camera, tool paths";
+    /// The tool paths alone in 3D.
+    pub const TOOL_PATHS: &str = "Tool paths: truth, LM and each method";
+    /// The camera image.
+    pub const CAMERA: &str = "Camera: detected (cyan) and true (yellow) corners";
+    /// Position errors.
+    pub const POSITION: &str = "Position error against the tracker (mm)";
+    /// Rotation errors.
+    pub const ROTATION: &str = "Rotation error against the tracker (deg)";
+    /// Markers per frame.
+    pub const MARKERS: &str = "Markers detected per frame";
+    /// Reprojection RMS.
+    pub const REPROJECTION: &str = "Reprojection RMS of the LM pose (px)";
+    /// The run's table.
+    pub const TABLE: &str = "Results";
+}
+
+/// The layout the recording opens with: the cell large on the left with the tool paths and the camera
+/// image under it; on the right the position and rotation errors of every method overlaid (one colour a
+/// method, as in the PNG plots), the detection statistics and the run's table. Each view shows a whole
+/// entity group, so a method that was not run leaves no empty panel. Returns the blueprint and the
+/// blueprint paths of its time-series views (which [`send_dashboard`] makes show the whole run).
+pub fn dashboard() -> (rerun::blueprint::Blueprint, Vec<String>) {
+    use rerun::blueprint::{
+        Blueprint, BlueprintPanel, ContainerLike, Horizontal, SelectionPanel, Spatial2DView, Spatial3DView,
+        TextDocumentView, TimePanel, TimeSeriesView, Vertical,
+        components::{PanelState, PlayState},
+    };
+    let mut series = Vec::new();
+    let mut plot = |name: &str, origin: &str| -> ContainerLike {
+        let view = ContainerLike::from(TimeSeriesView::new(name).with_origin(origin));
+        if let ContainerLike::View(v) = &view {
+            series.push(v.blueprint_path().to_string());
+        }
+        view
+    };
+    let cell = Spatial3DView::new(views::CELL).with_origin("world");
+    let paths = Spatial3DView::new(views::TOOL_PATHS)
+        .with_origin("world")
+        .with_contents(["+ world/trajectories/**", "+ world/tool/**"]);
+    let camera = Spatial2DView::new(views::CAMERA).with_origin("world/camera/image");
+    let left = Vertical::new([cell.into(), Horizontal::new([paths.into(), camera.into()]).into()])
+        .with_row_shares([3.0, 2.0]);
+    let right = Vertical::new([
+        plot(views::POSITION, "errors/position_mm"),
+        plot(views::ROTATION, "errors/rotation_deg"),
+        plot(views::MARKERS, "detection/markers"),
+        plot(views::REPROJECTION, "detection/reprojection_rms_px"),
+        TextDocumentView::new(views::TABLE).with_origin("report/table").into(),
+    ])
+    .with_row_shares([3.0, 3.0, 2.0, 2.0, 3.0]);
+    let blueprint =
+        Blueprint::new(Horizontal::new([left.into(), right.into()]).with_column_shares([3.0, 2.0]))
+            .with_auto_views(false)
+            .with_blueprint_panel(BlueprintPanel::from_state(PanelState::Collapsed))
+            .with_selection_panel(SelectionPanel::from_state(PanelState::Collapsed))
+            .with_time_panel(
+                TimePanel::new()
+                    .with_state(PanelState::Collapsed)
+                    .with_timeline("time")
+                    .with_play_state(PlayState::Paused),
+            );
+    (blueprint, series)
+}
+
+/// Writes the dashboard into `rec`, with each plot's time axis over the whole run (the SDK's views take no
+/// axis settings: the blueprint is staged in memory and the axes added to its store before it is sent).
+pub fn send_dashboard(rec: &rerun::RecordingStream) -> Result<()> {
+    use rerun::external::re_sdk_types::blueprint::archetypes::TimeAxis;
+    use rerun::external::re_sdk_types::blueprint::components::TimeRange;
+    use rerun::external::re_sdk_types::datatypes::TimeRange as Range;
+    use rerun::log::LogMsg;
+
+    let (blueprint, series) = dashboard();
+    let (staging, storage) = rerun::RecordingStreamBuilder::new(APPLICATION).memory()?;
+    blueprint.send(&staging, rerun::blueprint::BlueprintActivation::default())?;
+    staging.flush_blocking()?;
+    let (mut messages, mut activation) = (Vec::new(), None);
+    for message in storage.take() {
+        match message {
+            LogMsg::BlueprintActivationCommand(command) => activation = Some(command),
+            m if m.store_id().kind() == rerun::StoreKind::Blueprint => messages.push(m),
+            _ => {}
+        }
     }
+    let activation = activation.context("the blueprint was staged without its activation")?;
+    let (axes, axes_storage) = rerun::RecordingStreamBuilder::new(APPLICATION)
+        .recording_id(activation.blueprint_id.recording_id().clone())
+        .blueprint()
+        .memory()?;
+    axes.set_time_sequence("blueprint", 0);
+    for view in &series {
+        axes.log(format!("{view}/TimeAxis"), &TimeAxis::new().with_view_range(TimeRange(Range::EVERYTHING)))?;
+    }
+    axes.flush_blocking()?;
+    messages.extend(axes_storage.take().into_iter().filter(|m| matches!(m, LogMsg::ArrowMsg(..))));
+    rec.send_blueprint(messages, activation);
+    Ok(())
+}
+
+/// The application id of every recording (the viewer keeps a blueprint per application).
+const APPLICATION: &str = "millpose";
+
+/// Where a viewer started with `rerun` listens.
+pub const DEFAULT_VIEWER_URL: &str = "rerun+http://127.0.0.1:9876/proxy";
+
+/// A clap parser for a viewer's address (`rerun+http://HOST:PORT/proxy`).
+pub fn viewer_url(text: &str) -> std::result::Result<String, String> {
+    text.parse::<rerun::external::re_uri::ProxyUri>().map(|_| text.to_string()).map_err(|e| {
+        format!("not a viewer's address ({e}); a running `rerun` listens on {DEFAULT_VIEWER_URL}")
+    })
 }
 
 fn translation(p: &Isometry3<f64>) -> [f32; 3] {
@@ -54,27 +168,44 @@ fn point(p: &Point3<f64>) -> [f32; 3] {
     [p.x as f32, p.y as f32, p.z as f32]
 }
 
+/// The `time` timeline's column of `times_s`.
+fn time_column(times_s: &[f64]) -> rerun::TimeColumn {
+    rerun::TimeColumn::new_duration_secs("time", times_s.iter().copied())
+}
+
 /// A recording being written.
 pub struct RunLog {
     rec: rerun::RecordingStream,
+    /// The viewer streamed to, if any.
+    viewer: Option<String>,
     robot: RobotModel,
     fb_from_base: Isometry3<f64>,
 }
 
 impl RunLog {
-    /// Creates `path` and logs what does not move: the view's axes, the links' and target's shapes, the
-    /// camera and its pinhole.
+    /// Creates `path` (and, given `viewer`'s URL, streams the same to a running viewer) and logs what does
+    /// not move: the dashboard, the view's axes, the links' and target's shapes, the camera and its pinhole.
     pub fn create(
         path: &Path,
+        viewer: Option<&str>,
         robot: RobotModel,
         fb_from_base: Isometry3<f64>,
         target: &Target,
         camera: &Camera,
         fb_from_camera: &Isometry3<f64>,
     ) -> Result<Self> {
-        let rec = rerun::RecordingStreamBuilder::new("millpose")
-            .save(path)
-            .with_context(|| format!("creating the rerun recording {}", path.display()))?;
+        let creating = || format!("creating the rerun recording {}", path.display());
+        let builder = rerun::RecordingStreamBuilder::new(APPLICATION);
+        let rec = match viewer {
+            None => builder.save(path).with_context(creating)?,
+            Some(url) => {
+                let uri: rerun::external::re_uri::ProxyUri =
+                    url.parse().map_err(|e| anyhow::anyhow!("{url}: {e}"))?;
+                let file = rerun::sink::FileSink::new(path).with_context(creating)?;
+                builder.set_sinks((file, rerun::sink::GrpcSink::new(uri))).with_context(creating)?
+            }
+        };
+        send_dashboard(&rec).context("writing the recording's dashboard")?;
         rec.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
         for (i, _) in robot.links.iter().enumerate().take(7) {
             // The link's capsule runs from its frame's origin to the next joint (the flange for the last).
@@ -114,24 +245,35 @@ impl RunLog {
             .with_principal_point([camera.cx as f32, camera.cy as f32])
             .with_image_plane_distance(0.3),
         )?;
-        Ok(Self { rec, robot, fb_from_base })
+        Ok(Self { rec, viewer: viewer.map(str::to_string), robot, fb_from_base })
     }
 
     fn at(&self, time_s: f64) {
         self.rec.set_duration_secs("time", time_s);
     }
 
-    /// The robot's links and the target's true pose at `time_s`.
-    pub fn robot(&self, time_s: f64, joints: &Joints, fb_from_target: &Isometry3<f64>) -> Result<()> {
-        self.at(time_s);
-        for (i, pose) in self.robot.link_poses(joints).iter().enumerate() {
-            self.rec.log(format!("world/robot/link_{i}"), &transform(&(self.fb_from_base * pose)))?;
+    /// The robot's links and the target's true pose at each of `times_s` (logged as columns: a fraction
+    /// of the size of a row a sample).
+    pub fn robot(&self, times_s: &[f64], joints: &[Joints], fb_from_target: &[Isometry3<f64>]) -> Result<()> {
+        let links: Vec<_> = joints.iter().map(|q| self.robot.link_poses(q)).collect();
+        let count = links.first().map_or(0, |l| l.len());
+        for i in 0..count {
+            let poses: Vec<Isometry3<f64>> = links.iter().map(|l| self.fb_from_base * l[i]).collect();
+            self.transforms(&format!("world/robot/link_{i}"), times_s, &poses)?;
         }
-        self.rec.log("world/target", &transform(fb_from_target))?;
+        self.transforms("world/target", times_s, fb_from_target)
+    }
+
+    fn transforms(&self, entity: &str, times_s: &[f64], poses: &[Isometry3<f64>]) -> Result<()> {
+        let columns = rerun::Transform3D::update_fields()
+            .with_many_translation(poses.iter().map(translation))
+            .with_many_quaternion(poses.iter().map(|p| quaternion(&p.rotation)))
+            .columns_of_unit_batches()?;
+        self.rec.send_columns(entity, [time_column(times_s)], columns)?;
         Ok(())
     }
 
-    /// A camera frame (JPEG-encoded, quality 90: a tenth of a PNG's size for a noisy frame) and the corners
+    /// A camera frame (JPEG-encoded, quality 85: the frames are two thirds of a recording) and the corners
     /// detected in it.
     pub fn frame(&self, frame: &CameraFrame, detections: &[Detection]) -> Result<()> {
         self.at(frame.time_s);
@@ -156,7 +298,46 @@ impl RunLog {
         Ok(())
     }
 
-    /// A whole trajectory (`poses` at `times_s`) as a static line and as a moving point.
+    /// The detection statistics of every frame: its time, the markers detected and the RMS reprojection
+    /// error of its LM pose (none without a pose).
+    pub fn detection(&self, frames: &[(f64, usize, Option<f64>)]) -> Result<()> {
+        let times: Vec<f64> = frames.iter().map(|f| f.0).collect();
+        let markers: Vec<f64> = frames.iter().map(|f| f.1 as f64).collect();
+        self.scalars("detection/markers", "markers", &times, &markers)?;
+        let (times, rms): (Vec<f64>, Vec<f64>) = frames.iter().filter_map(|f| f.2.map(|r| (f.0, r))).unzip();
+        self.scalars("detection/reprojection_rms_px", "reprojection RMS", &times, &rms)
+    }
+
+    /// A named series of `values` at `times_s`, as columns.
+    fn scalars(&self, entity: &str, name: &str, times_s: &[f64], values: &[f64]) -> Result<()> {
+        let style = rerun::SeriesLines::new().with_colors([colour(name)]).with_names([name]);
+        self.rec.log_static(entity, &style)?;
+        let columns = rerun::Scalars::new(values.iter().copied()).columns_of_unit_batches()?;
+        self.rec.send_columns(entity, [time_column(times_s)], columns)?;
+        Ok(())
+    }
+
+    /// The true corners (pixels, OpenCV order, four a marker) of the frame at `time_s`.
+    pub fn true_corners(&self, time_s: f64, corners_px: &[[f64; 2]]) -> Result<()> {
+        self.at(time_s);
+        let points: Vec<[f32; 2]> = corners_px.iter().map(|c| [c[0] as f32, c[1] as f32]).collect();
+        self.rec.log(
+            "world/camera/image/true_corners",
+            &rerun::Points2D::new(points)
+                .with_radii([1.0])
+                .with_colors([rerun::Color::from_rgb(255, 215, 0)]),
+        )?;
+        Ok(())
+    }
+
+    /// The run's results (Markdown), shown at every time.
+    pub fn table(&self, markdown: &str) -> Result<()> {
+        self.rec.log_static("report/table", &rerun::TextDocument::from_markdown(markdown))?;
+        Ok(())
+    }
+
+    /// A whole trajectory (`poses` at `times_s`) as a static line and as a moving point (its style static,
+    /// its positions as a column).
     pub fn trajectory(&self, name: &str, times_s: &[f64], poses: &[XyzRpy]) -> Result<()> {
         let path: Vec<[f32; 3]> = poses.iter().map(|p| point(&Point3::from(p.position_m))).collect();
         self.rec.log_static(
@@ -164,13 +345,12 @@ impl RunLog {
             &rerun::LineStrips3D::new([path.clone()]).with_radii([0.0004]).with_colors([colour(name)]),
         )?;
         let entity = format!("world/tool/{name}");
-        for (t, p) in times_s.iter().zip(&path) {
-            self.at(*t);
-            self.rec.log(
-                entity.as_str(),
-                &rerun::Points3D::new([*p]).with_radii([0.002]).with_colors([colour(name)]),
-            )?;
-        }
+        self.rec.log_static(
+            entity.as_str(),
+            &rerun::Points3D::update_fields().with_radii([0.002]).with_colors([colour(name)]),
+        )?;
+        let columns = rerun::Points3D::update_fields().with_positions(path).columns_of_unit_batches()?;
+        self.rec.send_columns(entity, [time_column(times_s)], columns)?;
         Ok(())
     }
 
@@ -182,28 +362,27 @@ impl RunLog {
         position_mm: &[f64],
         rotation_deg: &[f64],
     ) -> Result<()> {
-        let (pe, re) = (format!("errors/position_mm/{method}"), format!("errors/rotation_deg/{method}"));
-        let style = rerun::SeriesLines::new().with_colors([colour(method)]).with_names([method]);
-        self.rec.log_static(pe.as_str(), &style)?;
-        self.rec.log_static(re.as_str(), &style)?;
-        for ((t, p), r) in times_s.iter().zip(position_mm).zip(rotation_deg) {
-            self.at(*t);
-            self.rec.log(pe.as_str(), &rerun::Scalars::single(*p))?;
-            self.rec.log(re.as_str(), &rerun::Scalars::single(*r))?;
-        }
-        Ok(())
+        self.scalars(&format!("errors/position_mm/{method}"), method, times_s, position_mm)?;
+        self.scalars(&format!("errors/rotation_deg/{method}"), method, times_s, rotation_deg)
     }
 
     /// Flushes and closes the file.
     pub fn finish(self) -> Result<()> {
-        self.rec.flush_blocking().context("writing the rerun recording")?;
-        Ok(())
+        match (self.rec.flush_blocking(), &self.viewer) {
+            (Ok(()), _) => Ok(()),
+            // A viewer that went away (or never answered) does not fail the run: the file has it all.
+            (Err(e), Some(url)) => {
+                eprintln!("warning: the viewer at {url} did not take all of the recording ({e})");
+                Ok(())
+            }
+            (Err(e), None) => Err(e).context("writing the rerun recording"),
+        }
     }
 }
 
 fn encode_jpeg(image: &millpose_core::image::GrayImage) -> Result<Vec<u8>> {
     let mut out = Vec::new();
-    let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 90);
+    let encoder = image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, 85);
     image::ImageEncoder::write_image(
         encoder,
         &image.data,

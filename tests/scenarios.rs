@@ -102,7 +102,7 @@ fn milling_1_end_to_end_with_recording_and_dataset_files() {
 
     // The recording holds the robot, target, camera with images and corners, trajectories and errors.
     let rrd = out.join("milling-1.rrd");
-    let entities = recording_entities(&rrd);
+    let Recording { entities, blueprint, activated } = read_recording(&rrd);
     for expected in [
         "/world/robot/link_0",
         "/world/robot/link_6",
@@ -117,24 +117,70 @@ fn milling_1_end_to_end_with_recording_and_dataset_files() {
         "/world/tool/snfir-paper",
         "/errors/position_mm/lm",
         "/errors/rotation_deg/snfir-paper",
+        "/world/camera/image/true_corners",
+        "/detection/markers",
+        "/detection/reprojection_rms_px",
+        "/report/table",
     ] {
         assert!(entities.contains(expected), "{expected} missing from the recording: {entities:?}");
     }
+    // Methods not run leave nothing behind.
+    assert!(!entities.iter().any(|e| e.contains("lstm")), "{entities:?}");
+
+    // It opens as the dashboard: a blueprint, activated, with its eight views by name, each showing an
+    // entity group the recording has, and each plot's time axis over the whole run.
+    assert!(activated, "the blueprint is not activated");
+    let views: Vec<&String> =
+        blueprint.keys().filter(|p| p.matches('/').count() == 2 && p.starts_with("/view/")).collect();
+    assert_eq!(views.len(), 8, "{:?}", blueprint.keys().collect::<Vec<_>>());
+    let text: String = blueprint.values().cloned().collect();
+    for (name, origin) in [
+        ("Cell: robot, target, camera, tool paths", "/world"),
+        ("Tool paths: truth, LM and each method", "/world/trajectories"),
+        ("Camera: detected (cyan) and true (yellow) corners", "/world/camera/image"),
+        ("Position error against the tracker (mm)", "/errors/position_mm"),
+        ("Rotation error against the tracker (deg)", "/errors/rotation_deg"),
+        ("Markers detected per frame", "/detection/markers"),
+        ("Reprojection RMS of the LM pose (px)", "/detection/reprojection_rms_px"),
+        ("Results", "/report/table"),
+    ] {
+        assert!(text.contains(name), "no view named {name:?}");
+        assert!(entities.iter().any(|e| e.starts_with(origin)), "the view {name:?} would be empty");
+    }
+    let axes = blueprint.keys().filter(|p| p.ends_with("/TimeAxis")).count();
+    assert_eq!(axes, 4, "one time axis a plot");
+    assert!(blueprint.contains_key("/viewport") && blueprint.contains_key("/time_panel"));
 }
 
-/// Entity paths in a rerun recording.
-fn recording_entities(path: &PathBuf) -> BTreeSet<String> {
+/// What a rerun recording holds: the entity paths of its data, its blueprint's entities with their chunks
+/// as text, and whether the blueprint is activated.
+struct Recording {
+    entities: BTreeSet<String>,
+    blueprint: std::collections::BTreeMap<String, String>,
+    activated: bool,
+}
+
+fn read_recording(path: &PathBuf) -> Recording {
     use rerun::external::re_log_encoding::DecoderApp;
     use rerun::log::{Chunk, LogMsg};
     let reader = std::io::BufReader::new(std::fs::File::open(path).unwrap());
-    let mut entities = BTreeSet::new();
+    let mut out = Recording { entities: BTreeSet::new(), blueprint: Default::default(), activated: false };
     for msg in DecoderApp::decode_eager(reader).unwrap() {
-        if let LogMsg::ArrowMsg(_, arrow) = msg.unwrap() {
-            let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
-            entities.insert(chunk.entity_path().to_string());
+        match msg.unwrap() {
+            LogMsg::ArrowMsg(store, arrow) => {
+                let chunk = Chunk::from_arrow_msg(&arrow).unwrap();
+                let entity = chunk.entity_path().to_string();
+                if store.kind() == rerun::StoreKind::Blueprint {
+                    out.blueprint.entry(entity).or_default().push_str(&chunk.to_string());
+                } else {
+                    out.entities.insert(entity);
+                }
+            }
+            LogMsg::BlueprintActivationCommand(command) => out.activated |= command.make_active,
+            LogMsg::SetStoreInfo(_) => {}
         }
     }
-    entities
+    out
 }
 
 #[test]
@@ -196,4 +242,36 @@ fn bad_scenarios_are_clear_errors() {
     assert!(!output.status.success());
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert!(stderr.contains("colour"), "{stderr}");
+}
+
+#[test]
+fn the_recording_streams_to_a_viewer_and_bad_addresses_are_refused() {
+    use std::io::Read;
+    // A stand-in for a viewer on 127.0.0.1: it takes the connection and reads what arrives. A real viewer
+    // answers the gRPC handshake; this one does not, and the run must still end, its file complete.
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let port = listener.local_addr().unwrap().port();
+    let server = std::thread::spawn(move || {
+        let (mut stream, _) = listener.accept().unwrap();
+        stream.set_read_timeout(Some(std::time::Duration::from_secs(30))).unwrap();
+        let mut received = vec![0u8; 24];
+        stream.read_exact(&mut received).map(|()| received)
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let url = format!("rerun+http://127.0.0.1:{port}/proxy");
+    let doc = run("milling-1", "10", "lm", &dir.path().join("live"), &["--rerun-connect", &url]);
+    assert_eq!(doc.processes[0].methods.len(), 1);
+    let received = server.join().unwrap().expect("the run connected and sent nothing");
+    assert!(received.starts_with(b"PRI * HTTP/2.0"), "not a gRPC client's preface: {received:?}");
+    assert!(read_recording(&dir.path().join("live/milling-1.rrd")).activated);
+
+    let file = scenario("milling-1");
+    for bad in ["http://127.0.0.1:9876", "not a url"] {
+        let output = millpose(&["run", &file, "--duration", "5", "--rerun-connect", bad]);
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert_eq!(output.status.code(), Some(2), "{stderr}");
+        assert!(stderr.contains("not a viewer's address") && stderr.contains("rerun+http://"), "{stderr}");
+    }
+    let output = millpose(&["run", &file, "--no-recording", "--rerun-connect"]);
+    assert!(String::from_utf8_lossy(&output.stderr).contains("cannot be used with"));
 }

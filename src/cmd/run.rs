@@ -74,6 +74,12 @@ pub struct RunArgs {
     #[arg(long)]
     no_recording: bool,
 
+    /// Also stream the recording, dashboard included, to a running rerun viewer (start `rerun` first) at
+    /// URL, by default a local viewer's. The .rrd file is written all the same.
+    #[arg(long, value_name = "URL", num_args = 0..=1, conflicts_with = "no_recording",
+          default_missing_value = crate::rerun_log::DEFAULT_VIEWER_URL, value_parser = crate::rerun_log::viewer_url)]
+    rerun_connect: Option<String>,
+
     /// Print the scenario's whole resolved configuration (every field with its value, defaults included) as
     /// a scenario file, and run nothing: saved, it runs the same as the scenario (with the same
     /// `--duration`, which a comment repeats).
@@ -135,6 +141,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
         let robot = RobotModel::from_urdf(&kr240::urdf())?;
         Some(RunLog::create(
             &rrd,
+            args.rerun_connect.as_deref(),
             robot,
             twin.cell.fb_from_base,
             &twin.target,
@@ -148,6 +155,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let clock = std::time::Instant::now();
     let image_every = twin.scenario.file.recording.image_every;
     let mut frame_results = Vec::new();
+    let mut detection_series = Vec::new();
     let mut log_error: Option<anyhow::Error> = None;
     let workers = args.render_threads.unwrap_or_else(default_render_threads);
     let mut adapter = String::new();
@@ -170,6 +178,8 @@ pub fn run(args: &RunArgs) -> Result<()> {
                 &schedule,
                 &progress,
                 &mut |frame, estimate, detections| {
+                    let rms = estimate.pose.as_ref().map(|p| p.reprojection_rms_px);
+                    detection_series.push((frame.time_s, estimate.detected_ids.len(), rms));
                     frame_results.push((estimate.detected_ids.clone(), estimate.pose));
                     if let Some(log) = &log
                         && image_every > 0
@@ -228,12 +238,23 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let evaluate_s = clock.elapsed().as_secs_f64();
     let plots = report::plots::write_all(&out, std::slice::from_ref(&results))?;
     let clock = std::time::Instant::now();
+    let detection = detection::detection_report(&synced.stats, detection);
+    let mut table = report::table::render(std::slice::from_ref(&results), &fractions);
+    table.push_str(&detection::detection_text(&detection));
 
     if let Some(log) = log {
         progress.job("rerun recording".to_string());
         let times: Vec<f64> =
             (0..synced.recording.len()).map(|k| k as f64 * synced.recording.sample_period_secs).collect();
         recording::log_run(&log, &twin, &times, &results)?;
+        log.detection(&detection_series)?;
+        for frame in truth.iter().filter(|f| image_every > 0 && f.index % image_every == 0) {
+            let corners: Vec<[f64; 2]> = frame.markers.iter().flat_map(|m| m.corners_px).collect();
+            log.true_corners(frame.time_s, &corners)?;
+        }
+        let mut summary = report::table::markdown(std::slice::from_ref(&results));
+        summary.push_str(&detection::detection_text(&detection));
+        log.table(&summary)?;
         log.finish()?;
         progress.job_done();
     }
@@ -253,7 +274,6 @@ pub fn run(args: &RunArgs) -> Result<()> {
         render_threads: workers,
         drawn_errors: twin.errors.clone(),
     });
-    let detection = detection::detection_report(&synced.stats, detection);
     document.skipped_methods = Some(skipped);
     document.tracker = Some(detection::tracker_report(&twin));
     document.timings_s = Some(RunTimings {
@@ -272,8 +292,7 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let text = if args.json {
         None
     } else {
-        let mut text = report::table::render(std::slice::from_ref(&results), &fractions);
-        text.push_str(&detection::detection_text(&detection));
+        let mut text = table;
         if !args.no_recording {
             text.push_str(&format!("recording: {} (view: rerun {})\n", rrd.display(), rrd.display()));
         }

@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use anyhow::{Context, Result, anyhow, bail};
-use millpose_core::correct::MethodName;
 use millpose_core::eval::MethodResult;
 use millpose_core::eval::metric::axis_errors;
 use millpose_core::pose::{MM_PER_M, XyzRpy};
@@ -71,16 +70,10 @@ fn plotted_split(m: &MethodResult) -> Option<&millpose_core::eval::SplitResult> 
     m.splits.iter().max_by_key(|s| s.train_rows)
 }
 
-fn color(index: usize, method: MethodName) -> RGBColor {
-    const PALETTE: [RGBColor; 6] = [
-        RGBColor(31, 119, 180),
-        RGBColor(214, 39, 40),
-        RGBColor(44, 160, 44),
-        RGBColor(148, 103, 189),
-        RGBColor(255, 127, 14),
-        RGBColor(23, 190, 207),
-    ];
-    if method == MethodName::Lm { RGBColor(150, 150, 150) } else { PALETTE[index % PALETTE.len()] }
+/// The colour of `name` (a method, or `truth`) as everywhere else.
+fn color(name: &str) -> RGBColor {
+    let [r, g, b] = super::colour(name);
+    RGBColor(r, g, b)
 }
 
 fn bounds(series: &[Vec<(f64, f64)>]) -> (f64, f64) {
@@ -113,8 +106,8 @@ fn position_plot(path: &Path, report: &ProcessResults) -> Result<()> {
     for (axis, area) in body.split_evenly((3, 1)).iter().enumerate() {
         let truth_line: Vec<(f64, f64)> =
             truth.iter().enumerate().map(|(i, p)| (time(i), p.position_m[axis] * MM_PER_M)).collect();
-        let mut lines = vec![("truth".to_string(), BLACK, truth_line)];
-        for (index, m) in report.methods.iter().enumerate() {
+        let mut lines = vec![("truth".to_string(), color("truth"), truth_line)];
+        for m in &report.methods {
             if let Some(split) = plotted_split(m) {
                 let line = split
                     .estimates
@@ -122,7 +115,7 @@ fn position_plot(path: &Path, report: &ProcessResults) -> Result<()> {
                     .enumerate()
                     .map(|(i, p)| (time(i), p.position_m[axis] * MM_PER_M))
                     .collect();
-                lines.push((m.method.to_string(), color(index, m.method), line));
+                lines.push((m.method.to_string(), color(m.method.name()), line));
             }
         }
         let axis_name = ["X", "Y", "Z"][axis];
@@ -151,7 +144,7 @@ fn axis_error_plot(
     let period = report.recording.sample_period_secs;
     for (k, area) in body.split_evenly((3, 1)).iter().enumerate() {
         let mut lines = Vec::new();
-        for (index, m) in report.methods.iter().enumerate() {
+        for m in &report.methods {
             let Some(split) = plotted_split(m) else { continue };
             let truth = &report.recording.samples[split.train_rows..];
             let line = split
@@ -163,7 +156,7 @@ fn axis_error_plot(
                     ((split.train_rows + i) as f64 * period, axis_errors(e, &t.truth)[first_axis + k])
                 })
                 .collect();
-            lines.push((m.method.to_string(), color(index, m.method), line));
+            lines.push((m.method.to_string(), color(m.method.name()), line));
         }
         draw_panel(area, &format!("{} error ({unit})", names[k]), &lines)?;
     }

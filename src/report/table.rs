@@ -84,3 +84,43 @@ pub fn render(reports: &[ProcessResults], fractions: &[f64]) -> String {
     );
     out
 }
+
+/// Every process's figures as a Markdown table (the recording's results panel): ours beside the paper's,
+/// and the change of E_T against LM.
+pub fn markdown(reports: &[ProcessResults]) -> String {
+    let mut out = String::new();
+    for report in reports {
+        let _ = writeln!(
+            out,
+            "**{}**, {} rows (means over the splits)\n",
+            report.process,
+            report.recording.len()
+        );
+        out.push_str("| method | E_T mm | E_R deg | paper E_T | paper E_R | vs LM | p95 mm | max mm |\n");
+        out.push_str("|---|---:|---:|---:|---:|---:|---:|---:|\n");
+        let lm = report.methods.iter().find(|m| m.method == MethodName::Lm).map(|m| m.metric.et_mm);
+        for m in &report.methods {
+            let paper = paper_figures(&report.process, m.method);
+            let (paper_et, paper_er) = paper.map_or(("-".to_string(), "-".to_string()), |p| {
+                (format!("{:.2}", p.et_mm), format!("{:.2}", p.er_deg))
+            });
+            let gain = match lm {
+                Some(b) if b > 0.0 && m.method != MethodName::Lm => {
+                    format!("{:+.1} %", 100.0 * (m.metric.et_mm / b - 1.0))
+                }
+                _ => "-".to_string(),
+            };
+            let _ = writeln!(
+                out,
+                "| {} | {:.3} | {:.3} | {paper_et} | {paper_er} | {gain} | {:.2} | {:.2} |",
+                m.method.name(),
+                m.metric.et_mm,
+                m.metric.er_deg,
+                m.per_sample.position_mm.p95,
+                m.per_sample.position_mm.max,
+            );
+        }
+        out.push('\n');
+    }
+    out
+}

@@ -13,11 +13,16 @@ use crate::rerun_log::RunLog;
 pub fn log_run(log: &RunLog, twin: &Twin, times: &[f64], results: &ProcessResults) -> Result<()> {
     let samples = &twin.run.samples;
     let every = twin.scenario.file.recording.robot_every;
+    let (mut robot_times, mut joints, mut targets) = (Vec::new(), Vec::new(), Vec::new());
     for t in times.iter().step_by(every) {
         let i = samples.partition_point(|s| s.time_secs < *t).min(samples.len().saturating_sub(1));
-        let s = &samples[i];
-        log.robot(*t, &s.joints_rad, &s.fb_from_target)?;
+        if let Some(s) = samples.get(i) {
+            robot_times.push(*t);
+            joints.push(s.joints_rad);
+            targets.push(s.fb_from_target);
+        }
     }
+    log.robot(&robot_times, &joints, &targets)?;
     let recording = &results.recording;
     let truth: Vec<XyzRpy> = recording.samples.iter().map(|s| s.truth).collect();
     log.trajectory("truth", times, &truth)?;
