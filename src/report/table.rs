@@ -8,6 +8,16 @@ use millpose_core::correct::MethodName;
 
 use super::ProcessResults;
 
+/// The change of `method`'s E_T against LM's, `-` for LM itself or where either is unknown.
+fn change(method: MethodName, value: Option<f64>, lm: Option<f64>) -> String {
+    match (value, lm) {
+        (Some(v), Some(b)) if b > 0.0 && method != MethodName::Lm => {
+            format!("{:+.1} %", 100.0 * (v / b - 1.0))
+        }
+        _ => "-".to_string(),
+    }
+}
+
 /// Renders every process's table.
 pub fn render(reports: &[ProcessResults], fractions: &[f64]) -> String {
     let mut out = String::new();
@@ -47,17 +57,8 @@ pub fn render(reports: &[ProcessResults], fractions: &[f64]) -> String {
                 || format!("{:>6} {:>5} {:>6} {:>5}", "-", "-", "-", "-"),
                 |p| format!("{:>6.2} {:>5.2} {:>6.2} {:>5.2}", p.et_mm, p.et_std_mm, p.er_deg, p.er_std_deg),
             );
-            let gain = |value: Option<f64>, base: Option<f64>| match (value, base) {
-                (Some(v), Some(b)) if b > 0.0 => format!("{:+.1} %", 100.0 * (v / b - 1.0)),
-                _ => "-".to_string(),
-            };
-            let ours_gain =
-                if m.method == MethodName::Lm { "-".to_string() } else { gain(Some(m.metric.et_mm), lm) };
-            let paper_gain = if m.method == MethodName::Lm {
-                "-".to_string()
-            } else {
-                gain(paper.map(|p| p.et_mm), paper_lm)
-            };
+            let ours_gain = change(m.method, Some(m.metric.et_mm), lm);
+            let paper_gain = change(m.method, paper.map(|p| p.et_mm), paper_lm);
             let train_secs: f64 =
                 m.splits.iter().map(|s| s.train_secs).sum::<f64>() / m.splits.len().max(1) as f64;
             let _ = writeln!(
@@ -104,12 +105,7 @@ pub fn markdown(reports: &[ProcessResults]) -> String {
             let (paper_et, paper_er) = paper.map_or(("-".to_string(), "-".to_string()), |p| {
                 (format!("{:.2}", p.et_mm), format!("{:.2}", p.er_deg))
             });
-            let gain = match lm {
-                Some(b) if b > 0.0 && m.method != MethodName::Lm => {
-                    format!("{:+.1} %", 100.0 * (m.metric.et_mm / b - 1.0))
-                }
-                _ => "-".to_string(),
-            };
+            let gain = change(m.method, Some(m.metric.et_mm), lm);
             let _ = writeln!(
                 out,
                 "| {} | {:.3} | {:.3} | {paper_et} | {paper_er} | {gain} | {:.2} | {:.2} |",
