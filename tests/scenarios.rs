@@ -275,3 +275,40 @@ fn the_recording_streams_to_a_viewer_and_bad_addresses_are_refused() {
     let output = millpose(&["run", &file, "--no-recording", "--rerun-connect"]);
     assert!(String::from_utf8_lossy(&output.stderr).contains("cannot be used with"));
 }
+
+#[test]
+fn set_changes_fields_as_the_file_would_and_checks_them_alike() {
+    let file = scenario("milling-1");
+    let resolved = |sets: &[&str]| {
+        let mut args = vec!["run", file.as_str(), "--print-config"];
+        for s in sets {
+            args.extend(["--set", s]);
+        }
+        millpose(&args)
+    };
+    let out = resolved(&["errors.camera_to_base_mm=2.5", "seed=7", "camera.distance_mm=2500", "name=m1-far"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let table: toml::Table = toml::from_str(&String::from_utf8_lossy(&out.stdout)).unwrap();
+    assert_eq!(table["name"].as_str(), Some("m1-far"));
+    assert_eq!(table["seed"].as_integer(), Some(7));
+    assert_eq!(table["errors"]["camera_to_base_mm"].as_float(), Some(2.5));
+    assert_eq!(table["camera"]["distance_mm"].as_float(), Some(2500.0));
+    // The untouched fields keep the file's values.
+    let plain: toml::Table = toml::from_str(&String::from_utf8_lossy(&resolved(&[]).stdout)).unwrap();
+    assert_eq!(table["process"], plain["process"]);
+    assert_eq!(table["errors"]["camera_to_base_deg"], plain["errors"]["camera_to_base_deg"]);
+    for (set, says) in [
+        ("errors.bogus=1", "unknown field `bogus`"),
+        ("errors.camera_to_base_mm=-1", "camera_to_base_mm = -1"),
+        ("seed=abc", "expected u64"),
+        ("duration_s.x=1", "duration_s is a value, not a section"),
+        ("nokey", "section.field=value"),
+        ("a..b=1", "not a dotted path"),
+        ("name=../../x", "file name"),
+    ] {
+        let out = resolved(&[set]);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(1), "{set}: {stderr}");
+        assert!(stderr.contains(says), "{set}: {stderr}");
+    }
+}

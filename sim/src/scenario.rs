@@ -165,11 +165,42 @@ impl Scenario {
         Self::parse(&text, path)
     }
 
+    /// Reads a scenario file with `overrides` applied (`section.field=value`, as `run --set` gives them:
+    /// the value is TOML, or else a string), each checked like the file's own fields.
+    pub fn load_with(path: &Path, overrides: &[String]) -> Result<Self> {
+        if overrides.is_empty() {
+            return Self::load(path);
+        }
+        let text = millpose_core::limits::read_text_capped(path, millpose_core::limits::MAX_TEXT_FILE_BYTES)?;
+        let bad = |reason: String| Error::config(format!("scenario {}", path.display()), reason);
+        let mut table: toml::Table =
+            toml::from_str(&text).map_err(|e| bad(millpose_core::limits::toml_error(&e, &text)))?;
+        for assignment in overrides {
+            apply_override(&mut table, assignment).map_err(|e| {
+                Error::config(format!("--set {}", millpose_core::limits::shown(assignment)), e)
+            })?;
+        }
+        let file: ScenarioFile = toml::Value::Table(table).try_into().map_err(|e: toml::de::Error| {
+            bad(format!(
+                "with --set {}: {}",
+                overrides.join(" --set "),
+                millpose_core::limits::capped(e.message())
+            ))
+        })?;
+        Self::from_file(file, path)
+    }
+
     /// Parses scenario text (`path` names the file in errors and anchors relative paths).
     pub fn parse(text: &str, path: &Path) -> Result<Self> {
         let bad = |reason: String| Error::config(format!("scenario {}", path.display()), reason);
         let file: ScenarioFile =
             toml::from_str(text).map_err(|e| bad(millpose_core::limits::toml_error(&e, text)))?;
+        Self::from_file(file, path)
+    }
+
+    /// Checks a parsed scenario file and builds its camera and target.
+    fn from_file(file: ScenarioFile, path: &Path) -> Result<Self> {
+        let bad = |reason: String| Error::config(format!("scenario {}", path.display()), reason);
         check_file_name(&file.name).map_err(|e| bad(format!("name {e}")))?;
         if !(file.duration_s.is_finite() && file.duration_s > 0.0 && file.duration_s <= MAX_DURATION_S) {
             return Err(bad(format!("duration_s = {} is not in (0, {MAX_DURATION_S}]", file.duration_s)));
@@ -263,4 +294,34 @@ impl Scenario {
 /// `path` made absolute against the current folder (as it is, where that fails).
 fn absolute(path: &Path) -> PathBuf {
     std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
+}
+
+/// Applies one `section.field=value` to a scenario's table. The value is read as TOML (a number, a boolean,
+/// an array, a quoted string), else taken as a bare string; sections on the way are created where missing.
+fn apply_override(table: &mut toml::Table, assignment: &str) -> std::result::Result<(), String> {
+    let Some((key, raw)) = assignment.split_once('=') else {
+        return Err("is not of the form section.field=value".to_string());
+    };
+    let (key, raw) = (key.trim(), raw.trim());
+    let parts: Vec<&str> = key.split('.').collect();
+    if parts.iter().any(|p| p.is_empty() || !p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')) {
+        return Err(format!(
+            "{} is not a dotted path of field names (like errors.camera_to_base_mm)",
+            millpose_core::limits::shown(key)
+        ));
+    }
+    let value = match toml::from_str::<toml::Table>(&format!("v = {raw}")) {
+        Ok(mut t) => t.remove("v").unwrap_or_else(|| toml::Value::String(raw.to_string())),
+        Err(_) => toml::Value::String(raw.to_string()),
+    };
+    let (last, sections) = parts.split_last().ok_or("names no field")?;
+    let mut here = table;
+    for (k, section) in sections.iter().enumerate() {
+        let entry = here.entry(section.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        here = entry
+            .as_table_mut()
+            .ok_or_else(|| format!("{} is a value, not a section", parts[..=k].join(".")))?;
+    }
+    here.insert(last.to_string(), value);
+    Ok(())
 }

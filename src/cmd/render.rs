@@ -39,6 +39,10 @@ pub struct RenderArgs {
     #[arg(value_name = "SCENARIO.toml")]
     scenario: PathBuf,
 
+    /// Change one field of the scenario (`--set camera.distance_mm=2500`; repeatable), as `run --set`.
+    #[arg(long = "set", value_name = "SECTION.FIELD=VALUE")]
+    set: Vec<String>,
+
     /// Frames to render, from the start of the run at the sensor's frame rate.
     #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = crate::cmd::whole::<usize>(1))]
     frames: usize,
@@ -60,8 +64,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     if args.frames == 0 {
         bail!("--frames must be at least 1");
     }
-    let scenario =
-        Scenario::load(&args.scenario).with_context(|| format!("reading {}", args.scenario.display()))?;
+    let scenario = Scenario::load_with(&args.scenario, &args.set)
+        .with_context(|| format!("reading {}", args.scenario.display()))?;
     let fps = scenario.file.sensor.frame_rate_hz;
     let needed_s = (args.frames - 1) as f64 / fps + scenario.file.sensor.exposure_s;
     if needed_s > scenario.file.duration_s {

@@ -57,6 +57,12 @@ pub struct RunArgs {
     #[arg(long)]
     pub json: bool,
 
+    /// Change one field of the scenario, as the file would say it: `--set errors.camera_to_base_mm=2.5`,
+    /// `--set seed=7`, `--set camera.distance_mm=2500` (repeatable; checked like the file's fields;
+    /// `--print-config` shows the result).
+    #[arg(long = "set", value_name = "SECTION.FIELD=VALUE")]
+    pub set: Vec<String>,
+
     /// Machine only this many seconds of the scenario (a shorter run of the same cell).
     #[arg(long, value_name = "SECONDS", allow_negative_numbers = true)]
     pub duration: Option<f64>,
@@ -98,8 +104,8 @@ fn default_render_threads() -> u16 {
 }
 
 pub fn run(args: &RunArgs) -> Result<()> {
-    let scenario =
-        Scenario::load(&args.scenario).with_context(|| format!("reading {}", args.scenario.display()))?;
+    let scenario = Scenario::load_with(&args.scenario, &args.set)
+        .with_context(|| format!("reading {}", args.scenario.display()))?;
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0 && d <= scenario.file.duration_s)
     {
