@@ -259,7 +259,7 @@ fn the_recording_streams_to_a_viewer_and_bad_addresses_are_refused() {
     });
     let dir = tempfile::tempdir().unwrap();
     let url = format!("rerun+http://127.0.0.1:{port}/proxy");
-    let doc = run("milling-1", "10", "lm", &dir.path().join("live"), &["--rerun-connect", &url]);
+    let doc = run("milling-1", "10", "lm", &dir.path().join("live"), &[&format!("--rerun-connect={url}")]);
     assert_eq!(doc.processes[0].methods.len(), 1);
     let received = server.join().unwrap().expect("the run connected and sent nothing");
     assert!(received.starts_with(b"PRI * HTTP/2.0"), "not a gRPC client's preface: {received:?}");
@@ -267,7 +267,7 @@ fn the_recording_streams_to_a_viewer_and_bad_addresses_are_refused() {
 
     let file = scenario("milling-1");
     for bad in ["http://127.0.0.1:9876", "not a url"] {
-        let output = millpose(&["run", &file, "--duration", "5", "--rerun-connect", bad]);
+        let output = millpose(&["run", &file, "--duration", "5", &format!("--rerun-connect={bad}")]);
         let stderr = String::from_utf8_lossy(&output.stderr);
         assert_eq!(output.status.code(), Some(2), "{stderr}");
         assert!(stderr.contains("not a viewer's address") && stderr.contains("rerun+http://"), "{stderr}");

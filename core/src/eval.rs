@@ -64,6 +64,15 @@ impl CrossValidationConfig {
                     });
                 }
                 let validation = rows - train.min(rows);
+                if rows <= MIN_VALIDATION_ROWS {
+                    return Err(Error::config(
+                        format!("train fraction {fraction}"),
+                        format!(
+                            "the recording has {rows} rows, too few for any split: a split needs at least \
+                             {MIN_VALIDATION_ROWS} rows to validate on"
+                        ),
+                    ));
+                }
                 if validation < MIN_VALIDATION_ROWS {
                     return Err(Error::config(
                         format!("train fraction {fraction}"),

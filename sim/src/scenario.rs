@@ -244,6 +244,12 @@ impl Scenario {
         if let Some(f) = file.evaluation.train_fractions.iter().find(|f| !(**f > 0.0 && **f < 1.0)) {
             return Err(bad(format!("[evaluation] train_fractions: {f} is not in (0, 1)")));
         }
+        let fractions = &file.evaluation.train_fractions;
+        if let Some(twice) =
+            fractions.iter().enumerate().find_map(|(i, f)| fractions[..i].contains(f).then_some(f))
+        {
+            return Err(bad(format!("[evaluation] train_fractions names {twice} twice")));
+        }
         file.cell.validate().map_err(bad)?;
         file.target.validate().map_err(bad)?;
         file.render.validate().map_err(bad)?;

@@ -80,9 +80,10 @@ pub struct RunArgs {
     #[arg(long)]
     no_recording: bool,
 
-    /// Also stream the recording, dashboard included, to a running rerun viewer (start `rerun` first) at
-    /// URL, by default a local viewer's. The .rrd file is written all the same.
-    #[arg(long, value_name = "URL", num_args = 0..=1, conflicts_with = "no_recording",
+    /// Also stream the recording, dashboard included, to a running rerun viewer (start `rerun` first):
+    /// `--rerun-connect` for a local viewer, `--rerun-connect=rerun+http://HOST:9876/proxy` for another.
+    /// The .rrd file is written all the same.
+    #[arg(long, value_name = "URL", num_args = 0..=1, require_equals = true, conflicts_with = "no_recording",
           default_missing_value = crate::rerun_log::DEFAULT_VIEWER_URL, value_parser = crate::rerun_log::viewer_url)]
     rerun_connect: Option<String>,
 
@@ -140,6 +141,15 @@ pub fn run(args: &RunArgs) -> Result<()> {
     let mut twin = Twin::prepare(scenario, args.duration).context("setting up the cell")?;
     let mut pipeline = PosePipeline::new(twin.calibration.clone(), &PipelineConfig::default());
     let schedule = twin.schedule();
+    // The splits' validation parts, checked before anything is simulated (a short run gives few rows).
+    CrossValidationConfig { train_fractions: fractions.clone() }
+        .split_rows(schedule.count, 1, "lm")
+        .with_context(|| {
+            format!(
+                "{} s at {} Hz give {} samples: run longer (--duration) or train on smaller fractions",
+                duration, twin.scenario.file.sample_rate_hz, schedule.count
+            )
+        })?;
     let rrd = out.join(format!("{name}.rrd"));
     let log = if args.no_recording {
         None

@@ -271,7 +271,10 @@ mod tests {
             (hand_made(MX_DOUBLE_CLASS, &[-1, 6], MI_DOUBLE, &[], false), "dimension -1"),
             (hand_made(MX_DOUBLE_CLASS, &[i32::MAX, 6], MI_DOUBLE, &[0u8; 48], false), "more values than"),
             (hand_made(MX_DOUBLE_CLASS, &[65536, 65536], MI_DOUBLE, &[0u8; 48], false), "more values than"),
-            (hand_made(MX_DOUBLE_CLASS, &[3, 6], MI_DOUBLE, &[0u8; 48], false), "with 6 values"),
+            (
+                hand_made(MX_DOUBLE_CLASS, &[3, 6], MI_DOUBLE, &[0u8; 48], false),
+                "6 values where its dimensions give 18",
+            ),
         ];
         for (bytes, needle) in cases {
             let error = read_bytes(&bytes).unwrap_err();

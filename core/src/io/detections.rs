@@ -96,8 +96,13 @@ pub fn read_by_name(
     camera_size: Option<(u32, u32)>,
 ) -> Result<HashMap<String, Option<Vec<Detection>>>> {
     let bad = |reason: String| Error::config(path.display().to_string(), reason);
-    let parsed: DetectionsFile =
-        super::read_json(path).map_err(|e| bad(format!("not the JSON of `millpose detect --json`: {e}")))?;
+    // A file that cannot be read says so as it is; one that is not this JSON says what it should be.
+    let parsed: DetectionsFile = super::read_json(path).map_err(|e| match e {
+        Error::InvalidConfig { reason, .. } => {
+            bad(format!("not the JSON of `millpose detect --json`: {reason}"))
+        }
+        other => other,
+    })?;
     super::check_format(parsed.format.as_deref(), DETECTIONS_FORMAT).map_err(bad)?;
     let mut by_name = HashMap::with_capacity(parsed.images.len());
     for (k, image) in parsed.images.into_iter().enumerate() {

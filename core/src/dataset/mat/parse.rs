@@ -112,9 +112,10 @@ impl<'a> MatBytes<'a> {
         Some(if self.big_endian { u32::from_be_bytes(b) } else { u32::from_le_bytes(b) })
     }
 
-    /// Every top-level variable in order, the numeric data read only for the one named `wanted`.
+    /// Every top-level variable in order, the numeric data read only for the first one named `wanted` (a
+    /// file with copies of it holds one decoded matrix at most).
     pub fn variables(&self, wanted: &str) -> Result<Vec<Variable>, String> {
-        let mut out = Vec::new();
+        let mut out: Vec<Variable> = Vec::new();
         let mut at = HEADER_BYTES;
         while at < self.bytes.len() {
             let (Some(kind), Some(size)) = (self.u32_at(self.bytes, at), self.u32_at(self.bytes, at + 4))
@@ -127,6 +128,7 @@ impl<'a> MatBytes<'a> {
                     format!("element at byte {at} claims {size} bytes, the file ends at {}", self.bytes.len())
                 })?;
             let body = &self.bytes[start..end];
+            let wanted = if out.iter().any(|v| v.real.is_some()) { "" } else { wanted };
             let variable = match kind {
                 MI_MATRIX => self.matrix(body, wanted).map_err(|e| format!("matrix at byte {at}: {e}"))?,
                 MI_COMPRESSED => {
@@ -169,11 +171,22 @@ impl<'a> MatBytes<'a> {
         let prefix = u64::from(size).min(HEADER_PREFIX);
         (&mut decoder).take(prefix).read_to_end(&mut body).map_err(|e| e.to_string())?;
         if body.len() as u64 == prefix && prefix < u64::from(size) {
-            if let Ok((variable, _)) = self.matrix_header(&body) {
-                if !Self::is_wanted(&variable, wanted) {
-                    return Ok(variable); // its data is not needed: not inflated
-                }
-                Self::check_size(&variable)?; // before inflating the data
+            // Any matrix's header fits the prefix: one that does not parse there is refused before the rest
+            // is inflated.
+            let (variable, at) = self.matrix_header(&body)?;
+            if !Self::is_wanted(&variable, wanted) {
+                return Ok(variable); // its data is not needed: not inflated
+            }
+            // Checked before the data is inflated: the dimensions, and the size they allow (the real and
+            // imaginary parts in 8-byte values, each with its tag and padding).
+            let count = Self::check_size(&variable)?;
+            let parts = if variable.complex { 2 } else { 1 };
+            let most = at as u64 + parts * (16 + 8 * count);
+            if u64::from(size) > most {
+                return Err(format!(
+                    "claims {size} bytes inflated; {} needs at most {most}",
+                    variable.describe()
+                ));
             }
             decoder.take(u64::from(size) - prefix).read_to_end(&mut body).map_err(|e| e.to_string())?;
         }
@@ -215,9 +228,9 @@ impl<'a> MatBytes<'a> {
     fn matrix(&self, body: &[u8], wanted: &str) -> Result<Variable, String> {
         let (mut variable, at) = self.matrix_header(body)?;
         if Self::is_wanted(&variable, wanted) {
-            Self::check_size(&variable)?;
+            let count = Self::check_size(&variable)?;
             let (kind, data, _) = self.sub_element(body, at)?;
-            variable.real = Some(self.numbers(kind, data)?);
+            variable.real = Some(self.numbers(kind, data, count)?);
         }
         Ok(variable)
     }
@@ -248,8 +261,9 @@ impl<'a> MatBytes<'a> {
         Ok((Variable { name, class, complex, dims, real: None }, at))
     }
 
-    /// An error when `variable`'s dimensions cannot be a dataset matrix's (checked before its data is read).
-    fn check_size(variable: &Variable) -> Result<(), String> {
+    /// The number of values `variable`'s dimensions give; an error when they cannot be a dataset matrix's
+    /// (checked before its data is read).
+    fn check_size(variable: &Variable) -> Result<u64, String> {
         {
             if let Some(bad) = variable.dims.iter().find(|d| **d < 0) {
                 return Err(format!("{} has dimension {bad}", crate::limits::shown(&variable.name)));
@@ -263,13 +277,13 @@ impl<'a> MatBytes<'a> {
                     variable.describe()
                 ));
             }
+            Ok(count)
         }
-        Ok(())
     }
 
     /// The values of a numeric data element as f64 (MATLAB stores a double array in a smaller type when
     /// its values fit one).
-    fn numbers(&self, kind: u32, data: &[u8]) -> Result<Vec<f64>, String> {
+    fn numbers(&self, kind: u32, data: &[u8], count: u64) -> Result<Vec<f64>, String> {
         let size = match kind {
             MI_INT8 | MI_UINT8 => 1,
             MI_INT16 | MI_UINT16 => 2,
@@ -279,6 +293,10 @@ impl<'a> MatBytes<'a> {
         };
         if !data.len().is_multiple_of(size) {
             return Err(format!("{} bytes of {size}-byte values", data.len()));
+        }
+        // Before anything is converted: the values its dimensions give, no more, no fewer.
+        if (data.len() / size) as u64 != count {
+            return Err(format!("{} values where its dimensions give {count}", data.len() / size));
         }
         let be = self.big_endian;
         let value = |c: &[u8]| -> f64 {
