@@ -37,7 +37,10 @@ pub fn decode_n_by_6(bytes: &[u8], path: &Path, variable: &str) -> Result<Vec<[f
             found: variables.iter().map(|v| v.name.clone()).collect(),
             holds: variables
                 .iter()
-                .map(|v| format!("{}: {}", crate::limits::shown(&v.name), v.describe()))
+                .map(|v| match v.unreadable {
+                    Some(_) => v.describe(),
+                    None => format!("{}: {}", crate::limits::shown(&v.name), v.describe()),
+                })
                 .collect(),
         });
     };
@@ -280,6 +283,27 @@ mod tests {
             let error = read_bytes(&bytes).unwrap_err();
             assert!(error.contains(needle), "{needle}: {error}");
         }
+    }
+
+    #[test]
+    fn an_element_that_cannot_be_read_does_not_hide_the_matrix() {
+        // An object (a MATLAB string or table: no dimensions where a matrix has them) before the matrix.
+        let mut object = Vec::new();
+        push_element(&mut object, MI_UINT32, &[17u32.to_le_bytes(), 0u32.to_le_bytes()].concat());
+        push_element(&mut object, MI_INT8, b"s");
+        let mut file = hand_made(MX_DOUBLE_CLASS, &[1, 6], MI_DOUBLE, &[0u8; 48], false);
+        let matrix = file.split_off(128);
+        file.extend_from_slice(&MI_MATRIX.to_le_bytes());
+        file.extend_from_slice(&(object.len() as u32).to_le_bytes());
+        file.extend_from_slice(&object);
+        file.extend_from_slice(&matrix);
+        assert_eq!(read_bytes(&file).unwrap(), vec![[0.0; 6]]);
+        // Alone, it is said what the file holds.
+        let error = read_bytes(&file[..file.len() - matrix.len()]).unwrap_err();
+        assert!(
+            error.contains("an element it cannot read (matrix at byte 128: dimensions of type 1"),
+            "{error}"
+        );
     }
 
     #[test]

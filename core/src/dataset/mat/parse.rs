@@ -46,11 +46,17 @@ pub struct Variable {
     pub dims: Vec<i64>,
     /// Its real part as f64, column-major (numeric classes only).
     pub real: Option<Vec<f64>>,
+    /// Why an element whose header cannot be read (a MATLAB string or table object, a damaged element)
+    /// is not known: it is listed, and the rest of the file still counts.
+    pub unreadable: Option<String>,
 }
 
 impl Variable {
     /// What it is, for messages: `a 100 x 6 double matrix`, `a 3 x 1 cell array`, ...
     pub fn describe(&self) -> String {
+        if let Some(reason) = &self.unreadable {
+            return format!("an element it cannot read ({reason})");
+        }
         let dims: Vec<String> = self.dims.iter().map(|d| d.to_string()).collect();
         let kind = match self.class {
             1 => "cell array",
@@ -129,14 +135,31 @@ impl<'a> MatBytes<'a> {
                 })?;
             let body = &self.bytes[start..end];
             let wanted = if out.iter().any(|v| v.real.is_some()) { "" } else { wanted };
-            let variable = match kind {
-                MI_MATRIX => self.matrix(body, wanted).map_err(|e| format!("matrix at byte {at}: {e}"))?,
-                MI_COMPRESSED => {
-                    self.inflate(body, wanted).map_err(|e| format!("compressed matrix at byte {at}: {e}"))?
+            // A fault of a matrix whose header can be read is that variable's own (only the one wanted has
+            // its data read); an element whose header cannot be read is listed as unreadable.
+            let (parsed, what) = match kind {
+                MI_MATRIX => {
+                    (self.matrix(body, wanted).map_err(|e| (e, self.matrix_header(body).is_ok())), "matrix")
                 }
+                MI_COMPRESSED => (
+                    self.inflate(body, wanted).map_err(|e| (e, self.compressed_header(body).is_ok())),
+                    "compressed matrix",
+                ),
                 other => {
                     return Err(format!("top-level element at byte {at} has type {other}, not a matrix"));
                 }
+            };
+            let variable = match parsed {
+                Ok(v) => v,
+                Err((e, true)) => return Err(format!("{what} at byte {at}: {e}")),
+                Err((e, false)) => Variable {
+                    name: String::new(),
+                    class: 0,
+                    complex: false,
+                    dims: Vec::new(),
+                    real: None,
+                    unreadable: Some(format!("{what} at byte {at}: {e}")),
+                },
             };
             out.push(variable);
             // Uncompressed elements are padded to 8 bytes; compressed ones are not.
@@ -194,6 +217,17 @@ impl<'a> MatBytes<'a> {
             return Err(format!("inflates to {} bytes, its tag claims {size}", body.len()));
         }
         self.matrix(&body, wanted)
+    }
+
+    /// The header of a compressed matrix, inflating only its first 4 KB.
+    fn compressed_header(&self, compressed: &[u8]) -> Result<Variable, String> {
+        let decoder = libflate::zlib::Decoder::new(compressed).map_err(|e| e.to_string())?;
+        let mut head = Vec::new();
+        decoder.take(8 + 4096).read_to_end(&mut head).map_err(|e| e.to_string())?;
+        if self.u32_at(&head, 0) != Some(MI_MATRIX) {
+            return Err("not a matrix".to_string());
+        }
+        self.matrix_header(head.get(8..).unwrap_or_default()).map(|(v, _)| v)
     }
 
     fn is_wanted(variable: &Variable, wanted: &str) -> bool {
@@ -258,7 +292,7 @@ impl<'a> MatBytes<'a> {
             return Err(format!("name of type {kind}"));
         }
         let name = String::from_utf8_lossy(name).into_owned();
-        Ok((Variable { name, class, complex, dims, real: None }, at))
+        Ok((Variable { name, class, complex, dims, real: None, unreadable: None }, at))
     }
 
     /// The number of values `variable`'s dimensions give; an error when they cannot be a dataset matrix's
