@@ -196,14 +196,22 @@ impl RunLog {
     pub fn detection(&self, frames: &[(f64, usize, Option<f64>)]) -> Result<()> {
         let times: Vec<f64> = frames.iter().map(|f| f.0).collect();
         let markers: Vec<f64> = frames.iter().map(|f| f.1 as f64).collect();
-        self.scalars("detection/markers", "markers", &times, &markers)?;
+        let (olive, cyan) = (rerun::Color::from_rgb(188, 189, 34), rerun::Color::from_rgb(23, 190, 207));
+        self.scalars("detection/markers", "markers", olive, &times, &markers)?;
         let (times, rms): (Vec<f64>, Vec<f64>) = frames.iter().filter_map(|f| f.2.map(|r| (f.0, r))).unzip();
-        self.scalars("detection/reprojection_rms_px", "reprojection RMS", &times, &rms)
+        self.scalars("detection/reprojection_rms_px", "reprojection RMS", cyan, &times, &rms)
     }
 
     /// A named series of `values` at `times_s`, as columns.
-    fn scalars(&self, entity: &str, name: &str, times_s: &[f64], values: &[f64]) -> Result<()> {
-        let style = rerun::SeriesLines::new().with_colors([colour(name)]).with_names([name]);
+    fn scalars(
+        &self,
+        entity: &str,
+        name: &str,
+        colour: rerun::Color,
+        times_s: &[f64],
+        values: &[f64],
+    ) -> Result<()> {
+        let style = rerun::SeriesLines::new().with_colors([colour]).with_names([name]);
         self.rec.log_static(entity, &style)?;
         let columns = rerun::Scalars::new(values.iter().copied()).columns_of_unit_batches()?;
         self.rec.send_columns(entity, [time_column(times_s)], columns)?;
@@ -255,8 +263,8 @@ impl RunLog {
         position_mm: &[f64],
         rotation_deg: &[f64],
     ) -> Result<()> {
-        self.scalars(&format!("errors/position_mm/{method}"), method, times_s, position_mm)?;
-        self.scalars(&format!("errors/rotation_deg/{method}"), method, times_s, rotation_deg)
+        self.scalars(&format!("errors/position_mm/{method}"), method, colour(method), times_s, position_mm)?;
+        self.scalars(&format!("errors/rotation_deg/{method}"), method, colour(method), times_s, rotation_deg)
     }
 
     /// Flushes and closes the file.

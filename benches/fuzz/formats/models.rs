@@ -75,28 +75,25 @@ pub(super) fn lstm_check(path: PathBuf, mutated: PathBuf) -> Check {
     })
 }
 
-pub(super) fn lstm_model(dir: &Path) -> Format {
+/// An LSTM model of its own in `dir` (the description is file 0, the weights file 1), of which file
+/// `mutated` is fed the inputs.
+fn lstm_format(dir: &Path, name: &'static str, kind: Kind, mutated: usize) -> Format {
     let files = small_lstm(dir);
     Format {
-        name: "lstm-model",
-        kind: Kind::Text,
-        seeds: vec![std::fs::read(&files[0]).unwrap_or_default()],
-        check: lstm_check(files[0].clone(), files[0].clone()),
+        name,
+        kind,
+        seeds: vec![std::fs::read(&files[mutated]).unwrap_or_default()],
+        check: lstm_check(files[0].clone(), files[mutated].clone()),
         generate: None,
         generated_share: 0.0,
         structural: None,
     }
 }
 
+pub(super) fn lstm_model(dir: &Path) -> Format {
+    lstm_format(dir, "lstm-model", Kind::Text, 0)
+}
+
 pub(super) fn lstm_weights(dir: &Path) -> Format {
-    let files = small_lstm(dir);
-    Format {
-        name: "lstm-weights",
-        kind: Kind::Binary,
-        seeds: vec![std::fs::read(&files[1]).unwrap_or_default()],
-        check: lstm_check(files[0].clone(), files[1].clone()),
-        generate: None,
-        generated_share: 0.0,
-        structural: None,
-    }
+    lstm_format(dir, "lstm-weights", Kind::Binary, 1)
 }
