@@ -6,6 +6,7 @@ pub mod pose;
 pub mod refine_target;
 pub mod render;
 pub mod run;
+pub mod sweep;
 pub mod target;
 
 use std::marker::PhantomData;

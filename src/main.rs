@@ -41,6 +41,7 @@ enum Command {
     Pose(cmd::pose::PoseArgs),
     Target(cmd::target::TargetArgs),
     Render(cmd::render::RenderArgs),
+    Sweep(cmd::sweep::SweepArgs),
 }
 
 /// Keeps candle's kernels on one thread unless the user chose otherwise: millpose parallelises at a
@@ -67,6 +68,7 @@ fn main() -> ExitCode {
         Command::Pose(args) => cmd::pose::run(&args),
         Command::Target(args) => cmd::target::run(&args),
         Command::Render(args) => cmd::render::run(&args),
+        Command::Sweep(args) => cmd::sweep::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

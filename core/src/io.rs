@@ -13,6 +13,8 @@
 //! | `run --json` of a calibration | [`run::CalibrationRunDocument`] | `run` | scripts |
 //! | `refine-target --json` | [`refine::RefineDocument`] | `refine-target` | scripts |
 //! | `render --json` | [`truth::RenderSummary`] | `render` | scripts |
+//! | `plan.jsonl`, `sweep plan` | [`sweep::SweepJob`] lines | `sweep plan`, `sweep run` | `sweep run-one`, `scripts/sweep_ray.py` |
+//! | `job.json` of a sweep job | [`sweep::JobRecord`] | `sweep run-one`, `sweep run` | `sweep collect` |
 //!
 //! Poses in files are [`pose_mm::PoseMm`]: a rotation matrix by rows and a translation in mm.
 
@@ -22,6 +24,7 @@ pub mod posed_images;
 pub mod refine;
 pub mod report;
 pub mod run;
+pub mod sweep;
 pub mod truth;
 
 use std::path::Path;

@@ -14,6 +14,7 @@ pub mod process;
 pub mod render;
 pub mod robot;
 pub mod scenario;
+pub mod sweep;
 pub mod tracker;
 pub mod twin;
 

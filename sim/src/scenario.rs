@@ -168,13 +168,19 @@ impl Scenario {
     /// Reads a scenario file with `overrides` applied (`section.field=value`, as `run --set` gives them:
     /// the value is TOML, or else a string), each checked like the file's own fields.
     pub fn load_with(path: &Path, overrides: &[String]) -> Result<Self> {
-        if overrides.is_empty() {
-            return Self::load(path);
-        }
         let text = millpose_core::limits::read_text_capped(path, millpose_core::limits::MAX_TEXT_FILE_BYTES)?;
+        Self::parse_with(&text, path, overrides)
+    }
+
+    /// Parses scenario text with `overrides` applied (see [`Scenario::load_with`]); `path` names the file
+    /// in errors and anchors relative paths.
+    pub fn parse_with(text: &str, path: &Path, overrides: &[String]) -> Result<Self> {
+        if overrides.is_empty() {
+            return Self::parse(text, path);
+        }
         let bad = |reason: String| Error::config(format!("scenario {}", path.display()), reason);
         let mut table: toml::Table =
-            toml::from_str(&text).map_err(|e| bad(millpose_core::limits::toml_error(&e, &text)))?;
+            toml::from_str(text).map_err(|e| bad(millpose_core::limits::toml_error(&e, text)))?;
         for assignment in overrides {
             apply_override(&mut table, assignment).map_err(|e| {
                 Error::config(format!("--set {}", millpose_core::limits::shown(assignment)), e)

@@ -11,6 +11,7 @@ use anyhow::{Context, Result, bail};
 use millpose_core::correct::{MethodName, MethodOptions};
 use millpose_core::dataset;
 use millpose_core::eval::CrossValidationConfig;
+use millpose_core::io::report::ReportDocument;
 use millpose_core::io::run::{RunOutputs, RunScenario, RunTimings, SkippedMethod};
 use millpose_core::io::{self};
 use millpose_core::pipeline::{PipelineConfig, PosePipeline, synchronise};
@@ -74,29 +75,29 @@ pub struct RunArgs {
     /// Correction methods, comma separated (default: the scenario's `[evaluation] methods`); see
     /// `millpose evaluate --help` for what each is.
     #[arg(long, value_name = "LIST", value_parser = named::<MethodName>(), value_delimiter = ',')]
-    method: Option<Vec<MethodName>>,
+    pub method: Option<Vec<MethodName>>,
 
     /// Do not write the rerun recording.
     #[arg(long)]
-    no_recording: bool,
+    pub no_recording: bool,
 
     /// Also stream the recording, dashboard included, to a running rerun viewer (start `rerun` first):
     /// `--rerun-connect` for a local viewer, `--rerun-connect=rerun+http://HOST:9876/proxy` for another.
     /// The .rrd file is written all the same.
     #[arg(long, value_name = "URL", num_args = 0..=1, require_equals = true, conflicts_with = "no_recording",
           default_missing_value = crate::rerun_log::DEFAULT_VIEWER_URL, value_parser = crate::rerun_log::viewer_url)]
-    rerun_connect: Option<String>,
+    pub rerun_connect: Option<String>,
 
     /// Print the scenario's whole resolved configuration (every field with its value, defaults included) as
     /// a scenario file, and run nothing: saved, it runs the same as the scenario (with the same
     /// `--duration`, which a comment repeats).
     #[arg(long)]
-    print_config: bool,
+    pub print_config: bool,
 
     /// Threads that render, expose and judge camera frames ahead of the detector, each with its own
     /// renderer (default: the machine's cores). The frames are the same whatever the count.
     #[arg(long, value_name = "N", allow_negative_numbers = true, value_parser = clap::value_parser!(u16).range(1..=16))]
-    render_threads: Option<u16>,
+    pub render_threads: Option<u16>,
 }
 
 /// The default of `--render-threads`: one per core.
@@ -107,6 +108,22 @@ fn default_render_threads() -> u16 {
 pub fn run(args: &RunArgs) -> Result<()> {
     let scenario = Scenario::load_with(&args.scenario, &args.set)
         .with_context(|| format!("reading {}", args.scenario.display()))?;
+    check_duration(args, &scenario)?;
+    if args.print_config {
+        return crate::output::stdout(&scenario.resolved_toml(args.duration)?);
+    }
+    if scenario.file.kind == ScenarioKind::TargetCalibration {
+        return calibration::run(args, scenario);
+    }
+    let (document, text) = machine(args, scenario)?;
+    match text {
+        Some(text) => crate::output::stdout(&text),
+        None => crate::output::line(&io::to_json(&document)?),
+    }
+}
+
+/// Refuses a `--duration` that is not a positive number of seconds within the scenario's.
+pub fn check_duration(args: &RunArgs, scenario: &Scenario) -> Result<()> {
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0 && d <= scenario.file.duration_s)
     {
@@ -116,12 +133,12 @@ pub fn run(args: &RunArgs) -> Result<()> {
             args.scenario.display()
         );
     }
-    if args.print_config {
-        return crate::output::stdout(&scenario.resolved_toml(args.duration)?);
-    }
-    if scenario.file.kind == ScenarioKind::TargetCalibration {
-        return calibration::run(args, scenario);
-    }
+    Ok(())
+}
+
+/// Machines a (machining) scenario as `args` say, writes its outputs into the output folder and returns
+/// its report with the text `run` prints (`None` with `--json`).
+pub fn machine(args: &RunArgs, scenario: Scenario) -> Result<(ReportDocument, Option<String>)> {
     let names = args.method.as_ref().unwrap_or(&scenario.file.evaluation.methods);
     let methods = (names.iter())
         .map(|name| name.build(&MethodOptions::default()))
@@ -317,9 +334,5 @@ pub fn run(args: &RunArgs) -> Result<()> {
     };
     document.detection = Some(detection);
     io::write_json(&out.join("report.json"), &document)?;
-    match text {
-        Some(text) => crate::output::stdout(&text)?,
-        None => crate::output::line(&io::to_json(&document)?)?,
-    }
-    Ok(())
+    Ok((document, text))
 }

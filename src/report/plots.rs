@@ -43,7 +43,7 @@ pub fn write_all(dir: &Path, reports: &[ProcessResults]) -> Result<Vec<PathBuf>>
 }
 
 /// Registers a system font for the labels once per process.
-fn ensure_font() -> Result<()> {
+pub fn ensure_font() -> Result<()> {
     static FONT: OnceLock<Result<(), String>> = OnceLock::new();
     FONT.get_or_init(|| {
         let from_env = std::env::var("MILLPOSE_FONT").ok();
