@@ -11,7 +11,9 @@ record (`job.json`), report (`report.json`) and the end of its log; the driver w
 so the nodes need no shared file system. A task whose process dies without a record (killed, out of memory,
 node lost) is retried up to --retries times; a job that fails by itself (its error is in its record) is
 not, since it would fail again. At the end the driver runs `millpose sweep collect DIR`: the table, summary
-and plots are the same as the local runner's for the same plan (only `run_time_s` differs).
+and plots are the same as the local runner's for the same plan (only `run_time_s` differs). Only the
+records, reports and logs come back: the jobs' .mat streams and plots stay in the nodes' scratch folders,
+which are removed. Exit status: `sweep collect`'s (0 when every job ran, 2 when some failed).
 
 Each node needs the millpose binary (--millpose, default: `millpose` on PATH, else this checkout's
 target/release/millpose) and the sweep's scenario files at the paths the plan names (a container image
@@ -90,29 +92,55 @@ class JobCrashed(Exception):
     """The job's process ended without a record: worth another try."""
 
 
+def die_with_parent():
+    """In the job's process: end it when the Ray worker that started it dies (Linux), so that a task Ray
+    kills or retries leaves no job running on."""
+    try:
+        import ctypes
+        import signal
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+def failed_record(job, error):
+    return {"format": "millpose-sweep-job/1", "job": job, "status": "failed", "error": error, "run_time_s": 0.0}
+
+
 def run_job(millpose, plan_text, index, threads):
-    """One job on whichever node Ray chose; returns its files' text."""
-    with tempfile.TemporaryDirectory(prefix="millpose-job-") as scratch:
-        scratch = Path(scratch)
-        (scratch / PLAN_FILE).write_text(plan_text)
-        out = scratch / "out"
-        command = [millpose, "sweep", "run-one", str(scratch / PLAN_FILE), "--index", str(index),
-                   "--out", str(out), "--render-threads", str(threads)]
-        started = time.monotonic()
-        done = subprocess.run(command, stdin=subprocess.DEVNULL, capture_output=True, text=True)
-        job_id = jobs_of(plan_text)[index]["id"]
-        folder = out / job_id
-        log = "\n".join(done.stderr.splitlines()[-5:])
-        if not (folder / JOB_FILE).is_file():
-            raise JobCrashed(f"{job_id}: millpose exited with {done.returncode} without a record after "
-                             f"{time.monotonic() - started:.1f} s; the end of its log:\n{log}")
-        report = folder / REPORT_FILE
-        return {
-            "id": job_id,
-            "record": (folder / JOB_FILE).read_text(),
-            "report": report.read_text() if report.is_file() else None,
-            "log": done.stderr,
-        }
+    """One job on whichever node Ray chose; returns its files' text. Raises JobCrashed (which Ray retries)
+    only when the job's process ended without a record; any other failure is the job's failed record."""
+    job = jobs_of(plan_text)[index]
+    started = time.monotonic()
+    try:
+        with tempfile.TemporaryDirectory(prefix="millpose-job-") as scratch:
+            scratch = Path(scratch)
+            (scratch / PLAN_FILE).write_text(plan_text)
+            out = scratch / "out"
+            command = [millpose, "sweep", "run-one", str(scratch / PLAN_FILE), "--index", str(index),
+                       "--out", str(out), "--render-threads", str(threads)]
+            # Mesa's CPU rasteriser would start a thread per core of the node in every job.
+            env = dict(os.environ)
+            env.setdefault("LP_NUM_THREADS", str(threads))
+            done = subprocess.run(command, stdin=subprocess.DEVNULL, capture_output=True, text=True, env=env,
+                                  preexec_fn=die_with_parent)
+            folder = out / job["id"]
+            if not (folder / JOB_FILE).is_file():
+                log = "\n".join(done.stderr.splitlines()[-5:])
+                raise JobCrashed(f"{job['id']}: millpose exited with {done.returncode} without a record after "
+                                 f"{time.monotonic() - started:.1f} s; the end of its log:\n{log}")
+            report = folder / REPORT_FILE
+            return {
+                "record": (folder / JOB_FILE).read_text(),
+                "report": report.read_text() if report.is_file() else None,
+                "log": done.stderr,
+            }
+    except JobCrashed:
+        raise
+    except Exception as error:  # no binary on this node, no scratch space, ...: the job's own failure
+        record = failed_record(job, f"on {os.uname().nodename}: {type(error).__name__}: {error}")
+        record["run_time_s"] = time.monotonic() - started
+        return {"record": json.dumps(record, indent=2), "report": None, "log": ""}
 
 
 def main():
@@ -156,29 +184,31 @@ def main():
     pending = {task.remote(millpose, plan_ref, job["index"], threads): job for job in todo}
     count, failed, started = 0, 0, time.monotonic()
     while pending:
+        # Whatever is ready within a second, at least one: a long plan is not rescanned per job.
         ready, _ = ray.wait(list(pending), num_returns=1)
-        ref = ready[0]
-        job = pending.pop(ref)
-        folder = out / job["id"]
-        folder.mkdir(parents=True, exist_ok=True)
-        try:
-            files = ray.get(ref)
+        more, _ = ray.wait(list(pending), num_returns=len(pending), timeout=1.0)
+        for ref in dict.fromkeys(ready + more):
+            job = pending.pop(ref)
+            folder = out / job["id"]
+            folder.mkdir(parents=True, exist_ok=True)
+            try:
+                files = ray.get(ref)
+            except Exception as error:  # the task's last try failed: the job is recorded as failed
+                files = {"record": json.dumps(failed_record(
+                    job, f"the Ray task failed after {args.retries + 1} tries: {error}"), indent=2),
+                    "report": None, "log": ""}
             if files["report"] is not None:
                 write_atomic(folder / REPORT_FILE, files["report"])
             (folder / "log.txt").write_text(files["log"])
             write_atomic(folder / JOB_FILE, files["record"])
             record = json.loads(files["record"])
-        except Exception as error:  # the task's last try failed: the job is recorded as failed
-            record = {"format": "millpose-sweep-job/1", "job": job, "status": "failed",
-                      "error": f"the Ray task failed after {args.retries + 1} tries: {error}", "run_time_s": 0.0}
-            write_atomic(folder / JOB_FILE, json.dumps(record, indent=2))
-        count += 1
-        failed += record["status"] != "ok"
-        note = f", {failed} failed" if failed else ""
-        print(f"{job['id']} {record['status']} in {record['run_time_s']:.1f} s ({count}/{len(todo)}{note}, "
-              f"{time.monotonic() - started:.0f} s)", file=sys.stderr)
-        if record["status"] != "ok":
-            print(f"  {record.get('error', '')}", file=sys.stderr)
+            count += 1
+            failed += record["status"] != "ok"
+            note = f", {failed} failed" if failed else ""
+            print(f"{job['id']} {record['status']} in {record['run_time_s']:.1f} s ({count}/{len(todo)}{note}, "
+                  f"{time.monotonic() - started:.0f} s)", file=sys.stderr)
+            if record["status"] != "ok":
+                print(f"  {record.get('error', '')}", file=sys.stderr)
     ray.shutdown()
 
     collect = [millpose, "sweep", "collect", str(out)] + (["--json"] if args.json else [])

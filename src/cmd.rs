@@ -14,6 +14,24 @@ use std::marker::PhantomData;
 use clap::builder::{PossibleValue, TypedValueParser};
 use millpose_core::names::Named;
 
+/// An error that ends the program with its own exit status, after its message: a command that did its work
+/// but has something to report (a sweep with failed jobs ends with 2).
+#[derive(Debug)]
+pub struct Exit {
+    /// The exit status.
+    pub code: u8,
+    /// What to say.
+    pub message: String,
+}
+
+impl std::fmt::Display for Exit {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.message)
+    }
+}
+
+impl std::error::Error for Exit {}
+
 /// A clap parser for a named enum of the core (a method, a junction mode, ...): its names listed in
 /// `--help`, a wrong one refused with the core's message, which lists them.
 pub fn named<T: Named + Clone + Send + Sync>() -> NamedParser<T> {

@@ -75,7 +75,10 @@ fn main() -> ExitCode {
         Err(error) => {
             // Handle each error once, here: the chain says what failed and why.
             eprintln!("error: {error:#}");
-            ExitCode::FAILURE
+            match error.downcast_ref::<cmd::Exit>() {
+                Some(exit) => ExitCode::from(exit.code),
+                None => ExitCode::FAILURE,
+            }
         }
     }
 }

@@ -32,9 +32,30 @@ fn sweep_file(dir: &Path, body: &str) -> String {
 const FOUR_JOBS: &str = "duration_s = 60.0\nmethods = [\"lm\", \"ekf\"]\nseeds = [1, 2]\n\
     [parameters]\n\"camera.distance_mm\" = [1400.0, 1800.0]\n";
 
+/// The fields of CSV text (RFC 4180: quoted fields may hold commas, quotes and line breaks).
+fn csv_rows(text: &str) -> Vec<Vec<String>> {
+    let (mut rows, mut row, mut field, mut quoted) = (Vec::new(), Vec::new(), String::new(), false);
+    let mut chars = text.chars().peekable();
+    while let Some(c) = chars.next() {
+        match (c, quoted) {
+            ('"', true) if chars.peek() == Some(&'"') => {
+                field.push('"');
+                chars.next();
+            }
+            ('"', _) => quoted = !quoted,
+            (',', false) => row.push(std::mem::take(&mut field)),
+            ('\n', false) => {
+                row.push(std::mem::take(&mut field));
+                rows.push(std::mem::take(&mut row));
+            }
+            (c, _) => field.push(c),
+        }
+    }
+    rows
+}
+
 fn csv_without_run_time(path: &Path) -> Vec<Vec<String>> {
-    let text = std::fs::read_to_string(path).unwrap();
-    let rows: Vec<Vec<String>> = text.lines().map(|l| l.split(',').map(String::from).collect()).collect();
+    let rows = csv_rows(&std::fs::read_to_string(path).unwrap());
     let skip = rows[0].iter().position(|c| c == "run_time_s").unwrap();
     rows.into_iter()
         .map(|r| r.into_iter().enumerate().filter(|(k, _)| *k != skip).map(|(_, c)| c).collect())
@@ -81,6 +102,47 @@ fn plans_are_json_lines_checked_before_anything_runs() {
     assert!(!out.status.success() && text(&out).contains("has 4 jobs"), "{}", text(&out));
     let out = millpose(&["sweep", "collect", dir.path().to_str().unwrap()]);
     assert!(!out.status.success() && text(&out).contains("holds no sweep"), "{}", text(&out));
+
+    // A Latin hypercube: one point in each sixth of the range.
+    let latin = sweep_file(
+        dir.path(),
+        "sampling = \"latin\"\nsamples = 6\nseeds = \"per-job\"\n[parameters]\n\"camera.distance_mm\" = { uniform = [1200.0, 1800.0] }\n",
+    );
+    let out = millpose(&["sweep", "plan", &latin]);
+    assert!(out.status.success(), "{}", text(&out));
+    let jobs: Vec<SweepJob> =
+        String::from_utf8_lossy(&out.stdout).lines().map(|l| serde_json::from_str(l).unwrap()).collect();
+    let mut strata: Vec<i64> = jobs
+        .iter()
+        .map(|j| ((j.overrides["camera.distance_mm"].as_f64().unwrap() - 1200.0) / 100.0) as i64)
+        .collect();
+    strata.sort_unstable();
+    assert_eq!(strata, [0, 1, 2, 3, 4, 5]);
+    assert_eq!(jobs.iter().map(|j| j.seed).collect::<Vec<_>>(), [1, 2, 3, 4, 5, 6]);
+
+    // A scenario edited after planning is not run as if it were the planned one.
+    let copy = dir.path().join("cell.toml");
+    std::fs::copy(scenario(), &copy).unwrap();
+    let planned = dir.path().join("planned.toml");
+    std::fs::write(&planned, format!("name = \"p\"\nscenario = \"{}\"\nduration_s = 5.0\n", copy.display()))
+        .unwrap();
+    let plan = dir.path().join("plan.jsonl");
+    std::fs::write(&plan, millpose(&["sweep", "plan", planned.to_str().unwrap()]).stdout).unwrap();
+    let edited = std::fs::read_to_string(&copy)
+        .unwrap()
+        .replace("seed = 1", "seed = 1\n[errors]\ncamera_to_base_mm = 3.0");
+    std::fs::write(&copy, edited).unwrap();
+    let out_dir = dir.path().join("edited");
+    let out = millpose(&[
+        "sweep",
+        "run-one",
+        plan.to_str().unwrap(),
+        "--index",
+        "0",
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert!(!out.status.success() && text(&out).contains("not what was planned"), "{}", text(&out));
 }
 
 #[test]
@@ -163,16 +225,26 @@ fn a_failed_job_is_a_row_with_its_error_and_the_sweep_goes_on() {
         sweep_file(dir.path(), "methods = [\"lm\", \"ekf\"]\n[parameters]\n\"duration_s\" = [2.0, 20.0]\n");
     let out_dir = dir.path().join("out");
     let out = millpose(&["sweep", "run", &file, "--out", out_dir.to_str().unwrap()]);
-    assert!(out.status.success(), "{}", text(&out));
+    // Both jobs ran; the sweep ends with 2, the status of a sweep with failed jobs.
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
     assert!(text(&out).contains("2 jobs, 1 ran, 1 failed"), "{}", text(&out));
+    assert!(text(&out).contains("1 of 2 jobs failed"), "{}", text(&out));
     let record: JobRecord =
         serde_json::from_str(&std::fs::read_to_string(out_dir.join("job-0000/job.json")).unwrap()).unwrap();
     assert_eq!(record.status, JobStatus::Failed);
     assert!(record.error.as_deref().unwrap().contains("run longer"), "{record:?}");
-    let csv = std::fs::read_to_string(out_dir.join("sweep.csv")).unwrap();
-    let row = csv.lines().nth(1).unwrap();
-    assert!(row.starts_with("job-0000,0,failed,") && row.contains("run longer"), "{row}");
-    assert!(csv.lines().nth(2).unwrap().starts_with("job-0001,1,ok,,"), "{csv}");
+    let rows = csv_rows(&std::fs::read_to_string(out_dir.join("sweep.csv")).unwrap());
+    assert_eq!(rows.len(), 3);
+    assert_eq!(rows[1][..3], ["job-0000", "0", "failed"]);
+    assert!(rows[1][3].contains("run longer"), "{:?}", rows[1]);
+    assert_eq!(rows[2][..4], ["job-0001", "1", "ok", ""]);
+    // The swept duration_s has a column of its own beside the seconds machined.
+    let column = |name: &str| rows[0].iter().position(|c| c == name).unwrap();
+    assert_eq!(rows[0].iter().filter(|c| c.as_str() == "duration_s").count(), 1);
+    assert_eq!(
+        (rows[2][column("set.duration_s")].as_str(), rows[2][column("duration_s")].as_str()),
+        ("20.0", "20.0")
+    );
 
     // run-one reports the failure with its exit status; a job left without a record is "missing".
     let plan = out_dir.join("plan.jsonl");
@@ -188,7 +260,7 @@ fn a_failed_job_is_a_row_with_its_error_and_the_sweep_goes_on() {
     assert!(!out.status.success() && text(&out).contains("job-0000 failed"), "{}", text(&out));
     std::fs::remove_file(out_dir.join("job-0001/job.json")).unwrap();
     let out = millpose(&["sweep", "collect", out_dir.to_str().unwrap(), "--json"]);
-    assert!(out.status.success(), "{}", text(&out));
+    assert_eq!(out.status.code(), Some(2), "{}", text(&out));
     let summary: SweepSummary = serde_json::from_slice(&out.stdout).unwrap();
     assert_eq!((summary.ok, summary.failed, summary.missing), (0, 1, 1));
 }

@@ -12,6 +12,9 @@
 //! plan_seed = 1                             # random, latin: the seed of the draw of the points
 //! seeds = "per-job"                         # or [1, 2, 3], or { first = 1, count = 3 } (default: the scenario's)
 //!
+//! [set]                                     # fields with one value in every job
+//! "evaluation.train_fractions" = [0.7]
+//!
 //! [parameters]                              # dotted paths into the scenario, as `run --set` takes them
 //! "errors.camera_to_base_deg" = { uniform = [0.0, 1.0] }
 //! "camera.distance_mm" = [1200.0, 1500.0, 2000.0, 2500.0]
@@ -34,11 +37,11 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use millpose_core::correct::MethodName;
-use millpose_core::io::sweep::SweepJob;
+use millpose_core::io::sweep::{SweepJob, digest, set_values};
 use millpose_core::limits::{check_file_name, shown};
 use millpose_core::random::splitmix::SplitMix64;
 
-use crate::scenario::Scenario;
+use crate::scenario::{Scenario, ScenarioKind};
 use crate::{Error, Result};
 
 /// Most jobs a sweep may plan.
@@ -88,6 +91,9 @@ pub struct SweepFile {
     /// The seeds of each point (see the module's documentation).
     #[serde(default)]
     pub seeds: Option<toml::Value>,
+    /// Fields set to one value in every job (dotted path to value), without editing the base scenario.
+    #[serde(default)]
+    pub set: toml::Table,
     /// The swept fields.
     #[serde(default)]
     pub parameters: toml::Table,
@@ -153,6 +159,8 @@ pub struct Sweep {
     pub parameters: Vec<Parameter>,
     /// The seeds.
     pub seeds: Option<Seeds>,
+    /// The fields of `[set]`, each with its one value.
+    pub fixed: Vec<Parameter>,
 }
 
 impl Sweep {
@@ -199,6 +207,16 @@ impl Sweep {
             parameters.push(Parameter { path: path.clone(), spec });
         }
         check_paths(&parameters).map_err(|e| bad(format!("[parameters] {e}")))?;
+        let mut fixed: Vec<Parameter> = Vec::new();
+        for (path, value) in &file.set {
+            check_path(path).map_err(|e| bad(format!("[set] {}: {e}", shown(path))))?;
+            fixed.push(Parameter { path: path.clone(), spec: Spec::Values(vec![value.clone()]) });
+        }
+        let all: Vec<Parameter> = parameters.iter().chain(&fixed).cloned().collect();
+        check_paths(&all).map_err(|e| bad(format!("[set] and [parameters]: {e}")))?;
+        if let Some(p) = fixed.iter().find(|f| parameters.iter().any(|p| p.path == f.path)) {
+            return Err(bad(format!("{} is both in [set] and in [parameters]", shown(&p.path))));
+        }
         match (file.sampling, file.samples) {
             (Sampling::Grid, Some(_)) => {
                 return Err(bad(
@@ -233,7 +251,7 @@ impl Sweep {
         }
         let seeds =
             file.seeds.as_ref().map(parse_seeds).transpose().map_err(|e| bad(format!("seeds: {e}")))?;
-        Ok(Self { file, path: path.to_path_buf(), scenario_path, parameters, seeds })
+        Ok(Self { file, path: path.to_path_buf(), scenario_path, parameters, seeds, fixed })
     }
 
     /// The points: each a value for every parameter, in the parameters' order.
@@ -323,17 +341,27 @@ pub fn plan(sweep: &Sweep) -> Result<Vec<SweepJob>> {
                 })?,
             };
             let mut overrides = std::collections::BTreeMap::new();
-            let mut set = Vec::new();
-            for (p, value) in sweep.parameters.iter().zip(point) {
+            let fixed = sweep.fixed.iter().filter_map(|p| match &p.spec {
+                Spec::Values(v) => v.first().map(|v| (p, v)),
+                _ => None,
+            });
+            for (p, value) in sweep.parameters.iter().zip(point).chain(fixed) {
                 let json = serde_json::to_value(value)
                     .map_err(|e| bad(format!("[parameters] {}: {e}", shown(&p.path))))?;
                 overrides.insert(p.path.clone(), json);
-                set.push(format!("{}={value}", p.path));
             }
-            set.push(format!("seed={seed}"));
+            let set = set_values(&overrides, seed).map_err(|e| bad(format!("[parameters] {e}")))?;
             let id = format!("job-{index:0width$}");
             let scenario = Scenario::parse_with(&text, &sweep.scenario_path, &set)
                 .map_err(|e| bad(format!("{id} (--set {}): {e}", set.join(" --set "))))?;
+            if scenario.file.kind != ScenarioKind::Machining {
+                return Err(bad(format!(
+                    "{id}: a sweep runs machining scenarios; {} is a {} scenario",
+                    sweep.scenario_path.display(),
+                    scenario.file.kind
+                )));
+            }
+            let digest = digest(&scenario.resolved_toml(None)?);
             if let Some(d) = sweep.file.duration_s
                 && d > scenario.file.duration_s
             {
@@ -352,19 +380,26 @@ pub fn plan(sweep: &Sweep) -> Result<Vec<SweepJob>> {
                 duration_s: sweep.file.duration_s,
                 methods: sweep.file.methods.clone(),
                 set,
+                digest: Some(digest),
             });
         }
     }
     Ok(jobs)
 }
 
-fn parse_spec(path: &str, value: &toml::Value) -> std::result::Result<Spec, String> {
+/// A field's path must be dotted field names, and not the seed's (which `seeds` gives).
+fn check_path(path: &str) -> std::result::Result<(), String> {
     if path == "seed" {
         return Err("the seed is swept with `seeds`, not as a parameter".into());
     }
     if path.split('.').any(|p| p.is_empty() || !p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')) {
         return Err("is not a dotted path of field names (like errors.camera_to_base_mm)".into());
     }
+    Ok(())
+}
+
+fn parse_spec(path: &str, value: &toml::Value) -> std::result::Result<Spec, String> {
+    check_path(path)?;
     let number = |v: &toml::Value, what: &str| -> std::result::Result<f64, String> {
         let x = match v {
             toml::Value::Float(x) => *x,
@@ -394,18 +429,18 @@ fn parse_spec(path: &str, value: &toml::Value) -> std::result::Result<Spec, Stri
                             return Err(format!("steps must be a whole number of at least 2, not {other}"));
                         }
                     };
-                    let whole = match (&t["from"], &t["to"]) {
-                        (toml::Value::Integer(a), toml::Value::Integer(b)) => {
-                            ((b - a) % (steps as i64 - 1) == 0).then_some(*a)
-                        }
+                    // Whole numbers where both ends and the step are (and nothing overflows).
+                    let step = match (&t["from"], &t["to"]) {
+                        (toml::Value::Integer(a), toml::Value::Integer(b)) => b
+                            .checked_sub(*a)
+                            .filter(|span| span % (steps as i64 - 1) == 0)
+                            .map(|span| (*a, span / (steps as i64 - 1))),
                         _ => None,
                     };
                     let values = (0..steps)
-                        .map(|k| match (whole, &t["to"]) {
-                            (Some(a), toml::Value::Integer(b)) => {
-                                toml::Value::Integer(a + (b - a) / (steps as i64 - 1) * k as i64)
-                            }
-                            _ => toml::Value::Float(from + (to - from) * k as f64 / (steps - 1) as f64),
+                        .map(|k| match step {
+                            Some((a, step)) => toml::Value::Integer(a + step * k as i64),
+                            None => toml::Value::Float(from + (to - from) * k as f64 / (steps - 1) as f64),
                         })
                         .collect();
                     Ok(Spec::Values(values))
@@ -565,6 +600,23 @@ mod tests {
         let d = values(&points, 0);
         assert!(d.iter().all(|x| *x == 1200.0 || *x == 2400.0) && d.contains(&1200.0) && d.contains(&2400.0));
         assert!(values(&points, 1).iter().all(|x| (0.5..=1.5).contains(x)));
+    }
+
+    #[test]
+    fn fixed_fields_are_in_every_job() {
+        let s = sweep("[set]\n\"evaluation.train_fractions\" = [0.7]\n[parameters]\n\"camera.distance_mm\" = [1400.0, 1800.0]\n")
+            .unwrap();
+        let jobs = plan(&s).unwrap();
+        assert_eq!(jobs.len(), 2);
+        assert_eq!(jobs[1].set, ["camera.distance_mm=1800.0", "evaluation.train_fractions=[0.7]", "seed=1"]);
+        for (body, expected) in [
+            ("[set]\n\"errors.x\" = 1.0\n[parameters]\n\"errors.x\" = [1.0]\n", "both"),
+            ("[set]\n\"errors\" = {}\n[parameters]\n\"errors.x\" = [1.0]\n", "lies inside"),
+            ("[set]\n\"seed\" = 3\n", "seeds"),
+        ] {
+            let e = sweep(body).unwrap_err().to_string();
+            assert!(e.contains(expected), "{body}: {e}");
+        }
     }
 
     #[test]

@@ -56,3 +56,21 @@ fn process_scenarios_state_only_their_process_and_seed() {
         assert_eq!(keys, ["name", "description", "process", "duration_s", "seed"], "{}", path.display());
     }
 }
+
+#[test]
+fn shipped_sweeps_plan_jobs_that_load() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/sweeps");
+    let mut count = 0;
+    for entry in std::fs::read_dir(&dir).unwrap() {
+        let path = entry.unwrap().path();
+        if path.extension().is_none_or(|x| x != "toml") {
+            continue;
+        }
+        let sweep = millpose_sim::sweep::Sweep::load(&path).unwrap();
+        let jobs = millpose_sim::sweep::plan(&sweep).unwrap();
+        assert!(!jobs.is_empty(), "{}", path.display());
+        assert!(jobs.iter().all(|j| Path::new(&j.scenario).is_absolute()), "{}", path.display());
+        count += 1;
+    }
+    assert!(count >= 2, "{count} sweep files in {}", dir.display());
+}

@@ -44,6 +44,33 @@ pub struct SweepJob {
     pub methods: Option<Vec<MethodName>>,
     /// The same job as `millpose run` arguments: `--set` values (the overrides, then the seed).
     pub set: Vec<String>,
+    /// [`digest`] of the job's whole resolved scenario (`run --print-config` with its `--set` values) when
+    /// it was planned: `run-one` refuses to run a job whose scenario has changed since (`None`: unchecked).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub digest: Option<String>,
+}
+
+/// A 64-bit FNV-1a digest of `text` as 16 hex digits: it tells an edited file from the planned one (it is
+/// no defence against a forger).
+pub fn digest(text: &str) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in text.bytes() {
+        h ^= u64::from(b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+/// The `--set` values a job's overrides and seed mean (what the planner writes as `set`).
+pub fn set_values(overrides: &BTreeMap<String, serde_json::Value>, seed: u64) -> Result<Vec<String>, String> {
+    let mut set = Vec::with_capacity(overrides.len() + 1);
+    for (path, value) in overrides {
+        let toml =
+            toml::Value::try_from(value).map_err(|e| format!("{}: {e}", crate::limits::shown(path)))?;
+        set.push(format!("{path}={toml}"));
+    }
+    set.push(format!("seed={seed}"));
+    Ok(set)
 }
 
 /// How a job ended.
@@ -195,6 +222,7 @@ pub struct RankCorrelation {
 /// Reads a plan's job lines (`path` names the file in errors; blank lines are skipped).
 pub fn parse_plan(text: &str, path: &str) -> crate::Result<Vec<SweepJob>> {
     let mut jobs: Vec<SweepJob> = Vec::new();
+    let mut ids = std::collections::HashMap::new();
     for (number, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
             continue;
@@ -215,15 +243,26 @@ pub fn parse_plan(text: &str, path: &str) -> crate::Result<Vec<SweepJob>> {
                 ),
             ));
         }
-        if let Some(earlier) = jobs.iter().find(|j| j.id == job.id) {
+        let at = || format!("{path} line {}", number + 1);
+        if let Some(earlier) = ids.insert(job.id.clone(), job.index) {
             return Err(crate::Error::config(
-                format!("{path} line {}", number + 1),
-                format!("job id {} is also job {}'s", crate::limits::shown(&job.id), earlier.index),
+                at(),
+                format!("job id {} is also job {earlier}'s", crate::limits::shown(&job.id)),
             ));
         }
-        crate::limits::check_file_name(&job.id).map_err(|e| {
-            crate::Error::config(format!("{path} line {}", number + 1), format!("job id {e}"))
-        })?;
+        crate::limits::check_file_name(&job.id)
+            .map_err(|e| crate::Error::config(at(), format!("job id {e}")))?;
+        let expected = set_values(&job.overrides, job.seed).map_err(|e| crate::Error::config(at(), e))?;
+        if job.set != expected {
+            return Err(crate::Error::config(
+                at(),
+                format!(
+                    "its set ({}) is not what its overrides and seed say ({}): edit both, or plan again",
+                    crate::limits::capped(&job.set.join(" ")),
+                    crate::limits::capped(&expected.join(" "))
+                ),
+            ));
+        }
         jobs.push(job);
     }
     Ok(jobs)
@@ -254,7 +293,15 @@ mod tests {
             duration_s: Some(30.0),
             methods: Some(vec![MethodName::Lm, MethodName::Ekf]),
             set: vec!["camera.distance_mm=2500.0".into(), "seed=3".into()],
+            digest: Some(digest("x")),
         }
+    }
+
+    #[test]
+    fn digests_are_fnv1a_64() {
+        // The FNV-1a reference values of "" and "a".
+        assert_eq!(digest(""), "cbf29ce484222325");
+        assert_eq!(digest("a"), "af63dc4c8601ec8c");
     }
 
     #[test]
@@ -277,6 +324,10 @@ mod tests {
         let mut bad = job(0);
         bad.id = "../x".into();
         assert!(parse_plan(&plan_lines(&[bad]).unwrap(), "plan").is_err());
+        let mut edited = job(0);
+        edited.seed = 4;
+        let e = parse_plan(&plan_lines(&[edited]).unwrap(), "plan").unwrap_err().to_string();
+        assert!(e.contains("seed=3") && e.contains("seed=4"), "{e}");
         let e = parse_plan("{\"id\": 1}\n", "p").unwrap_err().to_string();
         assert!(e.contains("p line 1") && e.contains("not a sweep job"), "{e}");
     }

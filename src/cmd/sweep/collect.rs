@@ -18,7 +18,8 @@ use super::{parquet, plots, summary};
 /// (each method's median and 5-95 % over the jobs, the same for each value of each swept field, rank
 /// correlations of the errors with the fields and the drawn errors, the jobs that failed) and `plots/`
 /// (box plots of the errors and gains, E_T against each swept field and the drawn hand-eye error). A job
-/// that failed or never ran is a row with its status and error. Prints the summary.
+/// that failed or never ran is a row with its status and error. Prints the summary. Exit status: 0 when
+/// every job ran, 2 when some failed or never ran (everything is written all the same).
 ///
 /// Example: millpose sweep collect sweeps/m1-calibration
 #[derive(clap::Args, Debug)]
@@ -46,19 +47,19 @@ pub fn collect_and_report(dir: &Path, json: bool) -> Result<()> {
     let pq = dir.join("sweep.parquet");
     parquet::write(&pq, &table)?;
     let mut summary = summary::summarise(&name, &table);
-    let plots = plots::write_all(&dir.join("plots"), &table)?;
     let md = dir.join("summary.md");
     let js = dir.join("summary.json");
-    summary.files = [&csv, &pq, &md, &js]
-        .iter()
-        .map(|p| p.display().to_string())
-        .chain(plots.iter().map(|p| p.display().to_string()))
-        .collect();
+    summary.files = [&csv, &pq, &md, &js].iter().map(|p| p.display().to_string()).collect();
+    // The plots last, and a plot that cannot be drawn (no font, say) costs only itself.
+    match plots::write_all(&dir.join("plots"), &table) {
+        Ok(plots) => summary.files.extend(plots.iter().map(|p| p.display().to_string())),
+        Err(e) => eprintln!("warning: no plots: {e:#}"),
+    }
     let text = summary::markdown(&summary);
     std::fs::write(&md, &text).with_context(|| format!("writing {}", md.display()))?;
     millpose_core::io::write_json(&js, &summary)?;
     if json {
-        crate::output::line(&millpose_core::io::to_json(&summary)?)
+        crate::output::line(&millpose_core::io::to_json(&summary)?)?;
     } else {
         crate::output::stdout(&format!(
             "{text}\ntable: {} and {}\nsummary: {}\nplots: {}/\n",
@@ -66,8 +67,22 @@ pub fn collect_and_report(dir: &Path, json: bool) -> Result<()> {
             pq.display(),
             md.display(),
             dir.join("plots").display()
-        ))
+        ))?;
     }
+    if summary.failed + summary.missing > 0 {
+        return Err(crate::cmd::Exit {
+            code: 2,
+            message: format!(
+                "{} of {} jobs failed and {} never ran: their errors are in {} (the others' results too)",
+                summary.failed,
+                summary.jobs,
+                summary.missing,
+                csv.display()
+            ),
+        }
+        .into());
+    }
+    Ok(())
 }
 
 /// The jobs of DIR, each with its record and report where there are.

@@ -19,7 +19,8 @@ use super::run_one::{finished, write_record};
 /// writes (`sweep.csv`, `sweep.parquet`, `summary.md`, `summary.json`, `plots/`). Each job runs in its own
 /// process (`sweep run-one`), so one that fails, even by crashing, is recorded with its error and the others
 /// go on. Run it again to resume: jobs already done are skipped, failed and missing ones run. A DIR that
-/// holds another plan is refused (use another --out).
+/// holds another plan is refused (use another --out). Exit status: 0 when every job ran, 2 when the sweep
+/// finished with failed jobs (the table and summary say which and why), 1 for an error.
 ///
 /// Example: millpose sweep run scenarios/sweeps/m1-calibration.toml --jobs 2 --out sweeps/m1
 #[derive(clap::Args, Debug)]
@@ -157,6 +158,11 @@ fn run_child(
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(log);
+    // Mesa's CPU rasteriser starts a thread per core in every process unless told otherwise: N jobs would
+    // each start one per core. Each job gets its share (the images are the same whatever the count).
+    if std::env::var_os("LP_NUM_THREADS").is_none() {
+        command.env("LP_NUM_THREADS", threads.to_string());
+    }
     if recording {
         command.arg("--recording");
     }
@@ -222,8 +228,12 @@ impl Progress {
                 self.total
             ),
         }
-        if let (Some(bar), Some(error)) = (&self.bar, &record.error) {
-            bar.println(format!("{} failed: {}", record.job.id, millpose_core::limits::capped(error)));
+        if let Some(error) = &record.error {
+            let line = format!("  {} failed: {}", record.job.id, millpose_core::limits::capped(error));
+            match &self.bar {
+                Some(bar) => bar.println(line),
+                None => eprintln!("{line}"),
+            }
         }
     }
 

@@ -15,7 +15,7 @@ use parquet::schema::types::Type;
 use super::table::{Cell, Table};
 
 /// Columns that hold text whatever their cells (an `error` column with no error yet).
-const TEXT_COLUMNS: [&str; 3] = ["job_id", "status", "error"];
+const TEXT_COLUMNS: [&str; 4] = ["job_id", "status", "error", "skipped_methods"];
 
 #[derive(Clone, Copy, PartialEq)]
 enum Kind {

@@ -61,8 +61,11 @@ pub fn write_all(dir: &Path, table: &Table) -> Result<Vec<PathBuf>> {
     let drawn = ["drawn_camera_to_base_mm", "drawn_camera_to_base_deg"];
     for x_name in table.parameters.iter().map(String::as_str).chain(drawn) {
         let x = column(x_name);
-        if x.iter().filter(|v| v.is_finite()).count() < 2 {
-            continue;
+        let mut finite: Vec<f64> = x.iter().copied().filter(|v| v.is_finite()).collect();
+        finite.sort_by(f64::total_cmp);
+        finite.dedup();
+        if finite.len() < 2 {
+            continue; // one value (a [set] field), or none
         }
         let series: Vec<(MethodName, Vec<(f64, f64)>)> = (table.methods.iter())
             .map(|&m| {

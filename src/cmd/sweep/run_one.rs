@@ -4,7 +4,7 @@ use std::panic::AssertUnwindSafe;
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
-use millpose_core::io::sweep::{JOB_FILE, JobRecord, JobStatus, REPORT_FILE, SweepJob};
+use millpose_core::io::sweep::{JOB_FILE, JobRecord, JobStatus, REPORT_FILE, SweepJob, digest};
 use millpose_sim::scenario::{Scenario, ScenarioKind};
 
 use crate::cmd::run::{RunArgs, check_duration, machine};
@@ -139,6 +139,15 @@ fn machine_job(job: &SweepJob, dir: &Path, recording: bool, render_threads: Opti
     };
     let scenario = Scenario::load_with(&args.scenario, &args.set)
         .with_context(|| format!("reading {} with --set {}", job.scenario, job.set.join(" --set ")))?;
+    if let Some(planned) = &job.digest
+        && *planned != digest(&scenario.resolved_toml(None)?)
+    {
+        bail!(
+            "{}'s scenario is not what was planned: {} (or a file it names) has changed since; plan the sweep again",
+            job.id,
+            job.scenario
+        );
+    }
     if scenario.file.kind != ScenarioKind::Machining {
         bail!("{}: a sweep runs machining scenarios; this one is a {}", job.scenario, scenario.file.kind);
     }

@@ -54,48 +54,53 @@ fn method_spreads(table: &Table, rows: &[usize]) -> Vec<MethodSpread> {
         .collect()
 }
 
-/// The groups of rows by the value of `parameter`: each value, or for many numeric values, the quartiles.
+/// The groups of rows by the value of `parameter`: each value (exactly), or for more than [`MAX_GROUPS`]
+/// numeric values, the quartiles.
 fn groups(table: &Table, parameter: &str, rows: &[usize]) -> Vec<(String, Vec<usize>)> {
     let Some(c) = table.column(parameter) else { return Vec::new() };
-    let label = |cell: &Cell| match cell {
-        Cell::Empty => "(none)".to_string(),
-        Cell::Int(i) => i.to_string(),
-        Cell::Float(x) => format!("{}", round_sig(*x)),
-        Cell::Text(s) => s.clone(),
+    let values: Option<Vec<(f64, usize)>> =
+        rows.iter().map(|&r| table.rows[r][c].number().map(|x| (x, r))).collect();
+    let Some(mut values) = values else {
+        // Text (or some cells empty): one group per distinct cell, in the order they first come.
+        let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
+        let mut at = std::collections::HashMap::new();
+        for &r in rows {
+            let label = match &table.rows[r][c] {
+                Cell::Empty => "(none)".to_string(),
+                Cell::Int(i) => i.to_string(),
+                Cell::Float(x) => x.to_string(),
+                Cell::Text(s) => s.clone(),
+            };
+            let k = *at.entry(label.clone()).or_insert_with(|| {
+                groups.push((label, Vec::new()));
+                groups.len() - 1
+            });
+            groups[k].1.push(r);
+        }
+        return groups;
     };
-    let numeric = rows.iter().all(|&r| table.rows[r][c].number().is_some());
-    let mut distinct: Vec<String> = Vec::new();
-    for &r in rows {
-        let l = label(&table.rows[r][c]);
-        if !distinct.contains(&l) {
-            distinct.push(l);
+    values.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let distinct = values.windows(2).filter(|w| w[0].0 != w[1].0).count() + usize::from(!values.is_empty());
+    if distinct <= MAX_GROUPS {
+        let mut groups: Vec<(String, Vec<usize>)> = Vec::new();
+        let mut last = None;
+        for (x, r) in values {
+            if last != Some(x) {
+                groups.push((x.to_string(), Vec::new()));
+                last = Some(x);
+            }
+            if let Some(g) = groups.last_mut() {
+                g.1.push(r);
+            }
         }
+        return groups;
     }
-    if distinct.len() <= MAX_GROUPS || !numeric {
-        if numeric {
-            distinct
-                .sort_by(|a, b| a.parse::<f64>().unwrap_or(0.0).total_cmp(&b.parse::<f64>().unwrap_or(0.0)));
-        }
-        return (distinct.into_iter())
-            .map(|l| {
-                let members = rows.iter().copied().filter(|&r| label(&table.rows[r][c]) == l).collect();
-                (l, members)
-            })
-            .collect();
-    }
-    let mut by_value: Vec<usize> = rows.to_vec();
-    by_value.sort_by(|&a, &b| {
-        let (x, y) = (table.rows[a][c].number().unwrap_or(0.0), table.rows[b][c].number().unwrap_or(0.0));
-        x.total_cmp(&y)
-    });
-    let n = by_value.len();
+    let n = values.len();
     (0..4)
         .map(|q| {
-            let members: Vec<usize> = by_value[q * n / 4..(q + 1) * n / 4].to_vec();
-            let value = |r: usize| table.rows[r][c].number().unwrap_or(0.0);
-            let (lo, hi) =
-                (members.first().map_or(0.0, |&r| value(r)), members.last().map_or(0.0, |&r| value(r)));
-            (format!("[{}, {}]", round_sig(lo), round_sig(hi)), members)
+            let part = &values[q * n / 4..(q + 1) * n / 4];
+            let (lo, hi) = (part.first().map_or(0.0, |v| v.0), part.last().map_or(0.0, |v| v.0));
+            (format!("[{}, {}]", round_sig(lo), round_sig(hi)), part.iter().map(|v| v.1).collect())
         })
         .collect()
 }
@@ -167,7 +172,14 @@ pub fn summarise(name: &str, table: &Table) -> SweepSummary {
             },
         })
         .collect();
+    // A field with one value in every job (a `[set]` field) shows no effect.
+    let varied = |c: &String| {
+        let k = table.column(c);
+        let first = k.and_then(|k| ok.first().map(|&r| &table.rows[r][k]));
+        k.is_some_and(|k| ok.iter().any(|&r| Some(&table.rows[r][k]) != first))
+    };
     let parameters = (table.parameters.iter())
+        .filter(|p| varied(p))
         .map(|p| ParameterEffect {
             parameter: p.clone(),
             groups: (groups(table, p, &ok).into_iter())
@@ -180,7 +192,7 @@ pub fn summarise(name: &str, table: &Table) -> SweepSummary {
         })
         .collect();
     let drawn = table.columns.iter().filter(|c| c.starts_with("drawn_"));
-    let rank_correlations = (table.parameters.iter().chain(drawn))
+    let rank_correlations = (table.parameters.iter().filter(|p| varied(p)).chain(drawn))
         .filter(|c| {
             ok.iter()
                 .filter(|&&r| table.column(c).is_some_and(|k| table.rows[r][k].number().is_some()))

@@ -3,7 +3,8 @@
 //!
 //! Columns, in this order: `job_id`, `index`, `status` (`ok`, `failed`, or `missing`: planned, never
 //! recorded), `error`, `seed`, one per swept field (its dotted path), `duration_s`, `rows`,
-//! `skipped_methods` (the methods a short run could not train, with why), then for each
+//! `skipped_methods` (the methods a short run could not train, with why; a swept field named like one of
+//! these columns is `set.<name>`), then for each
 //! method `<m>_et_mm`, `<m>_er_deg` (the paper's metric, mean over the splits), `<m>_p95_mm`, `<m>_p95_deg`
 //! (95th percentile of the per-sample errors), `<m>_gain_et_pct` and `<m>_gain_er_pct` (the reduction from
 //! LM's, in %; not for `lm`), then the detection statistics (`frames`, `frames_with_pose`,
@@ -85,7 +86,7 @@ pub struct Table {
     pub columns: Vec<String>,
     /// Rows, each one cell per column.
     pub rows: Vec<Vec<Cell>>,
-    /// The swept fields (columns of their own).
+    /// The columns of the swept fields ([`parameter_column`]).
     pub parameters: Vec<String>,
     /// The methods (in the order of first appearance).
     pub methods: Vec<MethodName>,
@@ -106,22 +107,21 @@ pub fn build(rows: &[JobRow]) -> Table {
         .collect::<BTreeSet<_>>()
         .into_iter()
         .collect();
+    // The methods in the plan's order, then any other a report names (a plan that leaves them to the
+    // scenario).
+    let planned = rows.iter().flat_map(|r| r.job.methods.iter().flatten().copied());
+    let named = (rows.iter())
+        .flat_map(|r| r.report.iter().flat_map(|d| d.processes.iter()))
+        .flat_map(|p| p.methods.iter().map(|m| m.method));
     let mut methods: Vec<MethodName> = Vec::new();
-    for row in rows {
-        let named = row
-            .report
-            .iter()
-            .flat_map(|d| d.processes.iter())
-            .flat_map(|p| p.methods.iter().map(|m| m.method));
-        let planned = row.job.methods.iter().flatten().copied();
-        for m in named.chain(planned) {
-            if !methods.contains(&m) {
-                methods.push(m);
-            }
+    for m in planned.chain(named) {
+        if !methods.contains(&m) {
+            methods.push(m);
         }
     }
     let mut columns: Vec<String> = ["job_id", "index", "status", "error", "seed"].map(String::from).to_vec();
-    columns.extend(parameters.iter().cloned());
+    let parameter_columns: Vec<String> = parameters.iter().map(|p| parameter_column(p)).collect();
+    columns.extend(parameter_columns.iter().cloned());
     columns.extend(["duration_s", "rows", "skipped_methods"].map(String::from));
     for m in &methods {
         for figure in ["et_mm", "er_deg", "p95_mm", "p95_deg"] {
@@ -137,7 +137,16 @@ pub fn build(rows: &[JobRow]) -> Table {
     columns.extend(["tracker_um", "run_time_s"].map(String::from));
 
     let table_rows = rows.iter().map(|row| cells(row, &parameters, &methods)).collect();
-    Table { columns, rows: table_rows, parameters, methods }
+    Table { columns, rows: table_rows, parameters: parameter_columns, methods }
+}
+
+/// The fixed columns a swept field's column could be confused with.
+const FIXED: [&str; 3] = ["duration_s", "rows", "index"];
+
+/// The column of a swept field: its dotted path, or `set.<path>` where that is a fixed column's name
+/// (`duration_s` swept is `set.duration_s`; `duration_s` stays the seconds machined).
+pub fn parameter_column(path: &str) -> String {
+    if FIXED.contains(&path) { format!("set.{path}") } else { path.to_string() }
 }
 
 const DETECTION: [&str; 7] = [
@@ -245,9 +254,8 @@ pub fn csv(table: &Table) -> String {
                 Cell::Float(x) if x.is_finite() => {
                     let _ = write!(text, "{x:?}");
                 }
-                Cell::Float(x) => {
-                    let _ = write!(text, "{x}");
-                }
+                // A non-finite figure is no value, as in the Parquet file.
+                Cell::Float(_) => {}
                 Cell::Text(s) => field(&mut text, s),
             }
         }
