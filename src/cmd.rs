@@ -2,6 +2,7 @@
 
 pub mod detect;
 pub mod evaluate;
+pub mod fidelity;
 pub mod pose;
 pub mod refine_target;
 pub mod render;

@@ -13,12 +13,14 @@
 //! | `run --json` of a calibration | [`run::CalibrationRunDocument`] | `run` | scripts |
 //! | `refine-target --json` | [`refine::RefineDocument`] | `refine-target` | scripts |
 //! | `render --json` | [`truth::RenderSummary`] | `render` | scripts |
+//! | `fidelity --json` | [`fidelity::FidelityDocument`] | `fidelity` | scripts, tests |
 //! | `plan.jsonl`, `sweep plan` | [`sweep::SweepJob`] lines | `sweep plan`, `sweep run` | `sweep run-one`, `scripts/sweep_ray.py` |
 //! | `job.json` of a sweep job | [`sweep::JobRecord`] | `sweep run-one`, `sweep run` | `sweep collect` |
 //!
 //! Poses in files are [`pose_mm::PoseMm`]: a rotation matrix by rows and a translation in mm.
 
 pub mod detections;
+pub mod fidelity;
 pub mod pose_mm;
 pub mod posed_images;
 pub mod refine;

@@ -14,6 +14,7 @@ pub mod correct;
 pub mod dataset;
 pub mod error;
 pub mod eval;
+pub mod fidelity;
 pub mod image;
 pub mod io;
 pub mod limits;

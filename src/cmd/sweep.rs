@@ -22,8 +22,8 @@ use crate::cmd::whole;
 ///
 /// A `SWEEP.toml` names a base scenario, the fields to vary (lists, ranges `{ from, to, steps }`,
 /// distributions `{ uniform = [a, b] }` or `{ log_uniform = [a, b] }`), how to choose the points (`grid`,
-/// `random`, `latin`), the seeds, the methods and the seconds machined; `docs/sweeps.md` and
-/// `scenarios/sweeps/` have examples.
+/// `random`, `latin`), the seeds, fields set alike in every job (`[set]`), the methods and the seconds
+/// machined; `docs/sweeps.md` and `scenarios/sweeps/` have examples.
 ///
 /// The steps: `sweep plan` prints the jobs (JSON lines); `sweep run-one` runs one job (what a Slurm array
 /// task or a Ray task calls); `sweep collect` merges the jobs' reports into one table (CSV and Parquet), a
@@ -47,11 +47,12 @@ enum SweepCommand {
 }
 
 /// Print the jobs of a sweep, one JSON line each: `{"id", "index", "sweep", "scenario", "overrides",
-/// "seed", "duration_s", "methods", "set"}`.
+/// "seed", "duration_s", "methods", "set", "digest"}`.
 ///
 /// Every job is checked as it will run (its scenario loaded with its fields changed), so a bad value is an
 /// error now, naming the job, and not hours later. `set` is the same job as `millpose run SCENARIO --set
-/// ...` arguments. Save the lines (`> plan.jsonl`) for `sweep run-one`.
+/// ...` arguments; `digest` identifies the job's resolved scenario, which `run-one` checks. Save the lines
+/// (`> plan.jsonl`) for `sweep run-one`.
 ///
 /// Example: millpose sweep plan scenarios/sweeps/m1-calibration.toml > plan.jsonl
 #[derive(clap::Args, Debug)]

@@ -114,10 +114,9 @@ fn box_plot(path: &Path, title: &str, panels: &[Panel; 2]) -> Result<()> {
                 (!s.is_empty()).then(|| [q(0.05), q(0.25), q(0.5), q(0.75), q(0.95)])
             })
             .collect();
-        let (lo, hi) = quartiles
-            .iter()
-            .flatten()
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), q| (lo.min(q[0]), hi.max(q[4])));
+        // Every cell in sight, not only the whiskers' range.
+        let (lo, hi) = (boxes.iter().flat_map(|(_, v)| v.iter()).filter(|x| x.is_finite()))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), x| (lo.min(*x), hi.max(*x)));
         let (lo, hi) =
             if lo.is_finite() && hi > lo { (lo, hi) } else { (lo.min(0.0) - 1.0, hi.max(0.0) + 1.0) };
         let pad = (hi - lo) * 0.08;
@@ -194,20 +193,29 @@ fn scatter(path: &Path, x_name: &str, series: &[(MethodName, Vec<(f64, f64)>)]) 
         &("sans-serif", 24).into_text_style(&top),
         (20, 10),
     )?;
+    // A log scale: LM's error and the corrected ones lie orders of magnitude apart.
+    let series: Vec<(MethodName, Vec<(f64, f64)>)> =
+        series.iter().map(|(m, p)| (*m, p.iter().copied().filter(|(_, y)| *y > 0.0).collect())).collect();
     let points = series.iter().flat_map(|(_, p)| p.iter());
-    let (x0, x1, y1) = points.fold((f64::INFINITY, f64::NEG_INFINITY, 0.0f64), |(a, b, c), &(x, y)| {
-        (a.min(x), b.max(x), c.max(y))
-    });
+    let (x0, x1, y0, y1) = points.fold(
+        (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY),
+        |(a, b, c, d), &(x, y)| (a.min(x), b.max(x), c.min(y), d.max(y)),
+    );
     let (x0, x1) =
         if x1 > x0 { (x0 - 0.04 * (x1 - x0), x1 + 0.04 * (x1 - x0)) } else { (x0 - 1.0, x0 + 1.0) };
-    let y1 = if y1 > 0.0 { y1 * 1.08 } else { 1.0 };
+    let (y0, y1) = if y1 >= y0 && y0 > 0.0 { (y0 / 1.3, y1 * 1.3) } else { (0.01, 100.0) };
     let mut chart = ChartBuilder::on(&body)
         .margin(12)
         .x_label_area_size(45)
         .y_label_area_size(70)
-        .build_cartesian_2d(x0..x1, 0.0..y1)?;
-    chart.configure_mesh().x_desc(x_name).y_desc("E_T (mm)").label_style(("sans-serif", 16)).draw()?;
-    for (m, p) in series {
+        .build_cartesian_2d(x0..x1, (y0..y1).log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc(x_name)
+        .y_desc("E_T (mm, log scale)")
+        .label_style(("sans-serif", 16))
+        .draw()?;
+    for (m, p) in &series {
         let c = colour(*m);
         chart
             .draw_series(p.iter().map(|&xy| Circle::new(xy, 5, c.filled())))?

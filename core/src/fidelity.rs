@@ -1,0 +1,523 @@
+//! The statistics of a recording's LM pose error that tell a real cell's recording from the twin's: how much
+//! of the error a bias, a linear map of the pose, or of the pose and torques removes, how it is correlated
+//! in time and with the motion, how late the camera is, how often the error jumps, and how much the torques
+//! vary. `millpose fidelity` prints them side by side with a reference (the real process) and says which fall
+//! inside the bands a faithful twin must meet ([`bands`]).
+//!
+//! The definitions are those of `../shared/checks/fidelity_stats.py` (the reference implementation, tested
+//! against it on the public dataset): e = LM - truth per row (mm, deg, angles wrapped to [-180, 180)); the
+//! paper's metric (norm of the per-axis mean |e|) averaged over the 30/50/70 % training splits, validated on
+//! the rows after the split.
+
+use nalgebra::DMatrix;
+use serde::{Deserialize, Serialize};
+
+use crate::linalg::lstsq;
+use crate::recording::Recording;
+use crate::{Error, Result};
+
+/// The training splits the statistics average over (the paper's).
+pub const SPLITS: [f64; 3] = [0.3, 0.5, 0.7];
+
+/// Fewest rows the statistics are computed on.
+pub const MIN_ROWS: usize = 100;
+
+/// The statistics of one recording (the key names are the reference script's).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FidelityStats {
+    /// The paper's E_T of the uncorrected LM pose, mm.
+    pub raw_et: f64,
+    /// The paper's E_R of the uncorrected LM pose, deg.
+    pub raw_er: f64,
+    /// E_T after subtracting the training rows' mean error, mm.
+    pub bias_et: f64,
+    /// E_T after a least-squares map of the 6 LM pose values and a constant (fitted on the training rows).
+    pub pose_et: f64,
+    /// E_T after a least-squares map of the pose, the 6 torques and a constant.
+    pub posetq_et: f64,
+    /// E_R after the same map.
+    pub posetq_er: f64,
+    /// Share of the validation rows' mean-square position error that the bias alone removes.
+    pub bias_share: f64,
+    /// Lag-1 autocorrelation of the position residual after pose + torques (all rows), mean of x, y, z.
+    pub lag1_acf: f64,
+    /// Time shift d (s) minimising the variance of LM(t) - truth(t + d) over positions; d < 0: LM late.
+    pub offset_s: f64,
+    /// Correlation of the position error with the tool's velocity, mean of x, y, z.
+    pub corr_ev: f64,
+    /// Share of sample-to-sample jumps of the residual beyond 5 robust sigmas, mean of x, y, z.
+    pub jump_share: f64,
+    /// Standard deviation of joint torque 1, N m.
+    pub tq_std_1: f64,
+    /// The same, joint 2.
+    pub tq_std_2: f64,
+    /// The same, joint 3.
+    pub tq_std_3: f64,
+    /// The same, joint 4.
+    pub tq_std_4: f64,
+    /// The same, joint 5.
+    pub tq_std_5: f64,
+    /// The same, joint 6.
+    pub tq_std_6: f64,
+    /// Rows of the recording.
+    pub rows: usize,
+}
+
+/// What the linear maps are fitted on.
+#[derive(Clone, Copy, PartialEq)]
+enum Design {
+    Bias,
+    Pose,
+    PoseTorques,
+}
+
+/// The rows of a recording in the dataset's units: LM pose, truth, torques, and the error (LM - truth,
+/// angles wrapped).
+struct Rows {
+    lm: Vec<[f64; 6]>,
+    truth: Vec<[f64; 6]>,
+    torques: Vec<[f64; 6]>,
+    error: Vec<[f64; 6]>,
+}
+
+/// `a` wrapped to [-180, 180) degrees.
+fn wrap_deg(a: f64) -> f64 {
+    (a + 180.0).rem_euclid(360.0) - 180.0
+}
+
+/// numpy's `unwrap` of angles in degrees (steps of more than 180 deg taken the short way round).
+fn unwrap_deg(values: &[f64]) -> Vec<f64> {
+    let pi = std::f64::consts::PI;
+    let mut out = Vec::with_capacity(values.len());
+    let mut correction = 0.0;
+    for (i, v) in values.iter().enumerate() {
+        let p = v.to_radians();
+        if i > 0 {
+            let d = p - values[i - 1].to_radians();
+            let mut dmod = (d + pi).rem_euclid(2.0 * pi) - pi;
+            if dmod == -pi && d > 0.0 {
+                dmod = pi;
+            }
+            if d.abs() >= pi {
+                correction += dmod - d;
+            }
+        }
+        out.push((p + correction).to_degrees());
+    }
+    out
+}
+
+/// The paper's metric of `e`: the norms of the per-axis mean |e| of positions and of angles.
+fn paper(e: &[[f64; 6]]) -> (f64, f64) {
+    let n = e.len().max(1) as f64;
+    let mut m = [0.0; 6];
+    for row in e {
+        for j in 0..6 {
+            m[j] += row[j].abs() / n;
+        }
+    }
+    ((m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt(), (m[3] * m[3] + m[4] * m[4] + m[5] * m[5]).sqrt())
+}
+
+fn mean(v: &[f64]) -> f64 {
+    v.iter().sum::<f64>() / v.len().max(1) as f64
+}
+
+/// Population standard deviation (numpy's default).
+fn std(v: &[f64]) -> f64 {
+    let m = mean(v);
+    (v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len().max(1) as f64).sqrt()
+}
+
+/// numpy's median (the mean of the two middle values for an even count).
+fn median(v: &[f64]) -> f64 {
+    let mut s = v.to_vec();
+    crate::stats::median_midpoint(&mut s)
+}
+
+fn pearson(a: &[f64], b: &[f64]) -> f64 {
+    let (ma, mb) = (mean(a), mean(b));
+    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
+    for (x, y) in a.iter().zip(b) {
+        sab += (x - ma) * (y - mb);
+        saa += (x - ma) * (x - ma);
+        sbb += (y - mb) * (y - mb);
+    }
+    if saa > 0.0 && sbb > 0.0 { sab / (saa * sbb).sqrt() } else { 0.0 }
+}
+
+impl Rows {
+    fn of(recording: &Recording) -> Self {
+        let lm: Vec<[f64; 6]> = recording.samples.iter().map(|s| s.camera_lm.to_dataset_row()).collect();
+        let truth: Vec<[f64; 6]> = recording.samples.iter().map(|s| s.truth.to_dataset_row()).collect();
+        let torques = recording.samples.iter().map(|s| s.torques_nm).collect();
+        let error = (lm.iter().zip(&truth))
+            .map(|(l, t)| std::array::from_fn(|j| if j < 3 { l[j] - t[j] } else { wrap_deg(l[j] - t[j]) }))
+            .collect();
+        Self { lm, truth, torques, error }
+    }
+
+    /// The design matrix of `design`: a constant, then the LM pose (angles unwrapped), then the torques.
+    fn design(&self, design: Design) -> DMatrix<f64> {
+        let n = self.lm.len();
+        let cols = match design {
+            Design::Bias => 1,
+            Design::Pose => 7,
+            Design::PoseTorques => 13,
+        };
+        let mut x = DMatrix::from_element(n, cols, 1.0);
+        if design == Design::Bias {
+            return x;
+        }
+        for j in 0..6 {
+            let column: Vec<f64> = self.lm.iter().map(|r| r[j]).collect();
+            let column = if j >= 3 { unwrap_deg(&column) } else { column };
+            for (i, v) in column.iter().enumerate() {
+                x[(i, 1 + j)] = *v;
+            }
+        }
+        if design == Design::PoseTorques {
+            for (i, t) in self.torques.iter().enumerate() {
+                for j in 0..6 {
+                    x[(i, 7 + j)] = t[j];
+                }
+            }
+        }
+        x
+    }
+
+    /// The error less its least-squares fit on `design`, fitted on the first `k` rows (standardised by
+    /// their mean and standard deviation; a constant column stays as it is).
+    fn residual(&self, design: Design, k: usize) -> Result<Vec<[f64; 6]>> {
+        let mut x = self.design(design);
+        let (n, cols) = x.shape();
+        for c in 1..cols {
+            let column: Vec<f64> = (0..k).map(|i| x[(i, c)]).collect();
+            let (mu, sd) = (mean(&column), std(&column));
+            let sd = if sd == 0.0 { 1.0 } else { sd };
+            for i in 0..n {
+                x[(i, c)] = (x[(i, c)] - mu) / sd;
+            }
+        }
+        let y = DMatrix::from_fn(n, 6, |i, j| self.error[i][j]);
+        let w = lstsq(&x.rows(0, k).into_owned(), &y.rows(0, k).into_owned(), "fidelity fit")?;
+        let fit = &x * &w;
+        Ok((0..n).map(|i| std::array::from_fn(|j| self.error[i][j] - fit[(i, j)])).collect())
+    }
+}
+
+/// The statistics of `recording` (rows at `recording.sample_period_secs`).
+pub fn stats(recording: &Recording) -> Result<FidelityStats> {
+    let n = recording.len();
+    if n < MIN_ROWS {
+        return Err(Error::TooFewRows {
+            what: format!("the fidelity statistics of {}", recording.name),
+            required: MIN_ROWS,
+            actual: n,
+        });
+    }
+    let rows = Rows::of(recording);
+    let mut raw = Vec::new();
+    let (mut bias, mut pose, mut posetq, mut share) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for fraction in SPLITS {
+        let k = (fraction * n as f64).floor() as usize;
+        raw.push(paper(&rows.error[k..]));
+        let r = rows.residual(Design::Bias, k)?;
+        bias.push(paper(&r[k..]));
+        let ms = |e: &[[f64; 6]]| -> f64 {
+            (0..3).map(|j| e.iter().map(|row| row[j] * row[j]).sum::<f64>() / e.len() as f64).sum()
+        };
+        share.push(1.0 - ms(&r[k..]) / ms(&rows.error[k..]));
+        pose.push(paper(&rows.residual(Design::Pose, k)?[k..]));
+        posetq.push(paper(&rows.residual(Design::PoseTorques, k)?[k..]));
+    }
+    let avg = |v: &[(f64, f64)], second: bool| {
+        mean(&v.iter().map(|p| if second { p.1 } else { p.0 }).collect::<Vec<_>>())
+    };
+
+    let residual = rows.residual(Design::PoseTorques, n)?;
+    let axis = |e: &[[f64; 6]], j: usize| -> Vec<f64> { e.iter().map(|r| r[j]).collect() };
+    let lag1 = mean(
+        &(0..3)
+            .map(|j| {
+                let r = axis(&residual, j);
+                let m = mean(&r);
+                let c: Vec<f64> = r.iter().map(|v| v - m).collect();
+                let num: f64 = c.windows(2).map(|w| w[0] * w[1]).sum();
+                let den: f64 = c.iter().map(|v| v * v).sum();
+                if den > 0.0 { num / den } else { 0.0 }
+            })
+            .collect::<Vec<_>>(),
+    );
+
+    let period = recording.sample_period_secs;
+    let offset_s = time_offset(&rows, period);
+
+    let velocity: Vec<Vec<f64>> = (0..3).map(|j| gradient(&axis(&rows.truth, j), period)).collect();
+    let corr_ev = mean(&(0..3).map(|j| pearson(&axis(&rows.error, j), &velocity[j])).collect::<Vec<_>>());
+
+    let jump_share = mean(
+        &(0..3)
+            .map(|j| {
+                let r = axis(&residual, j);
+                let jumps: Vec<f64> = r.windows(2).map(|w| w[1] - w[0]).collect();
+                let m = median(&jumps);
+                let d: Vec<f64> = jumps.iter().map(|v| v - m).collect();
+                let sigma = 1.4826 * median(&d.iter().map(|v| v.abs()).collect::<Vec<_>>());
+                if sigma > 0.0 {
+                    d.iter().filter(|v| v.abs() > 5.0 * sigma).count() as f64 / d.len() as f64
+                } else {
+                    0.0
+                }
+            })
+            .collect::<Vec<_>>(),
+    );
+    let tq: Vec<f64> = (0..6).map(|j| std(&axis(&rows.torques, j))).collect();
+    Ok(FidelityStats {
+        raw_et: avg(&raw, false),
+        raw_er: avg(&raw, true),
+        bias_et: avg(&bias, false),
+        pose_et: avg(&pose, false),
+        posetq_et: avg(&posetq, false),
+        posetq_er: avg(&posetq, true),
+        bias_share: mean(&share),
+        lag1_acf: lag1,
+        offset_s,
+        corr_ev,
+        jump_share,
+        tq_std_1: tq[0],
+        tq_std_2: tq[1],
+        tq_std_3: tq[2],
+        tq_std_4: tq[3],
+        tq_std_5: tq[4],
+        tq_std_6: tq[5],
+        rows: n,
+    })
+}
+
+/// The series the statistics are made of, for plots: per row, the position error (LM - truth), what the
+/// pose + torques map leaves of it (fitted on all rows), and the tool's velocity, mm and mm/s.
+pub struct Series {
+    /// LM - truth, mm.
+    pub error_mm: Vec<[f64; 3]>,
+    /// The error less its pose + torques fit, mm.
+    pub residual_mm: Vec<[f64; 3]>,
+    /// The true tool's velocity, mm/s.
+    pub velocity_mm_s: Vec<[f64; 3]>,
+}
+
+/// The series of `recording` (see [`Series`]).
+pub fn series(recording: &Recording) -> Result<Series> {
+    if recording.len() < MIN_ROWS {
+        return Err(Error::TooFewRows {
+            what: format!("the fidelity series of {}", recording.name),
+            required: MIN_ROWS,
+            actual: recording.len(),
+        });
+    }
+    let rows = Rows::of(recording);
+    let residual = rows.residual(Design::PoseTorques, rows.lm.len())?;
+    let v: Vec<Vec<f64>> = (0..3)
+        .map(|j| gradient(&rows.truth.iter().map(|r| r[j]).collect::<Vec<_>>(), recording.sample_period_secs))
+        .collect();
+    Ok(Series {
+        error_mm: rows.error.iter().map(|e| [e[0], e[1], e[2]]).collect(),
+        residual_mm: residual.iter().map(|e| [e[0], e[1], e[2]]).collect(),
+        velocity_mm_s: (0..rows.lm.len()).map(|i| [v[0][i], v[1][i], v[2][i]]).collect(),
+    })
+}
+
+/// numpy's `gradient` with spacing `h`: central differences inside, one-sided at the ends.
+pub fn gradient(f: &[f64], h: f64) -> Vec<f64> {
+    let n = f.len();
+    if n < 2 {
+        return vec![0.0; n];
+    }
+    (0..n)
+        .map(|i| match i {
+            0 => (f[1] - f[0]) / h,
+            i if i == n - 1 => (f[n - 1] - f[n - 2]) / h,
+            i => (f[i + 1] - f[i - 1]) / (2.0 * h),
+        })
+        .collect()
+}
+
+/// The shift d in [-0.3, 0.3] s (steps of 5 ms) minimising the summed variance over x, y, z of LM(t) -
+/// truth(t + d), truth interpolated linearly between its rows, over the rows where t + d lies inside the
+/// recording; rounded to 1 ms.
+fn time_offset(rows: &Rows, period: f64) -> f64 {
+    let n = rows.lm.len();
+    let t: Vec<f64> = (0..n).map(|i| i as f64 * period).collect();
+    let last = t[n - 1];
+    let mut best = (f64::INFINITY, 0.0);
+    for step in 0..=120 {
+        let d = -0.3 + step as f64 * 0.005;
+        let mut total = 0.0;
+        for j in 0..3 {
+            let (mut sum, mut sum2, mut count) = (0.0, 0.0, 0usize);
+            for i in 0..n {
+                let x = t[i] + d;
+                if !(0.0..=last).contains(&x) {
+                    continue;
+                }
+                // The row at or before x (t is uniform; rounding checked both ways).
+                let mut k = ((x / period).floor() as usize).min(n - 1);
+                while k > 0 && t[k] > x {
+                    k -= 1;
+                }
+                while k + 1 < n && t[k + 1] <= x {
+                    k += 1;
+                }
+                let g = if k + 1 < n {
+                    let slope = (rows.truth[k + 1][j] - rows.truth[k][j]) / (t[k + 1] - t[k]);
+                    slope * (x - t[k]) + rows.truth[k][j]
+                } else {
+                    rows.truth[k][j]
+                };
+                let v = rows.lm[i][j] - g;
+                sum += v;
+                sum2 += v * v;
+                count += 1;
+            }
+            if count > 0 {
+                let m = sum / count as f64;
+                total += sum2 / count as f64 - m * m;
+            }
+        }
+        if total < best.0 {
+            best = (total, d);
+        }
+    }
+    (best.1 * 1000.0).round() / 1000.0
+}
+
+/// How a figure of a twin's recording is judged against the real one's.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case")]
+pub enum Band {
+    /// The ratio to the reference lies in `[low, high]`.
+    Ratio {
+        /// Lowest ratio.
+        low: f64,
+        /// Highest ratio.
+        high: f64,
+    },
+    /// The value itself is at most `max`.
+    AtMost {
+        /// The largest value.
+        max: f64,
+    },
+    /// The value is within `within` of the reference.
+    Difference {
+        /// The largest difference.
+        within: f64,
+    },
+    /// The value has the reference's sign where the reference is beyond `beyond` in size.
+    SameSign {
+        /// Below this size the reference's sign is not judged.
+        beyond: f64,
+    },
+}
+
+impl Band {
+    /// Whether `value` meets the band against `reference` (`None`: not judged).
+    pub fn inside(self, value: f64, reference: f64) -> Option<bool> {
+        match self {
+            Band::Ratio { low, high } => {
+                (reference != 0.0).then(|| (low..=high).contains(&(value / reference)))
+            }
+            Band::AtMost { max } => Some(value <= max),
+            Band::Difference { within } => Some((value - reference).abs() <= within + 1e-12),
+            Band::SameSign { beyond } => {
+                (reference.abs() > beyond).then(|| value.signum() == reference.signum())
+            }
+        }
+    }
+
+    /// The band in words.
+    pub fn describe(self) -> String {
+        match self {
+            Band::Ratio { low, high } => format!("{low}-{high}x"),
+            Band::AtMost { max } => format!("<= {max}"),
+            Band::Difference { within } => format!("+-{within}"),
+            Band::SameSign { beyond } => format!("same sign beyond +-{beyond}"),
+        }
+    }
+}
+
+/// The bands a faithful twin meets against the real process (issue 17's "done when").
+pub fn bands() -> Vec<(&'static str, Band)> {
+    let ratio = |low, high| Band::Ratio { low, high };
+    vec![
+        ("raw_et", ratio(0.6, 1.6)),
+        ("raw_er", ratio(0.5, 2.0)),
+        ("posetq_et", ratio(0.6, 1.6)),
+        ("bias_share", Band::AtMost { max: 0.25 }),
+        ("lag1_acf", Band::Difference { within: 0.15 }),
+        ("offset_s", Band::Difference { within: 0.03 }),
+        ("corr_ev", Band::SameSign { beyond: 0.2 }),
+        ("jump_share", ratio(0.3, 3.0)),
+        ("tq_std_1", ratio(0.5, 2.0)),
+        ("tq_std_2", ratio(0.5, 2.0)),
+        ("tq_std_3", ratio(0.5, 2.0)),
+        ("tq_std_4", ratio(0.5, 2.0)),
+        ("tq_std_5", ratio(0.5, 2.0)),
+        ("tq_std_6", ratio(0.5, 2.0)),
+    ]
+}
+
+impl FidelityStats {
+    /// The figures by name, in the reference script's order.
+    pub fn figures(&self) -> Vec<(&'static str, f64)> {
+        vec![
+            ("raw_et", self.raw_et),
+            ("raw_er", self.raw_er),
+            ("bias_et", self.bias_et),
+            ("pose_et", self.pose_et),
+            ("posetq_et", self.posetq_et),
+            ("posetq_er", self.posetq_er),
+            ("bias_share", self.bias_share),
+            ("lag1_acf", self.lag1_acf),
+            ("offset_s", self.offset_s),
+            ("corr_ev", self.corr_ev),
+            ("jump_share", self.jump_share),
+            ("tq_std_1", self.tq_std_1),
+            ("tq_std_2", self.tq_std_2),
+            ("tq_std_3", self.tq_std_3),
+            ("tq_std_4", self.tq_std_4),
+            ("tq_std_5", self.tq_std_5),
+            ("tq_std_6", self.tq_std_6),
+            ("rows", self.rows as f64),
+        ]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn unwrap_and_wrap_follow_numpy() {
+        assert_eq!(wrap_deg(190.0), -170.0);
+        assert_eq!(wrap_deg(-180.0), -180.0);
+        assert_eq!(wrap_deg(180.0), -180.0);
+        let u = unwrap_deg(&[170.0, -175.0, -160.0, 175.0]);
+        let expected = [170.0, 185.0, 200.0, 175.0];
+        assert!(u.iter().zip(expected).all(|(a, b)| (a - b).abs() < 1e-9), "{u:?}");
+    }
+
+    #[test]
+    fn gradients_are_numpys() {
+        assert_eq!(gradient(&[1.0, 2.0, 4.0, 7.0], 0.5), [2.0, 3.0, 5.0, 6.0]);
+    }
+
+    #[test]
+    fn bands_judge_as_the_issue_says() {
+        assert_eq!(Band::Ratio { low: 0.6, high: 1.6 }.inside(1.0, 2.0), Some(false));
+        assert_eq!(Band::Ratio { low: 0.6, high: 1.6 }.inside(1.5, 2.0), Some(true));
+        assert_eq!(Band::Difference { within: 0.03 }.inside(-0.06, -0.09), Some(true));
+        assert_eq!(Band::SameSign { beyond: 0.2 }.inside(0.1, 0.02), None);
+        assert_eq!(Band::SameSign { beyond: 0.2 }.inside(0.12, -0.45), Some(false));
+        assert_eq!(Band::AtMost { max: 0.25 }.inside(0.88, 0.01), Some(false));
+    }
+}

@@ -1,0 +1,136 @@
+//! `millpose fidelity` on the public dataset: the same figures as the reference script
+//! (`../shared/checks/fidelity_stats.py`), the issue's figures of the real cell, the bands, plots and errors.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, reason = "tests fail loudly")]
+
+mod common;
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+use millpose_core::io::fidelity::FidelityDocument;
+
+fn millpose(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_millpose")).args(args).output().unwrap()
+}
+
+fn text(o: &Output) -> String {
+    format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
+}
+
+fn fidelity(dir: &str, process: &str, extra: &[&str]) -> FidelityDocument {
+    let mut args = vec!["fidelity", dir, "--process", process, "--json"];
+    args.extend(extra);
+    let out = millpose(&args);
+    assert!(out.status.success(), "{}", text(&out));
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+/// A Python with numpy and scipy for the reference script, or `None` (that part skipped, saying so).
+fn python_with_scipy() -> Option<String> {
+    let candidates = [
+        std::env::var("MILLPOSE_PYTHON").ok(),
+        std::env::var("HOME").ok().map(|h| format!("{h}/.cache/millpose/venv/bin/python")),
+        Some("python3".to_string()),
+    ];
+    let found = candidates.into_iter().flatten().find(|p| {
+        Command::new(p).args(["-c", "import numpy, scipy"]).output().is_ok_and(|o| o.status.success())
+    });
+    if found.is_none() {
+        eprintln!("skipped the comparison with the reference script: no Python with numpy and scipy");
+    }
+    found
+}
+
+#[test]
+fn the_figures_are_the_reference_scripts_on_the_public_dataset() {
+    let Some(dataset) = common::dataset_dir() else { return };
+    let dir = dataset.display().to_string();
+    let doc = fidelity(&dir, "milling-1", &[]);
+    let r = doc.recording;
+    // The real milling-1 as issue 17 reports it.
+    let near = |value: f64, expected: f64, tolerance: f64| (value - expected).abs() <= tolerance;
+    assert!(near(r.raw_et, 6.42, 0.005) && near(r.raw_er, 0.669, 0.0005), "{r:?}");
+    assert!(
+        near(r.bias_et, 6.43, 0.005) && near(r.pose_et, 3.21, 0.005) && near(r.posetq_et, 2.56, 0.005),
+        "{r:?}"
+    );
+    assert!(near(r.bias_share, 0.01, 0.005) && near(r.lag1_acf, 0.76, 0.005), "{r:?}");
+    assert!(
+        near(r.offset_s, -0.09, 1e-9) && near(r.corr_ev, -0.45, 0.005) && near(r.jump_share, 0.032, 0.0005),
+        "{r:?}"
+    );
+    let tq = [r.tq_std_1, r.tq_std_2, r.tq_std_3, r.tq_std_4, r.tq_std_5, r.tq_std_6];
+    for (value, expected) in tq.iter().zip([320.0, 704.0, 356.0, 136.0, 207.0, 81.0]) {
+        assert!(near(*value, expected, 0.5), "{tq:?}");
+    }
+
+    let Some(python) = python_with_scipy() else { return };
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/checks/fidelity_stats.py");
+    if !script.is_file() {
+        eprintln!("skipped the comparison with the reference script: {} is absent", script.display());
+        return;
+    }
+    for (process, suffix) in
+        [("milling-1", "1"), ("milling-2", "2"), ("hole-milling", "3"), ("milling-roll", "Roll")]
+    {
+        let out = Command::new(&python).arg(&script).args([&dir, suffix, "--json"]).output().unwrap();
+        assert!(out.status.success(), "{}", text(&out));
+        let theirs: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let ours = serde_json::to_value(fidelity(&dir, process, &[]).recording).unwrap();
+        for (key, value) in theirs["recording"].as_object().unwrap() {
+            let (a, b) = (ours[key].as_f64().unwrap(), value.as_f64().unwrap());
+            assert!((a - b).abs() <= 1e-9 + 1e-7 * b.abs(), "{process} {key}: ours {a}, the script's {b}");
+        }
+    }
+}
+
+#[test]
+fn a_recording_against_itself_is_inside_every_band_and_plots_are_written() {
+    let Some(dataset) = common::dataset_dir() else { return };
+    let dir = dataset.display().to_string();
+    let plots = tempfile::tempdir().unwrap();
+    let doc = fidelity(&dir, "milling-roll", &["--against", &dir, "--plots", plots.path().to_str().unwrap()]);
+    assert_eq!(doc.reference, Some(doc.recording));
+    assert_eq!((doc.judged, doc.inside), (13, 13), "{:?}", doc.comparison);
+    for c in &doc.comparison {
+        assert!(c.ratio.is_none_or(|r| (r - 1.0).abs() < 1e-12), "{c:?}");
+    }
+    for plot in ["error_spectrum.png", "autocorrelation.png", "error_vs_velocity.png", "torques.png"] {
+        let bytes = std::fs::read(plots.path().join(plot)).unwrap();
+        assert!(bytes.starts_with(b"\x89PNG") && bytes.len() > 10_000, "{plot}");
+    }
+    // Another process as the reference: the figures differ, and the table says which bands they miss.
+    let out = millpose(&[
+        "fidelity",
+        &dir,
+        "--process",
+        "milling-roll",
+        "--against",
+        &dir,
+        "--against-process",
+        "milling-1",
+    ]);
+    assert!(out.status.success(), "{}", text(&out));
+    let table = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        table.contains("raw_et") && table.contains("NO") && table.contains("judged figures inside"),
+        "{table}"
+    );
+}
+
+#[test]
+fn bad_input_is_a_clear_error() {
+    let out = millpose(&["fidelity", "/no/such/dir", "--process", "milling-1"]);
+    assert!(!out.status.success() && text(&out).contains("no such folder"), "{}", text(&out));
+    let out = millpose(&["fidelity", ".", "--process", "milling-9"]);
+    assert!(!out.status.success() && text(&out).contains("milling-1"), "{}", text(&out));
+    // A recording too short for the statistics.
+    let dir = tempfile::tempdir().unwrap();
+    let short = common::synthetic_recording(50, 1);
+    millpose_core::dataset::write_suffix(dir.path(), "1", &short).unwrap();
+    let out = millpose(&["fidelity", dir.path().to_str().unwrap(), "--process", "milling-1"]);
+    assert!(!out.status.success() && text(&out).contains("100"), "{}", text(&out));
+    let out = millpose(&["fidelity", ".", "--process", "milling-1", "--against-process", "milling-2"]);
+    assert!(!out.status.success() && text(&out).contains("--against"), "{}", text(&out));
+}
