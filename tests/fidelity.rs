@@ -120,6 +120,32 @@ fn a_recording_against_itself_is_inside_every_band_and_plots_are_written() {
 }
 
 #[test]
+fn a_short_twin_run_is_judged_against_the_real_process() {
+    let Some(dataset) = common::dataset_dir() else { return };
+    let run = tempfile::tempdir().unwrap();
+    let scenario = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios/milling-1.toml");
+    let out = millpose(&[
+        "run",
+        scenario.to_str().unwrap(),
+        "--duration",
+        "30",
+        "--method",
+        "lm",
+        "--no-recording",
+        "--out",
+        run.path().to_str().unwrap(),
+    ]);
+    assert!(out.status.success(), "{}", text(&out));
+    let doc = fidelity(run.path().to_str().unwrap(), "milling-1", &["--against", dataset.to_str().unwrap()]);
+    assert_eq!(doc.recording.rows, 301);
+    assert_eq!(doc.judged, 14, "{:?}", doc.comparison);
+    assert!(doc.comparison.iter().all(|c| c.value.is_finite() && c.reference.is_some_and(f64::is_finite)));
+    // The drives report their friction: the twin's torques vary by hundreds of N m, as the real ones do.
+    let r = doc.recording;
+    assert!(r.tq_std_1 > 100.0 && r.tq_std_2 > 200.0, "{r:?}");
+}
+
+#[test]
 fn bad_input_is_a_clear_error() {
     let out = millpose(&["fidelity", "/no/such/dir", "--process", "milling-1"]);
     assert!(!out.status.success() && text(&out).contains("no such folder"), "{}", text(&out));

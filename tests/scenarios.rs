@@ -62,14 +62,17 @@ fn check_kpis(name: &str, doc: &ReportDocument) {
     let um = doc.tracker.unwrap().position_um_mean;
     assert!((1.0..50.0).contains(&um), "{name}: tracker error {um} um");
 
-    // Each correction method improves on the LM pose when trained on the largest split (a short run's 30 %
-    // split is too short for the paper's 325-column SNFIR library).
+    // Each correction method improves on the LM pose by at least 10 % when trained on the largest split (a
+    // short run's 30 % split is too short for the paper's 325-column SNFIR library). Since the drives report
+    // their friction, whose sign follows the direction of motion, the torques carry steps the pose error
+    // does not: paper-mode SNFIR gains about 20 % on milling-1's two minutes (the real cell: 67 % over the
+    // whole process).
     let last_split = |m: &MethodReport| m.splits.last().unwrap().metric.et_mm;
     let lm_last = last_split(lm);
     for m in doc.processes[0].methods.iter().filter(|m| m.method != MethodName::Lm) {
         let m_et = last_split(m);
         assert!(
-            m_et < 0.8 * lm_last,
+            m_et < 0.9 * lm_last,
             "{name}: {} E_T {m_et} mm is not clearly below LM's {lm_last}",
             m.method
         );
@@ -297,6 +300,8 @@ fn set_changes_fields_as_the_file_would_and_checks_them_alike() {
     let plain: toml::Table = toml::from_str(&String::from_utf8_lossy(&resolved(&[]).stdout)).unwrap();
     assert_eq!(table["process"], plain["process"]);
     assert_eq!(table["errors"]["camera_to_base_deg"], plain["errors"]["camera_to_base_deg"]);
+    // The drives' friction is part of the resolved file, with its default.
+    assert_eq!(plain["drives"]["coulomb_friction_nm"].as_array().map(Vec::len), Some(6));
     for (set, says) in [
         ("errors.bogus=1", "unknown field `bogus`"),
         ("errors.camera_to_base_mm=-1", "camera_to_base_mm = -1"),
@@ -305,6 +310,9 @@ fn set_changes_fields_as_the_file_would_and_checks_them_alike() {
         ("nokey", "section.field=value"),
         ("a..b=1", "not a dotted path"),
         ("name=../../x", "file name"),
+        ("drives.friction_transition_rad_s=0", "friction_transition_rad_s = 0"),
+        ("drives.coulomb_friction_nm=[1, 2, 3, 4, 5, -6]", "coulomb_friction_nm: -6"),
+        ("drives.coulomb_friction_nm=[1, 2]", "expected an array of length 6"),
     ] {
         let out = resolved(&[set]);
         let stderr = String::from_utf8_lossy(&out.stderr);

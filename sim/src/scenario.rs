@@ -60,8 +60,8 @@ use crate::render::sensor::SensorConfig;
 use crate::{Error, Result};
 
 pub use sections::{
-    CalibrationSection, CameraSection, CellSection, ErrorsSection, EvaluationSection, RecordingSection,
-    RenderSection, TargetSection,
+    CalibrationSection, CameraSection, CellSection, DrivesSection, ErrorsSection, EvaluationSection,
+    RecordingSection, RenderSection, TargetSection,
 };
 
 /// A scenario as written in its file.
@@ -110,6 +110,9 @@ pub struct ScenarioFile {
     /// What the rerun recording holds.
     #[serde(default)]
     pub recording: RecordingSection,
+    /// What the joint drives report as torque (friction, noise).
+    #[serde(default)]
+    pub drives: DrivesSection,
     /// The calibration motion (`kind = "target-calibration"`).
     #[serde(default)]
     pub calibration: CalibrationSection,
@@ -259,6 +262,7 @@ impl Scenario {
         file.cell.validate().map_err(bad)?;
         file.target.validate().map_err(bad)?;
         file.render.validate().map_err(bad)?;
+        file.drives.validate().map_err(bad)?;
         let c = &file.camera;
         c.validate_placement().map_err(bad)?;
         Ok(Self { file, path: path.to_path_buf(), camera, target })

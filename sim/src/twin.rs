@@ -39,6 +39,11 @@ pub fn machining_config(scenario: &Scenario, duration_s: f64) -> MachiningConfig
     let mut config = MachiningConfig::new(ProcessSpec::of(scenario.file.process), duration_s);
     config.seed = scenario.file.seed;
     config.tracker.seed = scenario.file.seed;
+    let drives = &scenario.file.drives;
+    config.controller.coulomb_friction_nm = drives.coulomb_friction_nm;
+    config.controller.viscous_friction_nm_s_per_rad = drives.viscous_friction_nm_s_per_rad;
+    config.controller.friction_transition_rad_s = drives.friction_transition_rad_s;
+    config.controller.torque_noise_nm = drives.torque_noise_nm;
     let control_rate_hz = 1.0 / config.plant.step_secs;
     config.sample_rate_hz =
         MACHINING_SAMPLE_RATE_HZ.max(scenario.file.sensor.frame_rate_hz).min(control_rate_hz);

@@ -4,8 +4,9 @@
 //! Coriolis; the process forces are not known to it). The link then follows the path up to the gearbox's
 //! compliance: under a cutting force it deflects by about `K^-1 J^T F`, as a real arm does.
 //!
-//! The drives' torque reports are the gearbox torques with sensor noise, read out at the controller's
-//! reporting rate (10 Hz in the paper's cell).
+//! The drives' torque reports are the gearbox torques plus the drive train's friction (Coulomb, whose sign
+//! follows the direction of motion, and viscous: the report comes from the motor's current, which overcomes
+//! it), with sensor noise, read out at the controller's reporting rate (10 Hz in the paper's cell).
 
 use millpose_core::random::standard_normal;
 use nalgebra::Vector3;
@@ -22,13 +23,26 @@ pub struct ControllerConfig {
     pub rate_hz: f64,
     /// Standard deviation of the reported torques' noise per joint, N m.
     pub torque_noise_nm: Joints,
+    /// Coulomb friction of each drive train at the joint, N m: in the reports, not in the link's motion.
+    pub coulomb_friction_nm: Joints,
+    /// Viscous friction of each drive train, N m s / rad.
+    pub viscous_friction_nm_s_per_rad: Joints,
+    /// The joint rate over which the Coulomb friction changes sign, rad/s.
+    pub friction_transition_rad_s: f64,
     /// Include the inertial and Coriolis terms in the feedforward (gravity is always included).
     pub inertial_feedforward: bool,
 }
 
 impl Default for ControllerConfig {
     fn default() -> Self {
-        Self { rate_hz: 1000.0, torque_noise_nm: [4.0, 6.0, 5.0, 1.5, 1.5, 1.0], inertial_feedforward: true }
+        Self {
+            rate_hz: 1000.0,
+            torque_noise_nm: [4.0, 6.0, 5.0, 1.5, 1.5, 1.0],
+            coulomb_friction_nm: [0.0; 6],
+            viscous_friction_nm_s_per_rad: [0.0; 6],
+            friction_transition_rad_s: 1e-4,
+            inertial_feedforward: true,
+        }
     }
 }
 
@@ -67,8 +81,46 @@ impl Controller {
         std::array::from_fn(|i| q[i] + (tau[i] + self.damping[i] * qd[i]) / self.stiffness[i])
     }
 
-    /// A torque report: the true gearbox torques with the drives' noise.
-    pub fn report(&self, torques_nm: &Joints, rng: &mut ChaCha8Rng) -> Joints {
-        std::array::from_fn(|i| torques_nm[i] + self.config.torque_noise_nm[i] * standard_normal(rng))
+    /// A torque report at joint rates `qd` (rad/s): the gearbox torques, plus the friction of the drive
+    /// train the motor overcomes (the report comes from the motor's current), with the drives' noise.
+    pub fn report(&self, torques_nm: &Joints, qd: &Joints, rng: &mut ChaCha8Rng) -> Joints {
+        let c = &self.config;
+        std::array::from_fn(|i| {
+            let friction = c.coulomb_friction_nm[i] * (qd[i] / c.friction_transition_rad_s).tanh()
+                + c.viscous_friction_nm_s_per_rad[i] * qd[i];
+            torques_nm[i] + friction + c.torque_noise_nm[i] * standard_normal(rng)
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+
+    #[test]
+    fn reports_carry_the_drive_trains_friction_with_the_direction_of_motion() {
+        let config = ControllerConfig {
+            torque_noise_nm: [0.0; 6],
+            coulomb_friction_nm: [100.0, 200.0, 0.0, 0.0, 0.0, 10.0],
+            viscous_friction_nm_s_per_rad: [0.0, 0.0, 50.0, 0.0, 0.0, 0.0],
+            friction_transition_rad_s: 1e-3,
+            ..ControllerConfig::default()
+        };
+        let plant = PlantConfig {
+            stiffness_nm_per_rad: [1e7; 6],
+            damping_nm_s_per_rad: [1.0; 6],
+            step_secs: 1e-3,
+            gravity: Vector3::zeros(),
+        };
+        let controller = Controller::new(config, &plant);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let gearbox = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+        let moving = controller.report(&gearbox, &[0.1, -0.1, 0.2, 0.0, 0.0, 5e-4], &mut rng);
+        assert!((moving[0] - 101.0).abs() < 1e-9 && (moving[1] + 198.0).abs() < 1e-9, "{moving:?}");
+        assert!((moving[2] - 13.0).abs() < 1e-9 && moving[3] == 4.0, "{moving:?}");
+        // Within the transition the Coulomb term is a smooth share of its size.
+        assert!((moving[5] - (6.0 + 10.0 * 0.5f64.tanh())).abs() < 1e-9, "{moving:?}");
+        assert_eq!(controller.report(&gearbox, &[0.0; 6], &mut rng), gearbox);
     }
 }

@@ -164,6 +164,62 @@ impl Default for EvaluationSection {
     }
 }
 
+/// `[drives]`: what the joint drives report as torque. A KUKA drive's torque comes from its motor current,
+/// so it holds, beside the gearbox's output torque (what moves the link), the friction of the motor and the
+/// gear train, which the servo overcomes: Coulomb friction, whose sign follows the joint's direction of
+/// motion (`tanh(qd / friction_transition_rad_s)`, a smooth sign), and viscous friction. It changes what
+/// the drives report, not how the arm moves (the servo holds the motor where the controller puts it).
+///
+/// The default Coulomb friction is sized from the public dataset: each real torque on milling-1 has two
+/// modes, one per direction of motion (each torque's correlation with the sign of a tool velocity component
+/// is 0.63-0.85), and half the distance between them (k-means, k = 2) is 290, 680, 328, 132, 202, 78 N m
+/// (milling-2: 281, 665, 312, 131, 209, 74).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DrivesSection {
+    /// Coulomb friction of each joint's drive train at the joint, N m (0: none).
+    pub coulomb_friction_nm: [f64; 6],
+    /// Viscous friction, N m s / rad.
+    pub viscous_friction_nm_s_per_rad: [f64; 6],
+    /// The joint rate over which the Coulomb friction changes sign, rad/s (the gear ratios of about 150-250
+    /// put it at a motor's 0.02 rad/s).
+    pub friction_transition_rad_s: f64,
+    /// Standard deviation of the reported torques' noise per joint, N m.
+    pub torque_noise_nm: [f64; 6],
+}
+
+impl Default for DrivesSection {
+    fn default() -> Self {
+        Self {
+            coulomb_friction_nm: [290.0, 680.0, 330.0, 130.0, 200.0, 80.0],
+            viscous_friction_nm_s_per_rad: [0.0; 6],
+            friction_transition_rad_s: 1e-4,
+            torque_noise_nm: [4.0, 6.0, 5.0, 1.5, 1.5, 1.0],
+        }
+    }
+}
+
+impl DrivesSection {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), String> {
+        let fields = [
+            ("coulomb_friction_nm", &self.coulomb_friction_nm),
+            ("viscous_friction_nm_s_per_rad", &self.viscous_friction_nm_s_per_rad),
+            ("torque_noise_nm", &self.torque_noise_nm),
+        ];
+        for (name, values) in fields {
+            if let Some(v) = values.iter().find(|v| !(v.is_finite() && **v >= 0.0 && **v <= 1e5)) {
+                return Err(format!("[drives] {name}: {v} is not in [0, 100000]"));
+            }
+        }
+        let t = self.friction_transition_rad_s;
+        if !(t.is_finite() && t > 0.0 && t <= 1.0) {
+            return Err(format!("[drives] friction_transition_rad_s = {t} is not in (0, 1]"));
+        }
+        Ok(())
+    }
+}
+
 /// `[recording]`: how much of the run the rerun recording keeps.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
