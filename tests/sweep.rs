@@ -16,6 +16,12 @@ fn text(o: &Output) -> String {
     format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr))
 }
 
+/// `sweep run-one PLAN --index I --out OUT`.
+fn run_one(plan: &Path, index: usize, out: &Path) -> Output {
+    let index = index.to_string();
+    millpose(&["sweep", "run-one", plan.to_str().unwrap(), "--index", &index, "--out", out.to_str().unwrap()])
+}
+
 fn scenario() -> String {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios/milling-1.toml").display().to_string()
 }
@@ -133,15 +139,7 @@ fn plans_are_json_lines_checked_before_anything_runs() {
         .replace("seed = 1", "seed = 1\n[errors]\ncamera_to_base_mm = 3.0");
     std::fs::write(&copy, edited).unwrap();
     let out_dir = dir.path().join("edited");
-    let out = millpose(&[
-        "sweep",
-        "run-one",
-        plan.to_str().unwrap(),
-        "--index",
-        "0",
-        "--out",
-        out_dir.to_str().unwrap(),
-    ]);
+    let out = run_one(&plan, 0, &out_dir);
     assert!(!out.status.success() && text(&out).contains("not what was planned"), "{}", text(&out));
 }
 
@@ -248,15 +246,7 @@ fn a_failed_job_is_a_row_with_its_error_and_the_sweep_goes_on() {
 
     // run-one reports the failure with its exit status; a job left without a record is "missing".
     let plan = out_dir.join("plan.jsonl");
-    let out = millpose(&[
-        "sweep",
-        "run-one",
-        plan.to_str().unwrap(),
-        "--index",
-        "0",
-        "--out",
-        out_dir.to_str().unwrap(),
-    ]);
+    let out = run_one(&plan, 0, &out_dir);
     assert!(!out.status.success() && text(&out).contains("job-0000 failed"), "{}", text(&out));
     std::fs::remove_file(out_dir.join("job-0001/job.json")).unwrap();
     let out = millpose(&["sweep", "collect", out_dir.to_str().unwrap(), "--json"]);
