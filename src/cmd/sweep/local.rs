@@ -19,7 +19,7 @@ use super::run_one::{finished, write_record};
 /// writes (`sweep.csv`, `sweep.parquet`, `summary.md`, `summary.json`, `plots/`). Each job runs in its own
 /// process (`sweep run-one`), so one that fails, even by crashing, is recorded with its error and the others
 /// go on. Run it again to resume: jobs already done are skipped, failed and missing ones run. A DIR that
-/// holds another plan is refused (use another --out). Exit status: 0 when every job ran, 2 when the sweep
+/// holds another plan, or that another `sweep run` is running, is refused. Exit status: 0 when every job ran, 2 when the sweep
 /// finished with failed jobs (the table and summary say which and why), 1 for an error.
 ///
 /// Example: millpose sweep run scenarios/sweeps/m1-calibration.toml --jobs 2 --out sweeps/m1
@@ -51,6 +51,7 @@ pub fn run(args: &LocalArgs) -> Result<()> {
     let (sweep, jobs) = super::plan_file(&args.sweep)?;
     let out = args.out.clone().unwrap_or_else(|| PathBuf::from("sweeps").join(&sweep.file.name));
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let _lock = Lock::take(&out)?;
     keep_plan(&out, &jobs)?;
     let todo: Vec<&SweepJob> =
         jobs.iter().filter(|j| finished(&out.join(&j.id)).is_none_or(|r| r.job != **j)).collect();
@@ -101,6 +102,53 @@ pub fn run(args: &LocalArgs) -> Result<()> {
         return Err(e);
     }
     super::collect::collect_and_report(&out, args.json)
+}
+
+/// A sweep folder's lock (`DIR/sweep.lock`, holding the runner's process id): two runners in one folder
+/// would run the same jobs twice and write the same records. Removed when the runner ends; one left by a
+/// runner that was killed is taken over (on Linux, where a process id can be checked).
+struct Lock(PathBuf);
+
+impl Lock {
+    fn take(dir: &Path) -> Result<Self> {
+        let path = dir.join("sweep.lock");
+        for _ in 0..2 {
+            match std::fs::File::create_new(&path) {
+                Ok(mut file) => {
+                    use std::io::Write as _;
+                    writeln!(file, "{}", std::process::id())
+                        .with_context(|| format!("writing {}", path.display()))?;
+                    return Ok(Self(path));
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let holder = std::fs::read_to_string(&path).unwrap_or_default();
+                    let pid = holder.trim().parse::<u32>().ok();
+                    let alive = pid.is_none_or(|p| {
+                        !Path::new("/proc/self").exists() || Path::new(&format!("/proc/{p}")).exists()
+                    });
+                    if alive {
+                        bail!(
+                            "{} is being run by another `sweep run` (process {}; {} says so): wait for it, or delete \
+                             that file if no runner is left",
+                            dir.display(),
+                            pid.map_or_else(|| "unknown".to_string(), |p| p.to_string()),
+                            path.display()
+                        );
+                    }
+                    eprintln!("taking over {} from process {} (it is gone)", path.display(), holder.trim());
+                    std::fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?;
+                }
+                Err(e) => return Err(e).with_context(|| format!("creating {}", path.display())),
+            }
+        }
+        bail!("{}: could not take the lock", path.display())
+    }
+}
+
+impl Drop for Lock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.0);
+    }
 }
 
 /// Writes the plan into the sweep's folder, or checks that the one there is the same (a resumed sweep).
