@@ -143,6 +143,15 @@ fn a_short_twin_run_is_judged_against_the_real_process() {
     // The drives report their friction: the twin's torques vary by hundreds of N m, as the real ones do.
     let r = doc.recording;
     assert!(r.tq_std_1 > 100.0 && r.tq_std_2 > 200.0, "{r:?}");
+
+    // A run sampled at another rate than the dataset's 10 Hz is refused, its report naming the rate.
+    let report = run.path().join("report.json");
+    let mut json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    json["scenario"]["sample_rate_hz"] = serde_json::json!(20.0);
+    std::fs::write(&report, serde_json::to_string(&json).unwrap()).unwrap();
+    let out = millpose(&["fidelity", run.path().to_str().unwrap(), "--process", "milling-1"]);
+    assert!(!out.status.success() && text(&out).contains("20 Hz"), "{}", text(&out));
 }
 
 #[test]
@@ -157,6 +166,13 @@ fn bad_input_is_a_clear_error() {
     millpose_core::dataset::write_suffix(dir.path(), "1", &short).unwrap();
     let out = millpose(&["fidelity", dir.path().to_str().unwrap(), "--process", "milling-1"]);
     assert!(!out.status.success() && text(&out).contains("100"), "{}", text(&out));
+    // A value that is not a number.
+    let mut holed = common::synthetic_recording(200, 1);
+    holed.samples[17].camera_lm.position_m.x = f64::NAN;
+    let dir = tempfile::tempdir().unwrap();
+    millpose_core::dataset::write_suffix(dir.path(), "1", &holed).unwrap();
+    let out = millpose(&["fidelity", dir.path().to_str().unwrap(), "--process", "milling-1"]);
+    assert!(!out.status.success() && text(&out).contains("row 18, column 1"), "{}", text(&out));
     let out = millpose(&["fidelity", ".", "--process", "milling-1", "--against-process", "milling-2"]);
     assert!(!out.status.success() && text(&out).contains("--against"), "{}", text(&out));
 }

@@ -181,14 +181,15 @@ fn the_local_runner_and_ray_give_the_same_table_and_a_rerun_resumes() {
     let other = sweep_file(dir.path(), &FOUR_JOBS.replace("1800.0", "1900.0"));
     let out = millpose(&["sweep", "run", &other, "--out", &local_s]);
     assert!(!out.status.success() && text(&out).contains("holds another plan"), "{}", text(&out));
-    // A folder another runner holds is refused; a lock left by a runner that is gone is taken over.
-    std::fs::write(local.join("sweep.lock"), format!("{}\n", std::process::id())).unwrap();
+    // A folder another runner holds (here: this test, holding the lock) is refused; once it lets go, the
+    // lock file left behind stops nobody.
+    let held = std::fs::OpenOptions::new().write(true).open(local.join("sweep.lock")).unwrap();
+    held.try_lock().unwrap();
     let out = millpose(&["sweep", "run", &file, "--out", &local_s]);
     assert!(!out.status.success() && text(&out).contains("being run by another"), "{}", text(&out));
-    std::fs::write(local.join("sweep.lock"), "4000000000\n").unwrap();
+    drop(held);
     let out = millpose(&["sweep", "run", &file, "--out", &local_s]);
-    assert!(out.status.success() && text(&out).contains("taking over"), "{}", text(&out));
-    assert!(!local.join("sweep.lock").exists());
+    assert!(out.status.success() && text(&out).contains("4 of 4 jobs are done already"), "{}", text(&out));
 
     let Some(python) = python_with_ray() else { return };
     // The Parquet file reads back in pyarrow as the CSV does in Python's csv module.

@@ -146,6 +146,16 @@ const POSE_BOUNDS: [f64; 6] =
 fn check_plausible(path: &Path, rows: &[[f64; 6]], bounds: [f64; 6]) -> Result<()> {
     for (r, row) in rows.iter().enumerate() {
         for (c, (value, bound)) in row.iter().zip(&bounds).enumerate() {
+            if !value.is_finite() {
+                return Err(Error::config(
+                    path.display().to_string(),
+                    format!(
+                        "{value} at row {}, column {}: every value must be a finite number",
+                        r + 1,
+                        c + 1
+                    ),
+                ));
+            }
             if value.abs() > *bound {
                 return Err(Error::config(
                     path.display().to_string(),

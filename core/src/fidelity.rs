@@ -347,14 +347,20 @@ pub fn gradient(f: &[f64], h: f64) -> Vec<f64> {
 /// recording; rounded to 1 ms.
 fn time_offset(rows: &Rows, period: f64) -> f64 {
     let n = rows.lm.len();
-    let t: Vec<f64> = (0..n).map(|i| i as f64 * period).collect();
+    // numpy's `arange(n) / rate` and `arange(-0.3, 0.3001, 0.005)` (start + i * (second - start)), so that
+    // the rows inside each shift's window are the script's to the last bit.
+    let rate = 1.0 / period;
+    let t: Vec<f64> = (0..n).map(|i| i as f64 / rate).collect();
     let last = t[n - 1];
+    let start = -0.3;
+    let delta = (start + 0.005) - start;
     let mut best = (f64::INFINITY, 0.0);
+    let mut v = Vec::with_capacity(n);
     for step in 0..=120 {
-        let d = -0.3 + step as f64 * 0.005;
+        let d = start + step as f64 * delta;
         let mut total = 0.0;
         for j in 0..3 {
-            let (mut sum, mut sum2, mut count) = (0.0, 0.0, 0usize);
+            v.clear();
             for i in 0..n {
                 let x = t[i] + d;
                 if !(0.0..=last).contains(&x) {
@@ -374,14 +380,12 @@ fn time_offset(rows: &Rows, period: f64) -> f64 {
                 } else {
                     rows.truth[k][j]
                 };
-                let v = rows.lm[i][j] - g;
-                sum += v;
-                sum2 += v * v;
-                count += 1;
+                v.push(rows.lm[i][j] - g);
             }
-            if count > 0 {
-                let m = sum / count as f64;
-                total += sum2 / count as f64 - m * m;
+            if !v.is_empty() {
+                // Two passes, as numpy's var: the mean first (the LM bias may be large).
+                let m = mean(&v);
+                total += v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64;
             }
         }
         if total < best.0 {
@@ -428,9 +432,7 @@ impl Band {
             }
             Band::AtMost { max } => Some(value <= max),
             Band::Difference { within } => Some((value - reference).abs() <= within + 1e-12),
-            Band::SameSign { beyond } => {
-                (reference.abs() > beyond).then(|| value.signum() == reference.signum())
-            }
+            Band::SameSign { beyond } => (reference.abs() > beyond).then_some(value * reference > 0.0),
         }
     }
 
@@ -518,6 +520,7 @@ mod tests {
         assert_eq!(Band::Difference { within: 0.03 }.inside(-0.06, -0.09), Some(true));
         assert_eq!(Band::SameSign { beyond: 0.2 }.inside(0.1, 0.02), None);
         assert_eq!(Band::SameSign { beyond: 0.2 }.inside(0.12, -0.45), Some(false));
+        assert_eq!(Band::SameSign { beyond: 0.2 }.inside(0.0, 0.45), Some(false));
         assert_eq!(Band::AtMost { max: 0.25 }.inside(0.88, 0.01), Some(false));
     }
 }

@@ -63,6 +63,10 @@ pub fn run(args: &FidelityArgs) -> Result<()> {
         dataset::load_process(dir, process)
             .with_context(|| format!("reading {} of {}", process, dir.display()))
     };
+    check_rate(&args.input)?;
+    if let Some(dir) = &args.against {
+        check_rate(dir)?;
+    }
     let recording = load(&args.input, args.process)?;
     let stats = fidelity::stats(&recording).with_context(|| format!("{}", args.input.display()))?;
     let reference_process = args.against_process.unwrap_or(args.process);
@@ -88,6 +92,27 @@ pub fn run(args: &FidelityArgs) -> Result<()> {
         return crate::output::line(&millpose_core::io::to_json(&document)?);
     }
     crate::output::stdout(&text(&document))
+}
+
+/// The figures are defined on the dataset's 10 Hz rows: a run sampled at another rate (its report.json
+/// says so) is refused rather than judged on a wrong clock.
+fn check_rate(dir: &std::path::Path) -> Result<()> {
+    let report = dir.join("report.json");
+    if !report.is_file() {
+        return Ok(());
+    }
+    let document: millpose_core::io::report::ReportDocument = millpose_core::io::read_json(&report)?;
+    if let Some(scenario) = document.scenario
+        && scenario.sample_rate_hz != 10.0
+    {
+        bail!(
+            "{}: sampled at {} Hz (its report.json says so); the fidelity figures are defined on the dataset's \
+             10 Hz rows: run the scenario with sample_rate_hz = 10",
+            dir.display(),
+            scenario.sample_rate_hz
+        );
+    }
+    Ok(())
 }
 
 fn document(

@@ -31,7 +31,7 @@ pub fn write_all(dir: &Path, recording: &Recording, reference: Option<&Recording
         .collect();
     lines_plot(
         &path,
-        "power spectral density of the LM position error (Welch, 256-sample Hann windows, mean of x, y, z)",
+        "power spectral density of the LM position error (Welch, Hann windows, mean of x, y, z)",
         "frequency (Hz)",
         "PSD (mm^2/Hz)",
         &lines,
@@ -69,34 +69,36 @@ type Line = (String, RGBColor, Vec<(f64, f64)>);
 
 /// Welch's estimate of the power spectral density, averaged over the three axes (one-sided, mm^2/Hz).
 fn spectrum(e: &[[f64; 3]], period: f64) -> Vec<(f64, f64)> {
-    const N: usize = 256;
-    let window: Vec<f64> =
-        (0..N).map(|i| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / N as f64).cos()).collect();
+    // 256-row windows (25.6 s at 10 Hz), or 64 for a recording shorter than one.
+    let n_window = if e.len() >= 256 { 256 } else { 64 };
+    let window: Vec<f64> = (0..n_window)
+        .map(|i| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * i as f64 / n_window as f64).cos())
+        .collect();
     let power: f64 = window.iter().map(|w| w * w).sum();
-    let mut psd = vec![0.0; N / 2 + 1];
+    let mut psd = vec![0.0; n_window / 2 + 1];
     let mut segments = 0usize;
     let mut start = 0;
-    while start + N <= e.len() {
+    while start + n_window <= e.len() {
         for j in 0..3 {
-            let seg: Vec<f64> = e[start..start + N].iter().map(|r| r[j]).collect();
-            let m = seg.iter().sum::<f64>() / N as f64;
+            let seg: Vec<f64> = e[start..start + n_window].iter().map(|r| r[j]).collect();
+            let m = seg.iter().sum::<f64>() / n_window as f64;
             for (k, p) in psd.iter_mut().enumerate() {
                 let (mut re, mut im) = (0.0, 0.0);
                 for (i, x) in seg.iter().enumerate() {
-                    let a = 2.0 * std::f64::consts::PI * (k * i) as f64 / N as f64;
+                    let a = 2.0 * std::f64::consts::PI * (k * i) as f64 / n_window as f64;
                     let v = (x - m) * window[i];
                     re += v * a.cos();
                     im -= v * a.sin();
                 }
-                let one_sided = if k == 0 || k == N / 2 { 1.0 } else { 2.0 };
+                let one_sided = if k == 0 || k == n_window / 2 { 1.0 } else { 2.0 };
                 *p += one_sided * (re * re + im * im) * period / power;
             }
         }
         segments += 3;
-        start += N / 2;
+        start += n_window / 2;
     }
     (1..psd.len())
-        .map(|k| (k as f64 / (N as f64 * period), psd[k] / segments.max(1) as f64))
+        .map(|k| (k as f64 / (n_window as f64 * period), psd[k] / segments.max(1) as f64))
         .filter(|(_, p)| *p > 0.0)
         .collect()
 }

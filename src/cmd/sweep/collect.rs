@@ -11,7 +11,7 @@ use super::{parquet, plots, summary};
 
 /// Merge a sweep's results into one table, a summary and plots.
 ///
-/// Reads DIR/plan.jsonl (the jobs planned; without it, every DIR/<job>/job.json found) and each job's
+/// Reads DIR/plan.jsonl (the jobs planned; without it, every `DIR/<job>/job.json` found) and each job's
 /// record and report. Writes into DIR: `sweep.csv` and `sweep.parquet` (one row per job: its id, status
 /// and error, seed, the swept fields, each method's E_T / E_R / 95th percentiles / gains over LM, the
 /// detection statistics, what the seed drew for the cell, the run time), `summary.md` and `summary.json`

@@ -104,50 +104,45 @@ pub fn run(args: &LocalArgs) -> Result<()> {
     super::collect::collect_and_report(&out, args.json)
 }
 
-/// A sweep folder's lock (`DIR/sweep.lock`, holding the runner's process id): two runners in one folder
-/// would run the same jobs twice and write the same records. Removed when the runner ends; one left by a
-/// runner that was killed is taken over (on Linux, where a process id can be checked).
-struct Lock(PathBuf);
+/// A sweep folder's lock: `DIR/sweep.lock`, locked by the operating system for as long as the runner lives
+/// (a runner that is killed, even with SIGKILL, releases it), holding the runner's process id for the
+/// message. Two runners in one folder would run the same jobs twice and write the same records. The file
+/// stays; only the lock on it matters.
+struct Lock {
+    _file: std::fs::File,
+}
 
 impl Lock {
     fn take(dir: &Path) -> Result<Self> {
+        use std::io::{Read as _, Seek as _, Write as _};
         let path = dir.join("sweep.lock");
-        for _ in 0..2 {
-            match std::fs::File::create_new(&path) {
-                Ok(mut file) => {
-                    use std::io::Write as _;
-                    writeln!(file, "{}", std::process::id())
-                        .with_context(|| format!("writing {}", path.display()))?;
-                    return Ok(Self(path));
-                }
-                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    let holder = std::fs::read_to_string(&path).unwrap_or_default();
-                    let pid = holder.trim().parse::<u32>().ok();
-                    let alive = pid.is_none_or(|p| {
-                        !Path::new("/proc/self").exists() || Path::new(&format!("/proc/{p}")).exists()
-                    });
-                    if alive {
-                        bail!(
-                            "{} is being run by another `sweep run` (process {}; {} says so): wait for it, or delete \
-                             that file if no runner is left",
-                            dir.display(),
-                            pid.map_or_else(|| "unknown".to_string(), |p| p.to_string()),
-                            path.display()
-                        );
-                    }
-                    eprintln!("taking over {} from process {} (it is gone)", path.display(), holder.trim());
-                    std::fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?;
-                }
-                Err(e) => return Err(e).with_context(|| format!("creating {}", path.display())),
+        let mut file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .with_context(|| format!("opening {}", path.display()))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let mut holder = String::new();
+                let _ = file.read_to_string(&mut holder);
+                bail!(
+                    "{} is being run by another `sweep run` (process {}): wait for it to end",
+                    dir.display(),
+                    millpose_core::limits::shown(holder.trim())
+                );
+            }
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(e).with_context(|| format!("locking {}", path.display()));
             }
         }
-        bail!("{}: could not take the lock", path.display())
-    }
-}
-
-impl Drop for Lock {
-    fn drop(&mut self) {
-        let _ = std::fs::remove_file(&self.0);
+        file.set_len(0)
+            .and_then(|()| file.rewind())
+            .and_then(|()| writeln!(file, "{}", std::process::id()))
+            .with_context(|| format!("writing {}", path.display()))?;
+        Ok(Self { _file: file })
     }
 }
 

@@ -9,7 +9,7 @@ use millpose_sim::scenario::{Scenario, ScenarioKind};
 
 use crate::cmd::run::{RunArgs, check_duration, machine};
 
-/// Run one job of a sweep: its scenario with its fields changed, into OUT/<job id>/.
+/// Run one job of a sweep: its scenario with its fields changed, into `OUT/<job id>/`.
 ///
 /// PLAN is a plan's JSON lines (`sweep plan SWEEP.toml > plan.jsonl`) or the sweep file itself (planned
 /// again: the same jobs). The job writes what `millpose run` writes (report.json, the streams as .mat
@@ -30,7 +30,7 @@ pub struct RunOneArgs {
     #[arg(long, value_name = "I", value_parser = crate::cmd::whole::<usize>(0))]
     index: usize,
 
-    /// The sweep's output folder: the job writes OUT/<job id>/.
+    /// The sweep's output folder: the job writes `OUT/<job id>/`.
     #[arg(long, value_name = "DIR")]
     out: PathBuf,
 
@@ -38,7 +38,7 @@ pub struct RunOneArgs {
     #[arg(long)]
     recording: bool,
 
-    /// Run the job even if OUT/<job id>/ holds its finished record.
+    /// Run the job even if `OUT/<job id>/` holds its finished record.
     #[arg(long)]
     force: bool,
 
