@@ -168,10 +168,15 @@ struct Row {
     torques: [f64; 6],
 }
 
+/// How far after a sample's time a frame's stamp may lie and still count as arrived by then, s: the
+/// trigger jitter of a camera triggered at the sample times (20 us RMS in the twin).
+pub const ARRIVAL_TOLERANCE_S: f64 = 1e-3;
+
 /// Runs the sources through `pipeline` and samples the result on `schedule`.
 ///
-/// Sample `k` at `t_k` takes the pose of the latest frame stamped before `t_k + period/2` (if that frame
-/// gave one and is newer than the previous sample's), the torques and the tracker at `t_k`. `on_frame` sees
+/// Sample `k` at `t_k` takes the pose of the latest frame stamped (on its arrival) at or before `t_k`, within
+/// [`ARRIVAL_TOLERANCE_S`] (if that frame gave one and is newer than the previous sample's), the torques
+/// and the tracker at `t_k`: a sampler running live can only take what has arrived. `on_frame` sees
 /// every processed frame with its estimate and detections (for logging). Fails if no frame gives a pose.
 #[allow(clippy::too_many_arguments, reason = "the sources, the pipeline and the schedule are all needed")]
 pub fn synchronise(
@@ -196,7 +201,7 @@ pub fn synchronise(
     let mut marker_sum = 0usize;
     for k in 0..schedule.count {
         let t = schedule.time(k);
-        let window_end = t + 0.5 * schedule.period_s;
+        let window_end = t + ARRIVAL_TOLERANCE_S;
         let mut fresh = false;
         while let Some(frame) = pending.take() {
             if frame.time_s >= window_end {

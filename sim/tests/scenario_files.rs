@@ -44,7 +44,7 @@ fn resolved_configurations_are_the_same_scenarios() {
 }
 
 #[test]
-fn process_scenarios_state_only_their_process_and_seed() {
+fn process_scenarios_state_only_their_process_seed_and_sync_offset() {
     for path in shipped() {
         let text = std::fs::read_to_string(&path).unwrap();
         let fields: Vec<&str> =
@@ -53,7 +53,11 @@ fn process_scenarios_state_only_their_process_and_seed() {
             continue; // the calibration states its motion and the cell it needs
         }
         let keys: Vec<&str> = fields.iter().map(|l| l.split('=').next().unwrap().trim()).collect();
-        assert_eq!(keys, ["name", "description", "process", "duration_s", "seed"], "{}", path.display());
+        // The same cell for every process; a recording's sync offset, where the data shows one, is the
+        // only other thing a process scenario states.
+        let common = ["name", "description", "process", "duration_s", "seed"];
+        let with_offset = [&common[..], &["[sensor]", "pipeline_latency_s"]].concat();
+        assert!(keys == common || keys == with_offset, "{}: {keys:?}", path.display());
     }
 }
 

@@ -36,6 +36,7 @@ impl Twin {
                 receivers.push(receiver);
                 scope.spawn(move || {
                     let exposure = rig.sensor().exposure_s;
+                    let latency = rig.sensor().pipeline_latency_s;
                     for index in (first..).step_by(workers) {
                         let (time_s, delivered) = rig.clock(index, 0.0);
                         let mid = time_s.max(exposure / 2.0);
@@ -56,7 +57,10 @@ impl Twin {
                                         camera_from_target: frame.camera_from_target,
                                         markers: frame.markers,
                                     };
-                                    let delivered = CameraFrame { index, time_s: frame.time_s, image };
+                                    // Stamped on arrival at the sampler, the pipeline's latency after its
+                                    // exposure (the truth keeps the exposure's time).
+                                    let delivered =
+                                        CameraFrame { index, time_s: frame.time_s + latency, image };
                                     Slot::Frame(Box::new((delivered, truth)))
                                 }
                                 Err(e) => Slot::Failed(e.to_string()),

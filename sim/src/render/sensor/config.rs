@@ -56,6 +56,11 @@ pub struct SensorConfig {
     pub timestamp_jitter_s: f64,
     /// Probability that a frame is dropped (never delivered).
     pub drop_rate: f64,
+    /// Time from a frame's mid-exposure until its pose reaches the sampler, s: the transfer, the
+    /// detection and LM, and the offset of the camera computer's clock from the sampler's. Frames are
+    /// stamped on arrival, and the 10 Hz sampler takes the latest frame that has arrived, so the LM pose is
+    /// this much older than the truth beside it (or one frame period, at 10 Hz frames).
+    pub pipeline_latency_s: f64,
 }
 
 impl Default for SensorConfig {
@@ -75,6 +80,7 @@ impl Default for SensorConfig {
             frame_rate_hz: 10.0,
             timestamp_jitter_s: 20e-6,
             drop_rate: 0.0,
+            pipeline_latency_s: 0.0,
         }
     }
 }
@@ -95,11 +101,15 @@ impl SensorConfig {
             ("exposure_s", self.exposure_s),
             ("lens_blur_px", self.lens_blur_px),
             ("timestamp_jitter_s", self.timestamp_jitter_s),
+            ("pipeline_latency_s", self.pipeline_latency_s),
         ];
         for (name, v) in non_negative {
             if !(v.is_finite() && v >= 0.0) {
                 return bad(name, format!("{v} must be zero or more"));
             }
+        }
+        if self.pipeline_latency_s > 1.0 {
+            return bad("pipeline_latency_s", format!("{} s is more than 1 s", self.pipeline_latency_s));
         }
         if !self.gain_db.is_finite() || self.gain_db.abs() > 48.0 {
             return bad("gain_db", format!("{} is outside -48..48 dB", self.gain_db));
