@@ -48,7 +48,7 @@ fn the_figures_are_the_reference_scripts_on_the_public_dataset() {
     let dir = dataset.display().to_string();
     let doc = fidelity(&dir, "milling-1", &[]);
     let r = doc.recording;
-    // The real milling-1 as issue 17 reports it.
+    // The real milling-1 as issue 17 reports it, to the digits it quotes (half a unit of its last digit).
     let near = |value: f64, expected: f64, tolerance: f64| (value - expected).abs() <= tolerance;
     assert!(near(r.raw_et, 6.42, 0.005) && near(r.raw_er, 0.669, 0.0005), "{r:?}");
     assert!(
@@ -80,6 +80,8 @@ fn the_figures_are_the_reference_scripts_on_the_public_dataset() {
         let ours = serde_json::to_value(fidelity(&dir, process, &[]).recording).unwrap();
         for (key, value) in theirs["recording"].as_object().unwrap() {
             let (a, b) = (ours[key].as_f64().unwrap(), value.as_f64().unwrap());
+            // The least-squares fits cut small singular values differently (1e-12 relative here, numpy's
+            // eps * max(M, N)) and sum in another order: the figures agree to about 1e-10 relative.
             assert!((a - b).abs() <= 1e-9 + 1e-7 * b.abs(), "{process} {key}: ours {a}, the script's {b}");
         }
     }

@@ -65,8 +65,8 @@ fn check_kpis(name: &str, doc: &ReportDocument) {
     // Each correction method improves on the LM pose by at least 10 % when trained on the largest split (a
     // short run's 30 % split is too short for the paper's 325-column SNFIR library). Since the drives report
     // their friction, whose sign follows the direction of motion, the torques carry steps the pose error
-    // does not: paper-mode SNFIR gains about 20 % on milling-1's two minutes (the real cell: 67 % over the
-    // whole process).
+    // does not: paper-mode SNFIR gained 20 % on milling-1's two minutes with the friction alone, 31 % with
+    // the camera latency too (the real cell: 67 % over the whole process).
     let last_split = |m: &MethodReport| m.splits.last().unwrap().metric.et_mm;
     let lm_last = last_split(lm);
     for m in doc.processes[0].methods.iter().filter(|m| m.method != MethodName::Lm) {

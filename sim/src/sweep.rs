@@ -42,7 +42,11 @@ use millpose_core::limits::{check_file_name, shown};
 use millpose_core::random::splitmix::SplitMix64;
 
 use crate::scenario::{Scenario, ScenarioKind};
+
+mod parse;
+
 use crate::{Error, Result};
+use parse::{check_path, check_paths, parse_seeds, parse_spec};
 
 /// Most jobs a sweep may plan.
 pub const MAX_SWEEP_JOBS: usize = 100_000;
@@ -159,8 +163,8 @@ pub struct Sweep {
     pub parameters: Vec<Parameter>,
     /// The seeds.
     pub seeds: Option<Seeds>,
-    /// The fields of `[set]`, each with its one value.
-    pub fixed: Vec<Parameter>,
+    /// The fields of `[set]` (dotted path, value), in the order of their names.
+    pub fixed: Vec<(String, toml::Value)>,
 }
 
 impl Sweep {
@@ -206,17 +210,17 @@ impl Sweep {
                 parse_spec(path, value).map_err(|e| bad(format!("[parameters] {}: {e}", shown(path))))?;
             parameters.push(Parameter { path: path.clone(), spec });
         }
-        check_paths(&parameters).map_err(|e| bad(format!("[parameters] {e}")))?;
-        let mut fixed: Vec<Parameter> = Vec::new();
-        for (path, value) in &file.set {
+        let swept: Vec<&str> = parameters.iter().map(|p| p.path.as_str()).collect();
+        check_paths(&swept).map_err(|e| bad(format!("[parameters] {e}")))?;
+        for path in file.set.keys() {
             check_path(path).map_err(|e| bad(format!("[set] {}: {e}", shown(path))))?;
-            fixed.push(Parameter { path: path.clone(), spec: Spec::Values(vec![value.clone()]) });
         }
-        let all: Vec<Parameter> = parameters.iter().chain(&fixed).cloned().collect();
+        let all: Vec<&str> = swept.iter().copied().chain(file.set.keys().map(String::as_str)).collect();
         check_paths(&all).map_err(|e| bad(format!("[set] and [parameters]: {e}")))?;
-        if let Some(p) = fixed.iter().find(|f| parameters.iter().any(|p| p.path == f.path)) {
-            return Err(bad(format!("{} is both in [set] and in [parameters]", shown(&p.path))));
+        if let Some(path) = file.set.keys().find(|f| swept.contains(&f.as_str())) {
+            return Err(bad(format!("{} is both in [set] and in [parameters]", shown(path))));
         }
+        let fixed = file.set.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
         match (file.sampling, file.samples) {
             (Sampling::Grid, Some(_)) => {
                 return Err(bad(
@@ -341,14 +345,11 @@ pub fn plan(sweep: &Sweep) -> Result<Vec<SweepJob>> {
                 })?,
             };
             let mut overrides = std::collections::BTreeMap::new();
-            let fixed = sweep.fixed.iter().filter_map(|p| match &p.spec {
-                Spec::Values(v) => v.first().map(|v| (p, v)),
-                _ => None,
-            });
-            for (p, value) in sweep.parameters.iter().zip(point).chain(fixed) {
+            let swept = sweep.parameters.iter().map(|p| &p.path).zip(point);
+            for (path, value) in swept.chain(sweep.fixed.iter().map(|(k, v)| (k, v))) {
                 let json = serde_json::to_value(value)
-                    .map_err(|e| bad(format!("[parameters] {}: {e}", shown(&p.path))))?;
-                overrides.insert(p.path.clone(), json);
+                    .map_err(|e| bad(format!("[parameters] {}: {e}", shown(path))))?;
+                overrides.insert(path.clone(), json);
             }
             let set = set_values(&overrides, seed).map_err(|e| bad(format!("[parameters] {e}")))?;
             let id = format!("job-{index:0width$}");
@@ -385,152 +386,6 @@ pub fn plan(sweep: &Sweep) -> Result<Vec<SweepJob>> {
         }
     }
     Ok(jobs)
-}
-
-/// A field's path must be dotted field names, and not the seed's (which `seeds` gives).
-fn check_path(path: &str) -> std::result::Result<(), String> {
-    if path == "seed" {
-        return Err("the seed is swept with `seeds`, not as a parameter".into());
-    }
-    if path.split('.').any(|p| p.is_empty() || !p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_')) {
-        return Err("is not a dotted path of field names (like errors.camera_to_base_mm)".into());
-    }
-    Ok(())
-}
-
-fn parse_spec(path: &str, value: &toml::Value) -> std::result::Result<Spec, String> {
-    check_path(path)?;
-    let number = |v: &toml::Value, what: &str| -> std::result::Result<f64, String> {
-        let x = match v {
-            toml::Value::Float(x) => *x,
-            toml::Value::Integer(i) => *i as f64,
-            other => return Err(format!("{what} must be a number, not {other}")),
-        };
-        if x.is_finite() { Ok(x) } else { Err(format!("{what} must be finite, not {x}")) }
-    };
-    match value {
-        toml::Value::Array(values) => {
-            if values.is_empty() {
-                return Err("the list of values is empty".into());
-            }
-            if values.iter().any(toml::Value::is_table) {
-                return Err("a list of values holds a table: give the values themselves".into());
-            }
-            Ok(Spec::Values(values.clone()))
-        }
-        toml::Value::Table(t) => {
-            let keys: Vec<&str> = t.keys().map(String::as_str).collect();
-            match keys.as_slice() {
-                ["from", "steps", "to"] => {
-                    let (from, to) = (number(&t["from"], "from")?, number(&t["to"], "to")?);
-                    let steps = match &t["steps"] {
-                        toml::Value::Integer(n) if *n >= 2 && *n as usize <= MAX_SWEEP_JOBS => *n as usize,
-                        other => {
-                            return Err(format!("steps must be a whole number of at least 2, not {other}"));
-                        }
-                    };
-                    // Whole numbers where both ends and the step are (and nothing overflows).
-                    let step = match (&t["from"], &t["to"]) {
-                        (toml::Value::Integer(a), toml::Value::Integer(b)) => b
-                            .checked_sub(*a)
-                            .filter(|span| span % (steps as i64 - 1) == 0)
-                            .map(|span| (*a, span / (steps as i64 - 1))),
-                        _ => None,
-                    };
-                    let values = (0..steps)
-                        .map(|k| match step {
-                            Some((a, step)) => toml::Value::Integer(a + step * k as i64),
-                            None => toml::Value::Float(from + (to - from) * k as f64 / (steps - 1) as f64),
-                        })
-                        .collect();
-                    Ok(Spec::Values(values))
-                }
-                ["uniform"] | ["log_uniform"] => {
-                    let pair = match &t[keys[0]] {
-                        toml::Value::Array(a) if a.len() == 2 => {
-                            (number(&a[0], "the lower end")?, number(&a[1], "the upper end")?)
-                        }
-                        other => return Err(format!("{} must be [low, high], not {other}", keys[0])),
-                    };
-                    if pair.0 > pair.1 {
-                        return Err(format!(
-                            "{} = [{}, {}]: the lower end is above the upper",
-                            keys[0], pair.0, pair.1
-                        ));
-                    }
-                    if keys[0] == "uniform" {
-                        Ok(Spec::Uniform(pair.0, pair.1))
-                    } else if pair.0 > 0.0 {
-                        Ok(Spec::LogUniform(pair.0, pair.1))
-                    } else {
-                        Err(format!("log_uniform = [{}, {}] needs both ends above 0", pair.0, pair.1))
-                    }
-                }
-                _ => Err(format!(
-                    "a table must be a range {{ from, to, steps }} or a distribution {{ uniform = [a, b] }} or {{ log_uniform = [a, b] }}; it has {}",
-                    if keys.is_empty() { "no keys".to_string() } else { keys.join(", ") }
-                )),
-            }
-        }
-        other => Err(format!(
-            "{other} is one value: give a list ([{other}]), a range {{ from, to, steps }} or a distribution (or set the field in the scenario)"
-        )),
-    }
-}
-
-/// No parameter's path may lie inside another's (`errors` and `errors.x` would overwrite each other).
-fn check_paths(parameters: &[Parameter]) -> std::result::Result<(), String> {
-    for a in parameters {
-        for b in parameters {
-            if b.path.len() > a.path.len()
-                && b.path.starts_with(&a.path)
-                && b.path[a.path.len()..].starts_with('.')
-            {
-                return Err(format!(
-                    "{} lies inside {}: sweep one or the other",
-                    shown(&b.path),
-                    shown(&a.path)
-                ));
-            }
-        }
-    }
-    Ok(())
-}
-
-fn parse_seeds(value: &toml::Value) -> std::result::Result<Seeds, String> {
-    let seed = |v: &toml::Value| match v {
-        toml::Value::Integer(i) if *i >= 0 => Ok(*i as u64),
-        other => Err(format!("a seed must be a whole number of at least 0, not {other}")),
-    };
-    match value {
-        toml::Value::String(s) if s == "per-job" => Ok(Seeds::PerJob),
-        toml::Value::Array(list) if !list.is_empty() => {
-            let seeds = list.iter().map(seed).collect::<std::result::Result<Vec<_>, _>>()?;
-            if let Some(twice) =
-                seeds.iter().enumerate().find_map(|(i, s)| seeds[..i].contains(s).then_some(s))
-            {
-                return Err(format!("names {twice} twice"));
-            }
-            Ok(Seeds::List(seeds))
-        }
-        toml::Value::Table(t) if t.len() == 2 && t.contains_key("first") && t.contains_key("count") => {
-            let first = seed(&t["first"])?;
-            let count = match &t["count"] {
-                toml::Value::Integer(n) if *n >= 1 && *n as usize <= MAX_SWEEP_JOBS => *n as u64,
-                other => {
-                    return Err(format!(
-                        "count must be a whole number from 1 to {MAX_SWEEP_JOBS}, not {other}"
-                    ));
-                }
-            };
-            let last = first.checked_add(count - 1).ok_or("first + count overflows")?;
-            Ok(Seeds::List((first..=last).collect()))
-        }
-        other => Err(format!(
-            "{} is not a list of seeds ([1, 2, 3]), {{ first = 1, count = 3 }} or \"per-job\"",
-            shown(&other.to_string())
-        )),
-    }
 }
 
 #[cfg(test)]

@@ -71,7 +71,7 @@ fn plotted_split(m: &MethodResult) -> Option<&millpose_core::eval::SplitResult> 
 }
 
 /// The colour of `name` (a method, or `truth`) as everywhere else.
-fn color(name: &str) -> RGBColor {
+pub fn color(name: &str) -> RGBColor {
     let [r, g, b] = super::colour(name);
     RGBColor(r, g, b)
 }

@@ -190,11 +190,13 @@ pub struct DrivesSection {
 
 impl Default for DrivesSection {
     fn default() -> Self {
+        // The controller's own defaults, but for the Coulomb friction sized from the dataset.
+        let drives = crate::robot::controller::ControllerConfig::default();
         Self {
             coulomb_friction_nm: [290.0, 680.0, 330.0, 130.0, 200.0, 80.0],
-            viscous_friction_nm_s_per_rad: [0.0; 6],
-            friction_transition_rad_s: 1e-4,
-            torque_noise_nm: [4.0, 6.0, 5.0, 1.5, 1.5, 1.0],
+            viscous_friction_nm_s_per_rad: drives.viscous_friction_nm_s_per_rad,
+            friction_transition_rad_s: drives.friction_transition_rad_s,
+            torque_noise_nm: drives.torque_noise_nm,
         }
     }
 }

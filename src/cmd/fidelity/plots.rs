@@ -9,19 +9,25 @@ use millpose_core::recording::Recording;
 use plotters::prelude::*;
 
 const SIZE: (u32, u32) = (1400, 800);
-const OURS: RGBColor = RGBColor(214, 39, 40);
-const THEIRS: RGBColor = RGBColor(40, 40, 40);
+/// The recording is drawn in LM's colour, the reference in the truth's (as in every plot).
+fn recording_colour() -> RGBColor {
+    crate::report::plots::color("lm")
+}
+
+fn reference_colour() -> RGBColor {
+    crate::report::plots::color("truth")
+}
 
 /// Writes the plots into `dir`; returns the files written.
 pub fn write_all(dir: &Path, recording: &Recording, reference: Option<&Recording>) -> Result<Vec<PathBuf>> {
     crate::report::plots::ensure_font()?;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let ours = series(recording)?;
+    let ours_series = series(recording)?;
     let theirs = reference.map(series).transpose()?;
     let names = (recording.name.clone(), reference.map(|r| r.name.clone()).unwrap_or_default());
-    let mut sets = vec![(names.0.clone(), OURS, &ours, recording)];
+    let mut sets = vec![(names.0.clone(), recording_colour(), &ours_series, recording)];
     if let (Some(t), Some(r)) = (&theirs, reference) {
-        sets.push((format!("{} (reference)", names.1), THEIRS, t, r));
+        sets.push((format!("{} (reference)", names.1), reference_colour(), t, r));
     }
     let mut written = Vec::new();
     let path = dir.join("error_spectrum.png");

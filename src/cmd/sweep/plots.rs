@@ -95,8 +95,7 @@ fn has_any(values: &[f64]) -> bool {
 type Panel = (&'static str, Vec<(MethodName, Vec<f64>)>);
 
 fn colour(m: MethodName) -> RGBColor {
-    let [r, g, b] = crate::report::colour(m.name());
-    RGBColor(r, g, b)
+    crate::report::plots::color(m.name())
 }
 
 fn box_plot(path: &Path, title: &str, panels: &[Panel; 2]) -> Result<()> {
