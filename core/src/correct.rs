@@ -8,6 +8,7 @@ pub mod ekf;
 pub mod features;
 pub mod lstm;
 pub mod methods;
+pub mod model_file;
 pub mod snfir;
 
 use std::path::{Path, PathBuf};
@@ -32,6 +33,10 @@ pub trait Corrector: Send {
     fn save(&self, _dir: &Path, _stem: &str) -> Result<Vec<PathBuf>> {
         Ok(Vec::new())
     }
+
+    /// A copy of the corrector in its present state (the live loop corrects frames between samples on a
+    /// copy, leaving the stream's state as it was).
+    fn clone_box(&self) -> Box<dyn Corrector>;
 }
 
 /// A correction method: trains a [`Corrector`] on a training series.
@@ -70,4 +75,8 @@ impl Corrector for LmOnly {
     }
 
     fn reset(&mut self) {}
+
+    fn clone_box(&self) -> Box<dyn Corrector> {
+        Box::new(*self)
+    }
 }

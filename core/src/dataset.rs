@@ -131,6 +131,20 @@ pub fn load_suffix(dir: &Path, suffix: &str, name: &str) -> Result<Recording> {
     Ok(Recording { name: name.to_string(), sample_period_secs: DATASET_SAMPLE_PERIOD_SECS, samples })
 }
 
+/// Reads one torque file of the layout (variable named as the file, `Torques_Milling_<suffix>`), checked like
+/// [`load_suffix`] checks it.
+pub fn load_torques(path: &Path) -> Result<Vec<[f64; 6]>> {
+    let rows = read_rows(path)?;
+    check_plausible(path, &rows, [MAX_TORQUE_NM; 6])?;
+    Ok(rows)
+}
+
+/// The rows of one file of the layout exactly as stored (variable named as the file), unchecked.
+pub fn read_rows(path: &Path) -> Result<Vec<[f64; 6]>> {
+    let variable = path.file_stem().and_then(|s| s.to_str()).unwrap_or_default();
+    read_n_by_6(path, variable)
+}
+
 /// Largest position a pose file may hold, mm (a robot cell is a few metres across).
 const MAX_POSITION_MM: f64 = 1.0e5;
 /// Largest angle a pose file may hold, degrees (angles unwrapped over a long run stay far below).

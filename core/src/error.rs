@@ -161,6 +161,15 @@ pub enum Error {
         reason: String,
     },
 
+    /// A source of camera frames, robot states or tracker measurements that cannot be used.
+    #[error("{name}: {reason}")]
+    Source {
+        /// The source as the user named it (its URI).
+        name: String,
+        /// What was wrong.
+        reason: String,
+    },
+
     /// A numerical method failed (for example a singular system that cannot be regularised).
     #[error("numerical failure in {what}: {reason}")]
     Numerical {
@@ -175,6 +184,11 @@ impl Error {
     /// An I/O error on `path`.
     pub fn io(path: impl Into<PathBuf>, error: std::io::Error) -> Self {
         Self::Io { path: path.into(), error }
+    }
+
+    /// A source (named by its URI) that cannot be used.
+    pub fn source(name: impl Into<String>, reason: impl Into<String>) -> Self {
+        Self::Source { name: name.into(), reason: reason.into() }
     }
 
     /// An invalid configuration field.

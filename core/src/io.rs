@@ -19,8 +19,10 @@
 //!
 //! Poses in files are [`pose_mm::PoseMm`]: a rotation matrix by rows and a translation in mm.
 
+pub mod calibration;
 pub mod detections;
 pub mod fidelity;
+pub mod mcap_recording;
 pub mod pose_mm;
 pub mod posed_images;
 pub mod refine;

@@ -19,6 +19,7 @@ pub mod image;
 pub mod io;
 pub mod limits;
 pub mod linalg;
+pub mod live;
 pub mod lsq;
 pub mod names;
 pub mod pipeline;

@@ -89,17 +89,26 @@ impl PosePipeline {
 
     /// Detects, solves and transforms one frame.
     pub fn process(&mut self, frame: &CameraFrame) -> FrameEstimate {
+        self.process_timed(frame).0
+    }
+
+    /// [`process`](Self::process), with the seconds spent detecting and solving.
+    pub fn process_timed(&mut self, frame: &CameraFrame) -> (FrameEstimate, [f64; 2]) {
         let c = &self.calibration;
+        let clock = std::time::Instant::now();
         self.detector.detect(&frame.image.view(), Some(&c.camera), &mut self.detections);
+        let detect_s = clock.elapsed().as_secs_f64();
         let pose = self.estimator.estimate(&c.camera, &c.target, &self.detections);
         let fb_from_tool = pose.map(|p| c.fb_from_camera * p.camera_from_target * c.target_from_tool);
-        FrameEstimate {
+        let pose_s = clock.elapsed().as_secs_f64() - detect_s;
+        let estimate = FrameEstimate {
             index: frame.index,
             time_s: frame.time_s,
             detected_ids: self.detections.iter().map(|d| d.id).collect(),
             pose,
             fb_from_tool,
-        }
+        };
+        (estimate, [detect_s, pose_s])
     }
 }
 

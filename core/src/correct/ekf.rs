@@ -25,6 +25,7 @@
 //! The filter starts at the first sample it sees: `p` from inverting the LM model with `c = 0`, `c`'s
 //! covariance the VAR(1)'s stationary covariance.
 
+pub mod file;
 pub mod filter;
 pub mod fit;
 

@@ -59,8 +59,13 @@ impl Twin {
                                     };
                                     // Stamped on arrival at the sampler, the pipeline's latency after its
                                     // exposure (the truth keeps the exposure's time).
-                                    let delivered =
-                                        CameraFrame { index, time_s: frame.time_s + latency, image };
+                                    let delivered = CameraFrame {
+                                        index,
+                                        time_s: frame.time_s + latency,
+                                        device_time_s: frame.time_s,
+                                        exposure_us: exposure * 1e6,
+                                        image,
+                                    };
                                     Slot::Frame(Box::new((delivered, truth)))
                                 }
                                 Err(e) => Slot::Failed(e.to_string()),

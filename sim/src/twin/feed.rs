@@ -5,7 +5,9 @@
 use nalgebra::Isometry3;
 
 use millpose_core::recording::JOINTS;
-use millpose_core::sources::{TorqueSource, TrackerSource};
+use millpose_core::sources::{
+    RobotState, RobotStream, TorqueSource, TrackerMeasurement, TrackerSource, TrackerStatus, TrackerStream,
+};
 
 use super::{Twin, tool_from_reported};
 use crate::Result;
@@ -114,6 +116,23 @@ impl SampleFeed {
         })
     }
 
+    /// Sample `index` of the run, waiting for it; `None` past the run's last sample.
+    pub fn sample(&self, index: usize) -> std::result::Result<Option<MachiningSample>, String> {
+        let mut state = self.lock();
+        loop {
+            if let Some(e) = &state.failed {
+                return Err(e.clone());
+            }
+            if let Some(s) = state.samples.get(index) {
+                return Ok(Some(*s));
+            }
+            if state.finished {
+                return Ok(None);
+            }
+            state = self.grown.wait(state).unwrap_or_else(std::sync::PoisonError::into_inner);
+        }
+    }
+
     /// The sample nearest `time_s` (waiting for the samples around it).
     fn nearest(&self, time_s: f64) -> millpose_core::Result<MachiningSample> {
         self.when_past(time_s, |samples, _| nearest(samples, time_s).copied())
@@ -139,6 +158,64 @@ pub struct FedTracker<'a>(pub &'a SampleFeed);
 impl TrackerSource for FedTracker<'_> {
     fn fb_from_tool_at(&mut self, time_s: f64) -> millpose_core::Result<Isometry3<f64>> {
         Ok(self.0.nearest(time_s)?.fb_from_tool_tracker * tool_from_reported())
+    }
+}
+
+/// The controller's messages from a [`SampleFeed`]: one per machining sample, stamped with its time on
+/// both clocks (the twin's host receives instantly), until `end_s`.
+#[derive(Clone, Copy, Debug)]
+pub struct FedRobot<'a> {
+    /// The feed.
+    pub feed: &'a SampleFeed,
+    /// The next sample's index.
+    pub next: usize,
+    /// No messages after this time, s.
+    pub end_s: f64,
+}
+
+impl RobotStream for FedRobot<'_> {
+    fn next_state(&mut self) -> millpose_core::Result<Option<RobotState>> {
+        let sample =
+            self.feed.sample(self.next).map_err(|e| millpose_core::Error::source("twin robot", e))?;
+        let Some(s) = sample.filter(|s| s.time_secs <= self.end_s) else { return Ok(None) };
+        let state = RobotState {
+            seq: self.next as u64,
+            time_s: s.time_secs,
+            device_time_s: s.time_secs,
+            torques_nm: s.torques_nm,
+            joints_rad: Some(s.joints_rad),
+        };
+        self.next += 1;
+        Ok(Some(state))
+    }
+}
+
+/// The AT960's measurements from a [`SampleFeed`]: one per machining sample, in the reported tool frame, until
+/// `end_s`.
+#[derive(Clone, Copy, Debug)]
+pub struct FedTrackerStream<'a> {
+    /// The feed.
+    pub feed: &'a SampleFeed,
+    /// The next sample's index.
+    pub next: usize,
+    /// No measurements after this time, s.
+    pub end_s: f64,
+}
+
+impl TrackerStream for FedTrackerStream<'_> {
+    fn next_measurement(&mut self) -> millpose_core::Result<Option<TrackerMeasurement>> {
+        let sample =
+            self.feed.sample(self.next).map_err(|e| millpose_core::Error::source("twin tracker", e))?;
+        let Some(s) = sample.filter(|s| s.time_secs <= self.end_s) else { return Ok(None) };
+        let m = TrackerMeasurement {
+            meas_id: self.next as u64,
+            time_s: s.time_secs,
+            device_time_s: s.time_secs,
+            fb_from_tool: s.fb_from_tool_tracker * tool_from_reported(),
+            status: TrackerStatus::Ok,
+        };
+        self.next += 1;
+        Ok(Some(m))
     }
 }
 

@@ -155,4 +155,14 @@ impl Corrector for EkfCorrector {
     fn reset(&mut self) {
         self.state = None;
     }
+
+    fn save(&self, dir: &std::path::Path, stem: &str) -> crate::Result<Vec<std::path::PathBuf>> {
+        let path = dir.join(format!("{stem}.ekf.toml"));
+        self.model.save(&path)?;
+        Ok(vec![path])
+    }
+
+    fn clone_box(&self) -> Box<dyn Corrector> {
+        Box::new(self.clone())
+    }
 }

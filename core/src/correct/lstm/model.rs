@@ -176,6 +176,10 @@ impl Corrector for LstmCorrector {
     fn save(&self, dir: &Path, stem: &str) -> Result<Vec<PathBuf>> {
         self.model.save(dir, stem)
     }
+
+    fn clone_box(&self) -> Box<dyn Corrector> {
+        Box::new(self.clone())
+    }
 }
 
 #[derive(Serialize, Deserialize)]

@@ -301,6 +301,10 @@ impl Corrector for SnfirCorrector {
         self.model.save(&path)?;
         Ok(vec![path])
     }
+
+    fn clone_box(&self) -> Box<dyn Corrector> {
+        Box::new(self.clone())
+    }
 }
 
 #[derive(Serialize, Deserialize)]

@@ -1,0 +1,126 @@
+//! `csv:FILE`: laser tracker measurements of the tool in the fixed base frame, one per line:
+//!
+//! ```text
+//! meas_id,device_ts_ns,host_ts_ns,x_mm,y_mm,z_mm,qw,qx,qy,qz,status
+//! 0,0,1500000,2101.25,-30.5,1250.0,0.0,1.0,0.0,0.0,ok
+//! ```
+//!
+//! `status` is `ok` or `invalid` (or the tracker's integer code: 0 is ok, anything else invalid). The
+//! quaternion must be of unit length to 1e-3 (it is normalised); host times must not go backwards.
+
+use std::path::Path;
+
+use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
+
+use super::{TrackerMeasurement, TrackerStatus, TrackerStream, check_order, nanoseconds, seconds};
+use crate::{Error, Result};
+
+/// The header line.
+pub const HEADER: &str = "meas_id,device_ts_ns,host_ts_ns,x_mm,y_mm,z_mm,qw,qx,qy,qz,status";
+
+/// Tracker measurements read from a CSV file.
+#[derive(Debug)]
+pub struct CsvTracker {
+    measurements: std::vec::IntoIter<TrackerMeasurement>,
+}
+
+impl CsvTracker {
+    /// Reads and checks the whole file; `name` is the URI, for messages.
+    pub fn open(path: &Path, name: &str) -> Result<Self> {
+        let bad = |reason: String| Error::source(name, reason);
+        let text = crate::limits::read_text_capped(path, crate::limits::MAX_JSON_FILE_BYTES)
+            .map_err(|e| bad(format!("cannot read: {e}")))?;
+        let mut lines = text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty());
+        match lines.next() {
+            Some((_, h)) if h.split(',').map(str::trim).eq(HEADER.split(',')) => {}
+            Some((_, h)) => {
+                return Err(bad(format!("header `{}`, expected `{HEADER}`", crate::limits::shown(h))));
+            }
+            None => return Err(bad("empty file".to_string())),
+        }
+        let mut out = Vec::new();
+        let mut previous = None;
+        for (n, line) in lines {
+            let at = |reason: String| bad(format!("line {}: {reason}", n + 1));
+            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+            if fields.len() != 11 {
+                return Err(at(format!("{} fields, expected 11 ({HEADER})", fields.len())));
+            }
+            let names: Vec<&str> = HEADER.split(',').collect();
+            let int = |i: usize| -> Result<i64> {
+                fields[i].parse::<i64>().map_err(|_| {
+                    at(format!("{} `{}` is not an integer", names[i], crate::limits::shown(fields[i])))
+                })
+            };
+            let num = |i: usize| -> Result<f64> {
+                fields[i].parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
+                    at(format!("{} `{}` is not a finite number", names[i], crate::limits::shown(fields[i])))
+                })
+            };
+            let meas_id = u64::try_from(int(0)?).map_err(|_| at("meas_id is negative".to_string()))?;
+            let (device_ts_ns, host_ts_ns) = (int(1)?, int(2)?);
+            let position = [num(3)?, num(4)?, num(5)?];
+            let q = Quaternion::new(num(6)?, num(7)?, num(8)?, num(9)?);
+            if (q.norm() - 1.0).abs() > 1e-3 {
+                return Err(at(format!("the quaternion's length is {:.6}, not 1", q.norm())));
+            }
+            let status = match fields[10] {
+                "ok" | "OK" | "0" => TrackerStatus::Ok,
+                "invalid" | "INVALID" => TrackerStatus::Invalid,
+                s if s.parse::<i64>().is_ok() => TrackerStatus::Invalid,
+                s => {
+                    return Err(at(format!(
+                        "status `{}`, expected ok, invalid or an integer code",
+                        crate::limits::shown(s)
+                    )));
+                }
+            };
+            let time_s = seconds(host_ts_ns);
+            check_order(name, &format!("line {}", n + 1), &mut previous, time_s)?;
+            let fb_from_tool = Isometry3::from_parts(
+                Translation3::new(position[0] * 1e-3, position[1] * 1e-3, position[2] * 1e-3),
+                UnitQuaternion::from_quaternion(q),
+            );
+            out.push(TrackerMeasurement {
+                meas_id,
+                time_s,
+                device_time_s: seconds(device_ts_ns),
+                fb_from_tool,
+                status,
+            });
+        }
+        if out.is_empty() {
+            return Err(bad("no measurements".to_string()));
+        }
+        Ok(Self { measurements: out.into_iter() })
+    }
+}
+
+impl TrackerStream for CsvTracker {
+    fn next_measurement(&mut self) -> Result<Option<TrackerMeasurement>> {
+        Ok(self.measurements.next())
+    }
+}
+
+/// One CSV line for `m` (without the newline), the way [`CsvTracker`] reads it.
+pub fn line(m: &TrackerMeasurement) -> String {
+    let t = m.fb_from_tool.translation.vector * 1e3;
+    let q = m.fb_from_tool.rotation.quaternion();
+    let status = match m.status {
+        TrackerStatus::Ok => "ok",
+        TrackerStatus::Invalid => "invalid",
+    };
+    format!(
+        "{},{},{},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{status}",
+        m.meas_id,
+        nanoseconds(m.device_time_s),
+        nanoseconds(m.time_s),
+        t.x,
+        t.y,
+        t.z,
+        q.w,
+        q.i,
+        q.j,
+        q.k
+    )
+}
