@@ -2,13 +2,17 @@
 
 pub mod detect;
 pub mod evaluate;
+pub mod export;
 pub mod fidelity;
 pub mod pose;
+pub mod record;
 pub mod refine_target;
 pub mod render;
 pub mod run;
 pub mod sweep;
 pub mod target;
+pub mod track;
+pub mod train;
 
 use std::marker::PhantomData;
 

@@ -4,6 +4,7 @@
 //! Long work shows a progress bar on a terminal and stays quiet otherwise.
 
 mod cmd;
+mod live;
 mod output;
 mod progress;
 mod report;
@@ -43,6 +44,10 @@ enum Command {
     Target(cmd::target::TargetArgs),
     Render(cmd::render::RenderArgs),
     Sweep(cmd::sweep::SweepArgs),
+    Record(cmd::record::RecordArgs),
+    Export(cmd::export::ExportArgs),
+    Train(cmd::train::TrainArgs),
+    Track(cmd::track::TrackArgs),
 }
 
 /// Keeps candle's kernels on one thread unless the user chose otherwise: millpose parallelises at a
@@ -71,6 +76,10 @@ fn main() -> ExitCode {
         Command::Target(args) => cmd::target::run(&args),
         Command::Render(args) => cmd::render::run(&args),
         Command::Sweep(args) => cmd::sweep::run(&args),
+        Command::Record(args) => cmd::record::run(&args),
+        Command::Export(args) => cmd::export::run(&args),
+        Command::Train(args) => cmd::train::run(&args),
+        Command::Track(args) => cmd::track::run(&args),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -39,6 +39,7 @@ fn colour(name: &str) -> rerun::Color {
 const APPLICATION: &str = "millpose";
 
 mod dashboard;
+pub mod track;
 
 pub use dashboard::{DEFAULT_VIEWER_URL, send_dashboard, viewer_url};
 

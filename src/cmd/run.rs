@@ -156,7 +156,12 @@ pub fn machine(args: &RunArgs, scenario: Scenario) -> Result<(ReportDocument, Op
     let progress = TerminalProgress::new(2 + methods.len() as u64);
     let duration = args.duration.unwrap_or(scenario.file.duration_s);
     let mut twin = Twin::prepare(scenario, args.duration).context("setting up the cell")?;
-    let mut pipeline = PosePipeline::new(twin.calibration.clone(), &PipelineConfig::default());
+    // The pipeline uses the calibration as its file holds it (the same bits `record` and `track` read back).
+    let (calibration, calibration_text) = crate::live::twin_calibration(&twin)?;
+    let calibration_path = out.join("calibration.toml");
+    std::fs::write(&calibration_path, calibration_text)
+        .with_context(|| format!("writing {}", calibration_path.display()))?;
+    let mut pipeline = PosePipeline::new(calibration, &PipelineConfig::default());
     let schedule = twin.schedule();
     // The splits' validation parts, checked before anything is simulated (a short run gives few rows).
     CrossValidationConfig { train_fractions: fractions.clone() }
@@ -266,8 +271,11 @@ pub fn machine(args: &RunArgs, scenario: Scenario) -> Result<(ReportDocument, Op
             SkippedMethod { method: m.name(), reason }
         })
         .collect();
-    let results =
-        evaluate_recording(&name, synced.recording.clone(), &methods, &cv, &progress, None, !args.json)?;
+    // Evaluated as read back from the files, so that `evaluate` on them gives the same figures to the bit
+    // (mm in the files, metres in memory: a value does not always survive the round trip exactly).
+    let stored = dataset::load_suffix(&out, process.suffix(), &name)
+        .with_context(|| format!("reading back the streams from {}", out.display()))?;
+    let results = evaluate_recording(&name, stored, &methods, &cv, &progress, None, !args.json)?;
     let evaluate_s = clock.elapsed().as_secs_f64();
     let plots = report::plots::write_all(&out, std::slice::from_ref(&results))?;
     let clock = std::time::Instant::now();
@@ -320,7 +328,12 @@ pub fn machine(args: &RunArgs, scenario: Scenario) -> Result<(ReportDocument, Op
     document.outputs = Some(RunOutputs {
         dir: out.display().to_string(),
         recording: (!args.no_recording).then(|| rrd.display().to_string()),
-        files: written.iter().chain(&plots).map(|p| p.display().to_string()).collect(),
+        files: written
+            .iter()
+            .chain(&plots)
+            .chain([&calibration_path])
+            .map(|p| p.display().to_string())
+            .collect(),
     });
     let text = if args.json {
         None

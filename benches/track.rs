@@ -1,0 +1,133 @@
+//! `track`'s speed: detection, LM, the calibrated chain and the correction per frame on the twin's
+//! 640 x 480 frames, unpaced (frames/s of the pipeline on one core) and paced at the paper's 375 Hz camera
+//! (`--realtime`: drops and the latency from arrival to output).
+//!
+//! Run: `cargo bench --bench track` (about a minute). It records 45 s of the milling-1 twin, exports and
+//! trains the paper's SNFIR on it, re-stamps the 450 frames at 375 Hz (2.67 ms apart, each with the robot
+//! message of its own frame) into a second recording, and tracks that one unpaced and paced.
+
+use std::path::Path;
+use std::process::Command;
+
+use millpose_core::io::mcap_recording::{McapCamera, McapRecorder, McapRobot, read_calibration};
+use millpose_core::sources::{CameraSource, RobotStream};
+
+const CAMERA_HZ: f64 = 375.0;
+
+fn millpose(args: &[&str]) -> String {
+    let output = match Command::new(env!("CARGO_BIN_EXE_millpose")).args(args).output() {
+        Ok(o) => o,
+        Err(e) => fail(&format!("cannot start millpose: {e}")),
+    };
+    if !output.status.success() {
+        fail(&format!("millpose {args:?} failed:\n{}", String::from_utf8_lossy(&output.stderr)));
+    }
+    String::from_utf8_lossy(&output.stdout).into_owned()
+}
+
+fn fail(message: &str) -> ! {
+    eprintln!("{message}");
+    std::process::exit(1);
+}
+
+fn restamp(from: &Path, to: &Path) -> millpose_core::Result<usize> {
+    let (_, text) = read_calibration(from, "bench")?;
+    let mut camera = McapCamera::open(from, "bench")?;
+    let mut robot = McapRobot::open(from, "bench")?;
+    let mut recorder = McapRecorder::create(to, &text)?;
+    let mut state = robot.next_state()?;
+    let mut n = 0;
+    while let Some(mut frame) = camera.next_frame()? {
+        while let Some(next) = robot.next_state()? {
+            let done = next.time_s > frame.time_s;
+            state = Some(next);
+            if done {
+                break;
+            }
+        }
+        let t = n as f64 / CAMERA_HZ;
+        if let Some(mut s) = state {
+            s.time_s = t;
+            s.device_time_s = t;
+            recorder.robot(&s)?;
+        }
+        frame.time_s = t;
+        frame.device_time_s = t;
+        recorder.frame(&frame)?;
+        n += 1;
+    }
+    recorder.finish()?;
+    Ok(n)
+}
+
+fn summary(json: &str) -> serde_json::Value {
+    serde_json::from_str(json.trim()).unwrap_or_else(|e| fail(&format!("unreadable summary: {e}")))
+}
+
+fn main() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let scenario = format!("{root}/scenarios/milling-1.toml");
+    let dir = std::env::temp_dir().join("millpose-bench-track");
+    let _ = std::fs::remove_dir_all(&dir);
+    if let Err(e) = std::fs::create_dir_all(&dir) {
+        fail(&format!("{}: {e}", dir.display()));
+    }
+    let p = |name: &str| dir.join(name).display().to_string();
+    let twin = format!("twin:{scenario}");
+    millpose(&[
+        "record",
+        "--camera",
+        &twin,
+        "--robot",
+        &twin,
+        "--tracker",
+        &twin,
+        "--duration",
+        "45",
+        "--out",
+        &p("twin.mcap"),
+    ]);
+    millpose(&["export", &p("twin.mcap"), "--out", &p("export")]);
+    millpose(&[
+        "train",
+        "--dataset",
+        &p("export"),
+        "--process",
+        "milling-1",
+        "--method",
+        "snfir-paper",
+        "--out",
+        &p("m1.model.toml"),
+    ]);
+    let frames =
+        restamp(&dir.join("twin.mcap"), &dir.join("fast.mcap")).unwrap_or_else(|e| fail(&e.to_string()));
+    let fast = format!("mcap:{}", p("fast.mcap"));
+    let lines = format!("jsonl:{}", p("lines.jsonl"));
+    let model = p("m1.model.toml");
+    for (label, paced) in [("unpaced", false), ("--realtime at 375 Hz", true)] {
+        let mut args =
+            vec!["track", "--camera", &fast, "--robot", &fast, "--model", &model, "--out", &lines, "--json"];
+        if paced {
+            args.push("--realtime");
+        }
+        let s = summary(&millpose(&args));
+        let l = &s["latency_ms"];
+        let per_frame = ["detect", "pose", "correct"]
+            .iter()
+            .map(|k| l[k]["p50"].as_f64().unwrap_or(f64::NAN))
+            .sum::<f64>();
+        println!(
+            "{label}: {frames} frames of 640 x 480, {} dropped; pipeline {:.3} ms a frame at the median (detect {:.3}, pose {:.3}, correct {:.4}) = {:.0} frames/s on one core; total latency p50 {:.3} p99 {:.3} max {:.3} ms; {:.0} frames/s wall",
+            s["dropped_frames"],
+            per_frame,
+            l["detect"]["p50"].as_f64().unwrap_or(f64::NAN),
+            l["pose"]["p50"].as_f64().unwrap_or(f64::NAN),
+            l["correct"]["p50"].as_f64().unwrap_or(f64::NAN),
+            1e3 / per_frame,
+            l["total"]["p50"].as_f64().unwrap_or(f64::NAN),
+            l["total"]["p99"].as_f64().unwrap_or(f64::NAN),
+            l["total"]["max"].as_f64().unwrap_or(f64::NAN),
+            s["frames_per_s"].as_f64().unwrap_or(f64::NAN),
+        );
+    }
+}

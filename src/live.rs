@@ -1,0 +1,244 @@
+//! The live commands' inputs: sources opened from their URIs (`folder:`, `mat:`, `csv:`, `mcap:`,
+//! `twin:`), the twin's run wired behind them where a URI names a scenario, the calibration, and pacing.
+
+use std::path::Path;
+
+use anyhow::{Context, Result, bail};
+
+use millpose_core::io::{calibration, mcap_recording};
+use millpose_core::pipeline::Calibration;
+use millpose_core::progress::NoProgress;
+use millpose_core::sources::dataset_torques::DatasetTorques;
+use millpose_core::sources::folder::FolderCamera;
+use millpose_core::sources::tracker_csv::CsvTracker;
+use millpose_core::sources::uri::{Role, Scheme, SourceUri};
+use millpose_core::sources::{CameraSource, RobotStream, TrackerStream};
+use millpose_sim::scenario::Scenario;
+use millpose_sim::twin::{FedRobot, FedTrackerStream, SampleFeed, Twin};
+
+/// The streams a live command reads.
+pub struct Inputs<'a> {
+    /// Camera frames.
+    pub camera: &'a mut (dyn CameraSource + Send),
+    /// Robot messages.
+    pub robot: &'a mut dyn RobotStream,
+    /// Tracker measurements, where a tracker source was given.
+    pub tracker: Option<&'a mut dyn TrackerStream>,
+    /// The calibration the twin's pipeline is told (and its calibration.toml text), when a source is the
+    /// twin's.
+    pub twin_calibration: Option<(Calibration, String)>,
+}
+
+/// The URIs given on the command line, parsed.
+#[derive(Clone, Debug)]
+pub struct Uris {
+    /// `--camera`.
+    pub camera: SourceUri,
+    /// `--robot`.
+    pub robot: SourceUri,
+    /// `--tracker`.
+    pub tracker: Option<SourceUri>,
+}
+
+impl Uris {
+    /// Parses the URIs (the twin's must all name the same scenario).
+    pub fn parse(camera: &str, robot: &str, tracker: Option<&str>) -> Result<Self> {
+        let uris = Self {
+            camera: SourceUri::parse(camera, Role::Camera)?,
+            robot: SourceUri::parse(robot, Role::Robot)?,
+            tracker: tracker.map(|t| SourceUri::parse(t, Role::Tracker)).transpose()?,
+        };
+        let twins: Vec<&SourceUri> = uris.all().filter(|u| u.scheme == Scheme::Twin).collect();
+        if let Some(first) = twins.first()
+            && let Some(other) = twins.iter().find(|u| u.path != first.path)
+        {
+            bail!("{first} and {other}: the twin's sources must all name the same scenario (one cell runs)");
+        }
+        Ok(uris)
+    }
+
+    fn all(&self) -> impl Iterator<Item = &SourceUri> {
+        [Some(&self.camera), Some(&self.robot), self.tracker.as_ref()].into_iter().flatten()
+    }
+
+    /// The scenario the twin's sources name, if any.
+    pub fn twin(&self) -> Option<&Path> {
+        self.all().find(|u| u.scheme == Scheme::Twin).map(|u| u.path.as_path())
+    }
+}
+
+/// The calibration and its calibration.toml text: `--calibration` if given, else the recording's (an
+/// `mcap:` camera) or the twin's (the file `run` would write for it).
+pub fn calibration_for(
+    given: Option<&Path>,
+    uris: &Uris,
+    twin: Option<&(Calibration, String)>,
+) -> Result<(Calibration, String)> {
+    if let Some(path) = given {
+        return Ok(calibration::load_with_text(path)?);
+    }
+    match (uris.camera.scheme, twin) {
+        (Scheme::Mcap, _) => Ok(mcap_recording::read_calibration(&uris.camera.path, &uris.camera.text)?),
+        (Scheme::Twin, Some(c)) => Ok(c.clone()),
+        _ => bail!(
+            "--calibration FILE is needed with --camera {} (`run` and `refine-target` write calibration.toml)",
+            uris.camera
+        ),
+    }
+}
+
+/// The twin's calibration as `run` uses it: through its calibration.toml (returned with it), so that what a
+/// file holds and what the pipeline used are the same bits.
+pub fn twin_calibration(twin: &Twin) -> Result<(Calibration, String)> {
+    let text = calibration::to_toml(&twin.calibration)?;
+    let calibration = calibration::parse(&text, Path::new("."))
+        .map_err(|e| anyhow::anyhow!("the twin's calibration: {e}"))?;
+    Ok((calibration, text))
+}
+
+fn open_camera(uri: &SourceUri) -> Result<Box<dyn CameraSource + Send>> {
+    Ok(match uri.scheme {
+        Scheme::Folder => Box::new(FolderCamera::open(&uri.path, &uri.text)?),
+        Scheme::Mcap => Box::new(mcap_recording::McapCamera::open(&uri.path, &uri.text)?),
+        other => bail!("{uri}: a {} source cannot give camera frames", other.name()),
+    })
+}
+
+fn open_robot<'a>(uri: &SourceUri, feed: Option<(&'a SampleFeed, f64)>) -> Result<Box<dyn RobotStream + 'a>> {
+    Ok(match (uri.scheme, feed) {
+        (Scheme::Mat, _) => Box::new(DatasetTorques::open(&uri.path, &uri.text)?),
+        (Scheme::Mcap, _) => Box::new(mcap_recording::McapRobot::open(&uri.path, &uri.text)?),
+        (Scheme::Twin, Some((feed, end_s))) => Box::new(FedRobot { feed, next: 0, end_s }),
+        (other, _) => bail!("{uri}: a {} source cannot give robot messages", other.name()),
+    })
+}
+
+fn open_tracker<'a>(
+    uri: &SourceUri,
+    feed: Option<(&'a SampleFeed, f64)>,
+) -> Result<Box<dyn TrackerStream + 'a>> {
+    Ok(match (uri.scheme, feed) {
+        (Scheme::Csv, _) => Box::new(CsvTracker::open(&uri.path, &uri.text)?),
+        (Scheme::Mcap, _) => Box::new(mcap_recording::McapTracker::open(&uri.path, &uri.text)?),
+        (Scheme::Twin, Some((feed, end_s))) => Box::new(FedTrackerStream { feed, next: 0, end_s }),
+        (other, _) => bail!("{uri}: a {} source cannot give tracker measurements", other.name()),
+    })
+}
+
+/// Opens the sources and runs `f` on them; where a URI names a scenario its cell is simulated alongside
+/// (for `duration_s`, or the scenario's), its camera rendered on `render_threads` threads.
+pub fn with_inputs<T>(
+    uris: &Uris,
+    duration_s: Option<f64>,
+    render_threads: usize,
+    f: impl FnOnce(Inputs<'_>) -> Result<T>,
+) -> Result<T> {
+    let Some(scenario_path) = uris.twin() else {
+        let mut camera = open_camera(&uris.camera)?;
+        let mut robot = open_robot(&uris.robot, None)?;
+        let mut tracker = uris.tracker.as_ref().map(|t| open_tracker(t, None)).transpose()?;
+        return f(Inputs {
+            camera: camera.as_mut(),
+            robot: robot.as_mut(),
+            tracker: tracker.as_mut().map(|t| t.as_mut() as &mut dyn TrackerStream),
+            twin_calibration: None,
+        });
+    };
+    let scenario = Scenario::load_with(scenario_path, &[])
+        .with_context(|| format!("reading the twin's scenario {}", scenario_path.display()))?;
+    if let Some(d) = duration_s
+        && !(d.is_finite() && d > 0.0 && d <= scenario.file.duration_s)
+    {
+        bail!("--duration {d}: must be positive and at most the scenario's {} s", scenario.file.duration_s);
+    }
+    let end_s = duration_s.unwrap_or(scenario.file.duration_s);
+    let twin = Twin::prepare(scenario, Some(end_s)).context("setting up the twin's cell")?;
+    let calibration = twin_calibration(&twin)?;
+    let feed = SampleFeed::default();
+    std::thread::scope(|scope| {
+        let physics = scope.spawn(|| feed.simulate(&twin, &NoProgress));
+        let result = (|| {
+            let fed = Some((&feed, end_s));
+            let mut robot = open_robot(&uris.robot, fed)?;
+            let mut tracker = uris.tracker.as_ref().map(|t| open_tracker(t, fed)).transpose()?;
+            if uris.camera.scheme == Scheme::Twin {
+                twin.with_pipelined_camera(&feed, true, render_threads, |camera| {
+                    let tracker = tracker.as_mut().map(|t| t.as_mut() as &mut dyn TrackerStream);
+                    f(Inputs {
+                        camera,
+                        robot: robot.as_mut(),
+                        tracker,
+                        twin_calibration: Some(calibration.clone()),
+                    })
+                })
+                .context("starting the twin camera's renderers")?
+            } else {
+                let mut camera = open_camera(&uris.camera)?;
+                let tracker = tracker.as_mut().map(|t| t.as_mut() as &mut dyn TrackerStream);
+                f(Inputs {
+                    camera: camera.as_mut(),
+                    robot: robot.as_mut(),
+                    tracker,
+                    twin_calibration: Some(calibration.clone()),
+                })
+            }
+        })();
+        // Done (or failed): the physics need not run on.
+        feed.cancel();
+        let physics = physics.join().map_err(|_| anyhow::anyhow!("the twin's physics thread panicked"))?;
+        match (result, physics) {
+            (Ok(value), _) => Ok(value),
+            (Err(e), Err(p)) if !p.to_string().contains("cancel") => {
+                Err(e.context(format!("the twin's run: {p}")))
+            }
+            (Err(e), _) => Err(e),
+        }
+    })
+}
+
+/// Paces a replay by its timestamps: [`Pacer::wait`] sleeps until a message's host time, counted from the
+/// first, has come on the wall clock.
+#[derive(Debug)]
+pub struct Pacer {
+    start: Option<(std::time::Instant, f64)>,
+    enabled: bool,
+}
+
+impl Pacer {
+    /// A pacer; a disabled one never waits.
+    pub fn new(enabled: bool) -> Self {
+        Self { start: None, enabled }
+    }
+
+    /// Waits until `time_s` is due.
+    pub fn wait(&mut self, time_s: f64) {
+        if !self.enabled {
+            return;
+        }
+        let (start, t0) = *self.start.get_or_insert((std::time::Instant::now(), time_s));
+        let due = start + std::time::Duration::from_secs_f64((time_s - t0).max(0.0));
+        let now = std::time::Instant::now();
+        if due > now {
+            std::thread::sleep(due - now);
+        }
+    }
+}
+
+/// Refuses a frame of another size than the calibration's camera.
+pub fn check_frame_size(
+    uri: &SourceUri,
+    frame: &millpose_core::sources::CameraFrame,
+    calibration: &Calibration,
+) -> Result<()> {
+    let (w, h) = (frame.image.width, frame.image.height);
+    let c = &calibration.camera;
+    if (w, h) != (c.width as usize, c.height as usize) {
+        bail!(
+            "{uri}: frame {} is {w} x {h} pixels, the calibration's camera {} x {}: wrong camera or calibration",
+            frame.index,
+            c.width,
+            c.height
+        );
+    }
+    Ok(())
+}
