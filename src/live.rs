@@ -1,10 +1,13 @@
 //! The live commands' inputs: sources opened from their URIs (`folder:`, `mat:`, `csv:`, `mcap:`,
 //! `twin:`), the twin's run wired behind them where a URI names a scenario, the calibration, and pacing.
 
-use std::path::Path;
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use anyhow::{Context, Result, bail};
 
+use millpose_core::io::mcap_recording::SharedRecording;
 use millpose_core::io::{calibration, mcap_recording};
 use millpose_core::pipeline::Calibration;
 use millpose_core::progress::NoProgress;
@@ -96,18 +99,48 @@ pub fn twin_calibration(twin: &Twin) -> Result<(Calibration, String)> {
     Ok((calibration, text))
 }
 
-fn open_camera(uri: &SourceUri) -> Result<Box<dyn CameraSource + Send>> {
+/// The recordings the `mcap:` URIs name, each opened once for all the streams read from it (one pass over
+/// the file, not one per stream).
+type Recordings = HashMap<PathBuf, Arc<SharedRecording>>;
+
+fn recordings(uris: &Uris) -> Result<Recordings> {
+    let roles = [
+        (Some(&uris.camera), mcap_recording::IMAGE_TOPIC),
+        (Some(&uris.robot), mcap_recording::ROBOT_TOPIC),
+        (uris.tracker.as_ref(), mcap_recording::TRACKER_TOPIC),
+    ];
+    let mut topics: HashMap<PathBuf, (String, Vec<&'static str>)> = HashMap::new();
+    for (uri, topic) in roles {
+        if let Some(uri) = uri.filter(|u| u.scheme == Scheme::Mcap) {
+            topics.entry(uri.path.clone()).or_insert_with(|| (uri.text.clone(), Vec::new())).1.push(topic);
+        }
+    }
+    topics
+        .into_iter()
+        .map(|(path, (name, topics))| Ok((path.clone(), SharedRecording::open(&path, &name, &topics)?)))
+        .collect()
+}
+
+fn shared(recordings: &Recordings, uri: &SourceUri) -> Result<Arc<SharedRecording>> {
+    recordings.get(&uri.path).cloned().ok_or_else(|| anyhow::anyhow!("{uri}: the recording was not opened"))
+}
+
+fn open_camera(uri: &SourceUri, recordings: &Recordings) -> Result<Box<dyn CameraSource + Send>> {
     Ok(match uri.scheme {
         Scheme::Folder => Box::new(FolderCamera::open(&uri.path, &uri.text)?),
-        Scheme::Mcap => Box::new(mcap_recording::McapCamera::open(&uri.path, &uri.text)?),
+        Scheme::Mcap => Box::new(mcap_recording::McapCamera::shared(shared(recordings, uri)?)),
         other => bail!("{uri}: a {} source cannot give camera frames", other.name()),
     })
 }
 
-fn open_robot<'a>(uri: &SourceUri, feed: Option<(&'a SampleFeed, f64)>) -> Result<Box<dyn RobotStream + 'a>> {
+fn open_robot<'a>(
+    uri: &SourceUri,
+    recordings: &Recordings,
+    feed: Option<(&'a SampleFeed, f64)>,
+) -> Result<Box<dyn RobotStream + 'a>> {
     Ok(match (uri.scheme, feed) {
         (Scheme::Mat, _) => Box::new(DatasetTorques::open(&uri.path, &uri.text)?),
-        (Scheme::Mcap, _) => Box::new(mcap_recording::McapRobot::open(&uri.path, &uri.text)?),
+        (Scheme::Mcap, _) => Box::new(mcap_recording::McapRobot::shared(shared(recordings, uri)?)),
         (Scheme::Twin, Some((feed, end_s))) => Box::new(FedRobot { feed, next: 0, end_s }),
         (other, _) => bail!("{uri}: a {} source cannot give robot messages", other.name()),
     })
@@ -115,11 +148,12 @@ fn open_robot<'a>(uri: &SourceUri, feed: Option<(&'a SampleFeed, f64)>) -> Resul
 
 fn open_tracker<'a>(
     uri: &SourceUri,
+    recordings: &Recordings,
     feed: Option<(&'a SampleFeed, f64)>,
 ) -> Result<Box<dyn TrackerStream + 'a>> {
     Ok(match (uri.scheme, feed) {
         (Scheme::Csv, _) => Box::new(CsvTracker::open(&uri.path, &uri.text)?),
-        (Scheme::Mcap, _) => Box::new(mcap_recording::McapTracker::open(&uri.path, &uri.text)?),
+        (Scheme::Mcap, _) => Box::new(mcap_recording::McapTracker::shared(shared(recordings, uri)?)),
         (Scheme::Twin, Some((feed, end_s))) => Box::new(FedTrackerStream { feed, next: 0, end_s }),
         (other, _) => bail!("{uri}: a {} source cannot give tracker measurements", other.name()),
     })
@@ -134,9 +168,10 @@ pub fn with_inputs<T>(
     f: impl FnOnce(Inputs<'_>) -> Result<T>,
 ) -> Result<T> {
     let Some(scenario_path) = uris.twin() else {
-        let mut camera = open_camera(&uris.camera)?;
-        let mut robot = open_robot(&uris.robot, None)?;
-        let mut tracker = uris.tracker.as_ref().map(|t| open_tracker(t, None)).transpose()?;
+        let recordings = recordings(uris)?;
+        let mut camera = open_camera(&uris.camera, &recordings)?;
+        let mut robot = open_robot(&uris.robot, &recordings, None)?;
+        let mut tracker = uris.tracker.as_ref().map(|t| open_tracker(t, &recordings, None)).transpose()?;
         return f(Inputs {
             camera: camera.as_mut(),
             robot: robot.as_mut(),
@@ -159,8 +194,9 @@ pub fn with_inputs<T>(
         let physics = scope.spawn(|| feed.simulate(&twin, &NoProgress));
         let result = (|| {
             let fed = Some((&feed, end_s));
-            let mut robot = open_robot(&uris.robot, fed)?;
-            let mut tracker = uris.tracker.as_ref().map(|t| open_tracker(t, fed)).transpose()?;
+            let recordings = recordings(uris)?;
+            let mut robot = open_robot(&uris.robot, &recordings, fed)?;
+            let mut tracker = uris.tracker.as_ref().map(|t| open_tracker(t, &recordings, fed)).transpose()?;
             if uris.camera.scheme == Scheme::Twin {
                 twin.with_pipelined_camera(&feed, true, render_threads, |camera| {
                     let tracker = tracker.as_mut().map(|t| t.as_mut() as &mut dyn TrackerStream);
@@ -173,7 +209,7 @@ pub fn with_inputs<T>(
                 })
                 .context("starting the twin camera's renderers")?
             } else {
-                let mut camera = open_camera(&uris.camera)?;
+                let mut camera = open_camera(&uris.camera, &recordings)?;
                 let tracker = tracker.as_mut().map(|t| t.as_mut() as &mut dyn TrackerStream);
                 f(Inputs {
                     camera: camera.as_mut(),

@@ -6,9 +6,8 @@ use anyhow::{Context, Result, bail};
 use serde::Serialize;
 
 use millpose_core::dataset::{self, Process};
-use millpose_core::io::mcap_recording::{self, McapRobot, McapTracker};
+use millpose_core::io::mcap_recording;
 use millpose_core::live::export::{ExportStats, synchronise_recorded};
-use millpose_core::sources::{RobotStream, TrackerStream};
 
 use crate::cmd::named;
 
@@ -62,19 +61,16 @@ pub fn run(args: &ExportArgs) -> Result<()> {
     if !args.recording.is_file() {
         bail!("{name}: no such recording");
     }
-    let (lm, truncated) = mcap_recording::read_lm(&args.recording, &name)?;
-    let mut robot_stream = McapRobot::open(&args.recording, &name)?;
-    let mut robot = Vec::new();
-    while let Some(s) = robot_stream.next_state()? {
-        robot.push(s);
-    }
-    let mut tracker_stream = McapTracker::open(&args.recording, &name)?;
-    let mut tracker = Vec::new();
-    while let Some(m) = tracker_stream.next_measurement()? {
-        tracker.push(m);
-    }
-    let (recording, stats) =
-        synchronise_recorded(&name, &lm, &robot, &tracker, 1.0 / args.rate, args.drop_stale)?;
+    let streams = mcap_recording::read_streams(&args.recording, &name)?;
+    let truncated = streams.truncated.clone();
+    let (recording, stats) = synchronise_recorded(
+        &name,
+        &streams.lm,
+        &streams.robot,
+        &streams.tracker,
+        1.0 / args.rate,
+        args.drop_stale,
+    )?;
     let written = dataset::write_suffix(&args.out, args.process.suffix(), &recording)
         .with_context(|| format!("writing {}", args.out.display()))?;
     let document = ExportDocument {

@@ -28,7 +28,7 @@ use crate::rerun_log::track::TrackLog;
 /// (`robot_s`: how old the torques were) and `latency_ms` (detect, pose, correct, total from the frame's
 /// arrival). The model steps on its training period (0.1 s); frames between steps are corrected on a copy
 /// of its state. When processing falls behind a `--realtime` camera the oldest frames are dropped and
-/// counted (at most 8 wait); an unpaced replay loses nothing. The summary at the end (frames, drops, stale
+/// counted (at most 2 wait); an unpaced replay loses nothing. The summary at the end (frames, drops, stale
 /// inputs, latency p50/p99/max per stage) goes to stderr, or stdout with --json.
 ///
 /// Example: millpose track --camera mcap:m1.mcap --robot mcap:m1.mcap --model models/m1.model.toml --out jsonl:m1.jsonl
@@ -76,6 +76,9 @@ pub struct TrackArgs {
     #[arg(long)]
     pub json: bool,
 }
+
+/// Frames that may wait for the pipeline behind a live (`--realtime`) camera: more only add latency.
+const LIVE_QUEUE: usize = 2;
 
 /// Where the lines go.
 enum Sink {
@@ -204,7 +207,8 @@ fn track(
     } else {
         None
     };
-    let queue: FrameQueue<(CameraFrame, Instant)> = FrameQueue::new(8, args.realtime);
+    let queue: FrameQueue<(CameraFrame, Instant)> =
+        FrameQueue::new(if args.realtime { LIVE_QUEUE } else { 8 }, args.realtime);
     let mut summary =
         TrackSummary { format: "millpose-track-summary/1".to_string(), ..TrackSummary::default() };
     let mut latencies = LatencyLog::default();

@@ -25,8 +25,8 @@ pub struct TrackLog {
 
 fn blueprint() -> rerun::blueprint::Blueprint {
     use rerun::blueprint::{
-        Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, Spatial3DView, TimeSeriesView,
-        Vertical, components::PanelState,
+        Blueprint, BlueprintPanel, Horizontal, SelectionPanel, Spatial2DView, Spatial3DView, TimePanel,
+        TimeSeriesView, Vertical, components::PanelState,
     };
     let camera = Spatial2DView::new("Camera: detected corners").with_origin("world/camera/image");
     let tool = Spatial3DView::new("Tool: LM and corrected (fixed base frame)").with_origin("world");
@@ -42,6 +42,7 @@ fn blueprint() -> rerun::blueprint::Blueprint {
         .with_auto_views(false)
         .with_blueprint_panel(BlueprintPanel::from_state(PanelState::Collapsed))
         .with_selection_panel(SelectionPanel::from_state(PanelState::Collapsed))
+        .with_time_panel(TimePanel::new().with_state(PanelState::Collapsed).with_timeline("time"))
 }
 
 impl TrackLog {

@@ -507,29 +507,97 @@ pub fn read_calibration(path: &Path, name: &str) -> Result<(Calibration, String)
     Ok((calibration, message.toml))
 }
 
+/// One pass over a recording shared by the streams read from it (the camera, the robot, the tracker):
+/// each chunk is decompressed once, and what one stream reads past is kept for the others (a few messages:
+/// the streams are interleaved in time).
+pub struct SharedRecording {
+    name: String,
+    state: std::sync::Mutex<Demux>,
+}
+
+struct Demux {
+    reader: McapReader,
+    queues: BTreeMap<&'static str, std::collections::VecDeque<Vec<u8>>>,
+}
+
+impl std::fmt::Debug for SharedRecording {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("SharedRecording").field("name", &self.name).finish()
+    }
+}
+
+/// The topics a shared recording can serve.
+const STREAM_TOPICS: &[&str] = &[IMAGE_TOPIC, ROBOT_TOPIC, TRACKER_TOPIC, LM_TOPIC];
+
+impl SharedRecording {
+    /// Opens `path` for the streams on `topics` (a subset of the image, robot, tracker and LM topics).
+    pub fn open(path: &Path, name: &str, topics: &[&'static str]) -> Result<Arc<Self>> {
+        let queues =
+            topics.iter().filter(|t| STREAM_TOPICS.contains(t)).map(|t| (*t, Default::default())).collect();
+        let reader = McapReader::open(path, name, STREAM_TOPICS)?;
+        Ok(Arc::new(Self { name: name.to_string(), state: std::sync::Mutex::new(Demux { reader, queues }) }))
+    }
+
+    /// The name (URI) it was opened with.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// Why the file ended early, if it did (known once the reader got there).
+    pub fn truncated(&self) -> Option<String> {
+        self.lock().reader.truncated().map(str::to_string)
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, Demux> {
+        self.state.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    /// The next message on `topic`.
+    pub fn next(&self, topic: &'static str) -> Result<Option<Vec<u8>>> {
+        let mut state = self.lock();
+        if let Some(data) = state.queues.get_mut(topic).and_then(std::collections::VecDeque::pop_front) {
+            return Ok(Some(data));
+        }
+        while let Some((found, data)) = state.reader.next_message()? {
+            if &*found == topic {
+                return Ok(Some(data));
+            }
+            if let Some(queue) = state.queues.get_mut(&*found) {
+                queue.push_back(data);
+            }
+        }
+        Ok(None)
+    }
+}
+
 /// The `mcap:` camera: the recorded frames.
 #[derive(Debug)]
 pub struct McapCamera {
-    reader: McapReader,
+    shared: Arc<SharedRecording>,
     previous: Option<f64>,
 }
 
 impl McapCamera {
     /// Replays the frames of `path`.
     pub fn open(path: &Path, name: &str) -> Result<Self> {
-        Ok(Self { reader: McapReader::open(path, name, &[IMAGE_TOPIC])?, previous: None })
+        Ok(Self::shared(SharedRecording::open(path, name, &[IMAGE_TOPIC])?))
+    }
+
+    /// Replays its stream from a recording shared with other streams.
+    pub fn shared(shared: Arc<SharedRecording>) -> Self {
+        Self { shared, previous: None }
     }
 
     /// Why the file ended early, if it did.
-    pub fn truncated(&self) -> Option<&str> {
-        self.reader.truncated()
+    pub fn truncated(&self) -> Option<String> {
+        self.shared.truncated()
     }
 }
 
 impl CameraSource for McapCamera {
     fn next_frame(&mut self) -> Result<Option<CameraFrame>> {
-        let Some((_, data)) = self.reader.next_message()? else { return Ok(None) };
-        let name = &self.reader.name;
+        let Some(data) = self.shared.next(IMAGE_TOPIC)? else { return Ok(None) };
+        let name = self.shared.name();
         let m: ImageMessage = decode(name, IMAGE_TOPIC, &data)?;
         let bad = |reason: String| Error::source(name, format!("frame {}: {reason}", m.index));
         if m.encoding != "mono8" || m.step != m.width {
@@ -562,48 +630,67 @@ impl CameraSource for McapCamera {
 /// The `mcap:` robot: the recorded controller messages.
 #[derive(Debug)]
 pub struct McapRobot {
-    reader: McapReader,
+    shared: Arc<SharedRecording>,
     previous: Option<f64>,
 }
 
 impl McapRobot {
     /// Replays the robot messages of `path`.
     pub fn open(path: &Path, name: &str) -> Result<Self> {
-        Ok(Self { reader: McapReader::open(path, name, &[ROBOT_TOPIC])?, previous: None })
+        Ok(Self::shared(SharedRecording::open(path, name, &[ROBOT_TOPIC])?))
+    }
+
+    /// Replays its stream from a recording shared with other streams.
+    pub fn shared(shared: Arc<SharedRecording>) -> Self {
+        Self { shared, previous: None }
     }
 }
 
 impl RobotStream for McapRobot {
     fn next_state(&mut self) -> Result<Option<RobotState>> {
-        let Some((_, data)) = self.reader.next_message()? else { return Ok(None) };
-        let name = &self.reader.name;
-        let m: RobotMessage = decode(name, ROBOT_TOPIC, &data)?;
-        if let Some(v) = m.torques_nm.iter().chain(m.joints_deg.iter().flatten()).find(|v| !v.is_finite()) {
-            return Err(Error::source(name, format!("robot message {}: value {v}", m.seq)));
-        }
-        let time_s = seconds(m.host_ts_ns);
-        check_order(name, &format!("robot message {}", m.seq), &mut self.previous, time_s)?;
-        Ok(Some(RobotState {
-            seq: m.seq,
-            time_s,
-            device_time_s: seconds(m.device_ts_ns),
-            torques_nm: m.torques_nm,
-            joints_rad: m.joints_deg.map(|j| j.map(f64::to_radians)),
-        }))
+        let Some(data) = self.shared.next(ROBOT_TOPIC)? else { return Ok(None) };
+        let state = robot_state(self.shared.name(), &data)?;
+        check_order(
+            self.shared.name(),
+            &format!("robot message {}", state.seq),
+            &mut self.previous,
+            state.time_s,
+        )?;
+        Ok(Some(state))
     }
+}
+
+/// A `/robot/state` message's state (checked).
+fn robot_state(name: &str, data: &[u8]) -> Result<RobotState> {
+    let m: RobotMessage = decode(name, ROBOT_TOPIC, data)?;
+    if let Some(v) = m.torques_nm.iter().chain(m.joints_deg.iter().flatten()).find(|v| !v.is_finite()) {
+        return Err(Error::source(name, format!("robot message {}: value {v}", m.seq)));
+    }
+    Ok(RobotState {
+        seq: m.seq,
+        time_s: seconds(m.host_ts_ns),
+        device_time_s: seconds(m.device_ts_ns),
+        torques_nm: m.torques_nm,
+        joints_rad: m.joints_deg.map(|j| j.map(f64::to_radians)),
+    })
 }
 
 /// The `mcap:` tracker: the recorded measurements.
 #[derive(Debug)]
 pub struct McapTracker {
-    reader: McapReader,
+    shared: Arc<SharedRecording>,
     previous: Option<f64>,
 }
 
 impl McapTracker {
     /// Replays the tracker measurements of `path`.
     pub fn open(path: &Path, name: &str) -> Result<Self> {
-        Ok(Self { reader: McapReader::open(path, name, &[TRACKER_TOPIC])?, previous: None })
+        Ok(Self::shared(SharedRecording::open(path, name, &[TRACKER_TOPIC])?))
+    }
+
+    /// Replays its stream from a recording shared with other streams.
+    pub fn shared(shared: Arc<SharedRecording>) -> Self {
+        Self { shared, previous: None }
     }
 }
 
@@ -637,8 +724,8 @@ pub fn measurement(name: &str, m: &TrackerMessage) -> Result<TrackerMeasurement>
 
 impl TrackerStream for McapTracker {
     fn next_measurement(&mut self) -> Result<Option<TrackerMeasurement>> {
-        let Some((_, data)) = self.reader.next_message()? else { return Ok(None) };
-        let name = &self.reader.name;
+        let Some(data) = self.shared.next(TRACKER_TOPIC)? else { return Ok(None) };
+        let name = self.shared.name();
         let m: TrackerMessage = decode(name, TRACKER_TOPIC, &data)?;
         let measurement = measurement(name, &m)?;
         check_order(
@@ -651,14 +738,47 @@ impl TrackerStream for McapTracker {
     }
 }
 
-/// The LM poses of a recording in order.
-pub fn read_lm(path: &Path, name: &str) -> Result<(Vec<LmMessage>, Option<String>)> {
-    let mut reader = McapReader::open(path, name, &[LM_TOPIC])?;
-    let mut out = Vec::new();
-    while let Some((_, data)) = reader.next_message()? {
-        out.push(decode::<LmMessage>(name, LM_TOPIC, &data)?);
+/// What `export` needs of a recording, read in one pass: its LM poses, robot states and tracker measurements.
+#[derive(Clone, Debug, Default)]
+pub struct RecordedStreams {
+    /// The LM poses.
+    pub lm: Vec<LmMessage>,
+    /// The robot's states.
+    pub robot: Vec<RobotState>,
+    /// The tracker's measurements.
+    pub tracker: Vec<TrackerMeasurement>,
+    /// Why the file ended early, if it did.
+    pub truncated: Option<String>,
+}
+
+/// Reads a recording's LM poses, robot states and tracker measurements in one pass (each checked, host
+/// times in order).
+pub fn read_streams(path: &Path, name: &str) -> Result<RecordedStreams> {
+    let mut reader = McapReader::open(path, name, &[LM_TOPIC, ROBOT_TOPIC, TRACKER_TOPIC])?;
+    let mut out = RecordedStreams::default();
+    let (mut robot_time, mut tracker_time) = (None, None);
+    while let Some((topic, data)) = reader.next_message()? {
+        match &*topic {
+            LM_TOPIC => out.lm.push(decode::<LmMessage>(name, LM_TOPIC, &data)?),
+            ROBOT_TOPIC => {
+                let state = robot_state(name, &data)?;
+                check_order(name, &format!("robot message {}", state.seq), &mut robot_time, state.time_s)?;
+                out.robot.push(state);
+            }
+            _ => {
+                let m = measurement(name, &decode::<TrackerMessage>(name, TRACKER_TOPIC, &data)?)?;
+                check_order(
+                    name,
+                    &format!("tracker measurement {}", m.meas_id),
+                    &mut tracker_time,
+                    m.time_s,
+                )?;
+                out.tracker.push(m);
+            }
+        }
     }
-    Ok((out, reader.truncated().map(str::to_string)))
+    out.truncated = reader.truncated().map(str::to_string);
+    Ok(out)
 }
 
 #[cfg(test)]
