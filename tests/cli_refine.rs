@@ -69,24 +69,36 @@ fn calibration_recording_refines_the_target() {
     let mut corners = Vec::new();
     for (method, junctions) in [("lm", "across"), ("adam", "across"), ("lm", "point")] {
         let out = file(&format!("refined_{method}_{junctions}.toml"));
-        let doc: RefineDocument = json(&millpose(&[
-            "refine-target",
-            "--camera",
-            &file("camera.toml"),
-            "--target",
-            &file("target.toml"),
-            "--recording",
-            &cal_s,
-            "--out",
-            &out,
-            "--method",
-            method,
-            "--junctions",
-            junctions,
-            "--truth",
-            &file("true_target.toml"),
-            "--json",
-        ]));
+        let calibration = file("calibration.toml");
+        let update: &[&str] = if method == "lm" && junctions == "across" {
+            &["--update-calibration", &calibration]
+        } else {
+            &[]
+        };
+        let doc: RefineDocument = json(&millpose(
+            &[
+                &[
+                    "refine-target",
+                    "--camera",
+                    &file("camera.toml"),
+                    "--target",
+                    &file("target.toml"),
+                    "--recording",
+                    &cal_s,
+                    "--out",
+                    &out,
+                    "--method",
+                    method,
+                    "--junctions",
+                    junctions,
+                    "--truth",
+                    &file("true_target.toml"),
+                    "--json",
+                ][..],
+                update,
+            ]
+            .concat(),
+        ));
         assert!(doc.samples_used >= 110, "{doc:?}");
         let mse = doc.reprojection_mse_px;
         assert!(
@@ -111,6 +123,13 @@ fn calibration_recording_refines_the_target() {
     // Refined across, the target keeps the design's junction corners, which its moved faces no longer
     // show (and the pose counts them across too); fitted whole, they are plain corners.
     let refined = std::fs::read_to_string(file("refined_lm_across.toml")).unwrap();
+    // --update-calibration put that target into the calibration.toml `run` wrote.
+    let updated = millpose_core::io::calibration::load(&cal.join("calibration.toml")).unwrap().target;
+    let refined_target = millpose_core::target::Target::load(&cal.join("refined_lm_across.toml")).unwrap();
+    assert_eq!(updated.markers.len(), refined_target.markers.len());
+    for (a, b) in updated.markers.iter().zip(&refined_target.markers) {
+        assert!(a.corners_m.iter().zip(&b.corners_m).all(|(p, q)| (p - q).norm() < 1e-12), "marker {}", a.id);
+    }
     assert_eq!(refined.matches("junction = [false, false, true, true]").count(), 20, "{refined}");
     for whole in ["refined_lm_point.toml", "refined_adam_across.toml"] {
         assert!(!std::fs::read_to_string(file(whole)).unwrap().contains("junction"), "{whole}");

@@ -96,6 +96,10 @@ pub struct RefineArgs {
     /// docs/target-refinement.md).
     #[arg(long, value_name = "P", allow_negative_numbers = true, default_value_t = RefineConfig::default().view_weight_power)]
     view_weight: f64,
+    /// Also put the refined target into this calibration.toml (inline; the camera and the poses kept),
+    /// so that `record` and `track` use it.
+    #[arg(long, value_name = "FILE")]
+    update_calibration: Option<PathBuf>,
     /// Print one JSON document on stdout.
     #[arg(long)]
     json: bool,
@@ -130,6 +134,11 @@ pub fn run(args: &RefineArgs) -> Result<()> {
     })?;
     let secs = clock.elapsed().as_secs_f64();
     refined.save(&args.out)?;
+    if let Some(path) = &args.update_calibration {
+        let mut calibration = io::calibration::load(path)?;
+        calibration.target = refined.clone();
+        io::calibration::save(&calibration, path)?;
+    }
     let corner_rms_mm = match &args.truth {
         Some(t) => Some(corner_rms(&target, &refined, &Target::load(t)?, &report)?),
         None => None,

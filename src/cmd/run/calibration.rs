@@ -76,6 +76,7 @@ pub fn run(args: &RunArgs, scenario: Scenario) -> Result<()> {
     twin.calibration.camera.save(&out.join("camera.toml"))?;
     twin.calibration.target.save(&out.join("target.toml"))?;
     twin.target.save(&out.join("true_target.toml"))?;
+    io::calibration::save(&twin.calibration, &out.join("calibration.toml"))?;
     let recording =
         PosedImages { header: Header::new(POSED_IMAGES_FORMAT, CALIBRATION_KIND, &name), images: recorded };
     io::write_json(&out.join("recording.json"), &recording)?;
