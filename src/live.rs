@@ -200,12 +200,16 @@ pub fn with_inputs<T>(
             if uris.camera.scheme == Scheme::Twin {
                 twin.with_pipelined_camera(&feed, true, render_threads, |camera| {
                     let tracker = tracker.as_mut().map(|t| t.as_mut() as &mut dyn TrackerStream);
-                    f(Inputs {
+                    let result = f(Inputs {
                         camera,
                         robot: robot.as_mut(),
                         tracker,
                         twin_calibration: Some(calibration.clone()),
-                    })
+                    });
+                    // Done or failed: the renderers still waiting for the physics are released as soon as
+                    // it stops (not when the whole scenario is simulated).
+                    feed.cancel();
+                    result
                 })
                 .context("starting the twin camera's renderers")?
             } else {
@@ -224,7 +228,7 @@ pub fn with_inputs<T>(
         let physics = physics.join().map_err(|_| anyhow::anyhow!("the twin's physics thread panicked"))?;
         match (result, physics) {
             (Ok(value), _) => Ok(value),
-            (Err(e), Err(p)) if !p.to_string().contains("cancel") => {
+            (Err(e), Err(p)) if !p.to_string().contains("stopped by its consumer") => {
                 Err(e.context(format!("the twin's run: {p}")))
             }
             (Err(e), _) => Err(e),

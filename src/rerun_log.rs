@@ -56,6 +56,16 @@ fn transform(p: &Isometry3<f64>) -> rerun::Transform3D {
     rerun::Transform3D::from_translation_rotation(translation(p), quaternion(&p.rotation))
 }
 
+/// The camera's pinhole, its image plane drawn 0.3 m in front of it.
+fn pinhole(camera: &Camera) -> rerun::Pinhole {
+    rerun::Pinhole::from_focal_length_and_resolution(
+        [camera.fx as f32, camera.fy as f32],
+        [camera.width as f32, camera.height as f32],
+    )
+    .with_principal_point([camera.cx as f32, camera.cy as f32])
+    .with_image_plane_distance(0.3)
+}
+
 fn point(p: &Point3<f64>) -> [f32; 3] {
     [p.x as f32, p.y as f32, p.z as f32]
 }
@@ -130,15 +140,7 @@ impl RunLog {
                 .with_colors([rerun::Color::from_rgb(20, 20, 20)]),
         )?;
         rec.log_static("world/camera", &transform(fb_from_camera))?;
-        rec.log_static(
-            "world/camera/image",
-            &rerun::Pinhole::from_focal_length_and_resolution(
-                [camera.fx as f32, camera.fy as f32],
-                [camera.width as f32, camera.height as f32],
-            )
-            .with_principal_point([camera.cx as f32, camera.cy as f32])
-            .with_image_plane_distance(0.3),
-        )?;
+        rec.log_static("world/camera/image", &pinhole(camera))?;
         Ok(Self { rec, viewer: viewer.map(str::to_string), path: path.to_path_buf(), robot, fb_from_base })
     }
 

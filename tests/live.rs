@@ -295,6 +295,22 @@ fn bad_input(d: &Path, rec: &Path, calibration: &Path, frames: &Path, model: &Pa
     std::fs::write(&other, std::fs::read_to_string(model).unwrap().replace("\"tau6\"", "\"tau7\"")).unwrap();
     fails(&["track", "--camera", &mcap, "--robot", &mcap, "--model", s(&other)], "input layout");
 
+    // A calibration whose target is a file beside it: the recording keeps it inline and stands alone.
+    use millpose_core::io::calibration::{CALIBRATION_FORMAT, CalibrationFile, TargetEntry};
+    let c = millpose_core::io::calibration::load(calibration).unwrap();
+    let by_path = d.join("by-path");
+    std::fs::create_dir_all(&by_path).unwrap();
+    c.target.save(&by_path.join("t.toml")).unwrap();
+    let file = CalibrationFile {
+        format: CALIBRATION_FORMAT.to_string(),
+        target: TargetEntry::Path("t.toml".to_string()),
+        camera: millpose_core::camera::CameraFile::from(&c.camera),
+        fb_from_camera: millpose_core::io::PoseMm::of(&c.fb_from_camera),
+        target_from_tool: millpose_core::io::PoseMm::of(&c.target_from_tool),
+    };
+    let with_path = by_path.join("calibration.toml");
+    std::fs::write(&with_path, toml::to_string(&file).unwrap()).unwrap();
+
     // A recording without a tracker cannot be exported to truth.
     let no_tracker = d.join("no-tracker.mcap");
     ok(&[
@@ -304,12 +320,15 @@ fn bad_input(d: &Path, rec: &Path, calibration: &Path, frames: &Path, model: &Pa
         "--robot",
         &mcap,
         "--calibration",
-        s(calibration),
+        s(&with_path),
         "--duration",
         "2",
         "--out",
         s(&no_tracker),
     ]);
+    let short = format!("mcap:{}", no_tracker.display());
+    let tracked = ok(&["track", "--camera", &short, "--robot", &short]);
+    assert!(tracked.lines().count() >= 20 && tracked.contains("\"lm\":{"), "{tracked}");
     fails(&["export", s(&no_tracker), "--out", s(&d.join("x"))], "no valid tracker measurements");
 }
 

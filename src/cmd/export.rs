@@ -15,8 +15,8 @@ use crate::cmd::named;
 ///
 /// Samples are taken on the host clock at the multiples of 1/RATE from the first by which every stream has
 /// delivered to the last before one ends; each takes the latest LM pose (of the latest frame that gave one),
-/// robot message and valid tracker measurement received by then (1 ms tolerance): what a live sampler takes,
-/// and what `run` does. A stream older than one period is stale; such rows (and held LM poses) are kept,
+/// robot message and valid tracker measurement received by then (1 ms tolerance): what a live sampler takes
+/// (and how `run` takes the LM pose). A stream older than one period is stale; such rows (and held LM poses) are kept,
 /// counted and reported, or left out with --drop-stale. `evaluate` and `train` read the files
 /// (`--dataset DIR --process NAME`); DIR/export.json holds the counts.
 ///

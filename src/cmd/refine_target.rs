@@ -96,8 +96,8 @@ pub struct RefineArgs {
     /// docs/target-refinement.md).
     #[arg(long, value_name = "P", allow_negative_numbers = true, default_value_t = RefineConfig::default().view_weight_power)]
     view_weight: f64,
-    /// Also put the refined target into this calibration.toml (inline; the camera and the poses kept),
-    /// so that `record` and `track` use it.
+    /// Also put the refined target into this calibration.toml, so that `record` and `track` use it (the file
+    /// is written anew: the camera and the poses as they were, the target inline, comments not kept).
     #[arg(long, value_name = "FILE")]
     update_calibration: Option<PathBuf>,
     /// Print one JSON document on stdout.

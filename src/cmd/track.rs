@@ -11,7 +11,7 @@ use millpose_core::correct::{Corrector, LmOnly};
 use millpose_core::io::mcap_recording::{McapRecorder, PoseRow};
 use millpose_core::live::queue::FrameQueue;
 use millpose_core::live::track::{LatencyLog, LiveCorrector, StageLatency, TrackLine, TrackSummary};
-use millpose_core::pipeline::{PipelineConfig, PosePipeline};
+use millpose_core::pipeline::{ARRIVAL_TOLERANCE_S, PipelineConfig, PosePipeline};
 use millpose_core::pose::XyzRpy;
 use millpose_core::recording::{DATASET_SAMPLE_PERIOD_SECS, Measurement};
 use millpose_core::sources::{CameraFrame, RobotState};
@@ -232,7 +232,7 @@ fn track(
         let consumed = (|| -> Result<()> {
             let mut latest: Option<RobotState> = None;
             let mut next = robot.next_state()?;
-            let mut first = None;
+            let (mut first, mut last) = (None, None);
             while let Some((frame, arrived)) = queue.pop() {
                 // Latency counts from the frame's arrival for a paced camera; an unpaced replay's frames wait
                 // in the queue by design, so theirs counts from when the pipeline takes them.
@@ -242,7 +242,7 @@ fn track(
                     break;
                 }
                 check_frame_size(&uris.camera, &frame, &calibration)?;
-                while let Some(state) = next.filter(|s| s.time_s <= frame.time_s) {
+                while let Some(state) = next.filter(|s| s.time_s <= frame.time_s + ARRIVAL_TOLERANCE_S) {
                     if let Some(r) = recorder.as_mut() {
                         r.robot(&state)?;
                     }
@@ -263,7 +263,9 @@ fn track(
                 }
                 let correct_s = clock.elapsed().as_secs_f64();
                 line.stale.robot_s = latest.map(|s| frame.time_s - s.time_s);
-                if line.stale.robot_s.is_none_or(|s| s > DATASET_SAMPLE_PERIOD_SECS) {
+                if line.lm.is_some()
+                    && line.stale.robot_s.is_none_or(|s| s > live.period_s() + ARRIVAL_TOLERANCE_S)
+                {
                     summary.stale_robot_frames += 1;
                 }
                 line.latency_ms = StageLatency {
@@ -282,6 +284,15 @@ fn track(
                 if let Some(r) = recorder.as_mut() {
                     r.frame(&frame)?;
                     r.lm(&frame, &estimate)?;
+                }
+                last = Some(frame.time_s);
+            }
+            // The robot's messages up to a period after the last frame belong to the recording (as `record`
+            // keeps them).
+            if let (Some(r), Some(last)) = (recorder.as_mut(), last) {
+                while let Some(state) = next.filter(|s| s.time_s <= last + live.period_s()) {
+                    r.robot(&state)?;
+                    next = robot.next_state()?;
                 }
             }
             Ok(())

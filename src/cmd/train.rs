@@ -62,6 +62,20 @@ struct TrainDocument {
     train_s: f64,
 }
 
+/// The rows' period: `export`'s (its export.json in the folder says the rate it sampled at), else the
+/// dataset's 10 Hz.
+fn sample_period_s(args: &TrainArgs) -> Result<f64> {
+    let path = args.dataset.join("export.json");
+    if !path.is_file() {
+        return Ok(millpose_core::recording::DATASET_SAMPLE_PERIOD_SECS);
+    }
+    let doc: serde_json::Value = millpose_core::io::read_json(&path)?;
+    match doc["stats"]["period_s"].as_f64() {
+        Some(p) if p.is_finite() && p > 0.0 => Ok(p),
+        _ => bail!("{}: no stats.period_s, the period its rows were sampled at", path.display()),
+    }
+}
+
 pub fn run(args: &TrainArgs) -> Result<()> {
     if !(args.train_fraction > 0.0 && args.train_fraction <= 1.0) {
         bail!("--train-fraction {}: must be in (0, 1]", args.train_fraction);
@@ -97,13 +111,8 @@ pub fn run(args: &TrainArgs) -> Result<()> {
         rows,
         first_row: 0,
     };
-    let files = model_file::save(
-        &args.out,
-        args.method,
-        corrector.as_ref(),
-        recording.sample_period_secs,
-        trained_on,
-    )?;
+    let files =
+        model_file::save(&args.out, args.method, corrector.as_ref(), sample_period_s(args)?, trained_on)?;
     let document = TrainDocument {
         format: "millpose-train/1",
         method: args.method.name().to_string(),

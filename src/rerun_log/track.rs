@@ -15,7 +15,7 @@ use millpose_core::live::track::TrackLine;
 use millpose_core::pipeline::Calibration;
 use millpose_core::sources::CameraFrame;
 
-use super::{APPLICATION, colour, encode_jpeg, transform};
+use super::{APPLICATION, colour, encode_jpeg, pinhole, transform};
 
 /// The live view being written or streamed.
 pub struct TrackLog {
@@ -75,16 +75,7 @@ impl TrackLog {
         blueprint().send(&rec, rerun::blueprint::BlueprintActivation::default())?;
         rec.log_static("world", &rerun::ViewCoordinates::RIGHT_HAND_Z_UP())?;
         rec.log_static("world/camera", &transform(&calibration.fb_from_camera))?;
-        let c = &calibration.camera;
-        rec.log_static(
-            "world/camera/image",
-            &rerun::Pinhole::from_focal_length_and_resolution(
-                [c.fx as f32, c.fy as f32],
-                [c.width as f32, c.height as f32],
-            )
-            .with_principal_point([c.cx as f32, c.cy as f32])
-            .with_image_plane_distance(0.3),
-        )?;
+        rec.log_static("world/camera/image", &pinhole(&calibration.camera))?;
         for (name, who) in [("lm", "lm"), ("corrected", "snfir")] {
             rec.log_static(
                 format!("world/tool/{name}"),
@@ -102,7 +93,8 @@ impl TrackLog {
 
     /// One frame's line (and, every `image_every` frames, its image with the corners).
     pub fn frame(&self, frame: &CameraFrame, line: &TrackLine, detections: &[Detection]) -> Result<()> {
-        self.rec.set_duration_secs("time", frame.time_s);
+        // The viewer's timeline starts at zero: a clock from before it (negative stamps) is shown at zero.
+        self.rec.set_duration_secs("time", frame.time_s.max(0.0));
         if frame.index.is_multiple_of(self.image_every) {
             let jpeg = encode_jpeg(&frame.image)?;
             self.rec.log(

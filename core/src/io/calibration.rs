@@ -69,10 +69,22 @@ pub fn load(path: &Path) -> Result<Calibration> {
 
 /// [`load`], with the file's text (which a recording keeps, so that its readers parse the same bits: a
 /// pose written and read back is not always the same to the last bit).
+///
+/// A target named by path is put inline in the text returned (the rest as the file says it, values
+/// unchanged), so that the text stands on its own wherever it is read.
 pub fn load_with_text(path: &Path) -> Result<(Calibration, String)> {
     let text = crate::limits::read_text_capped(path, crate::limits::MAX_TEXT_FILE_BYTES)?;
     let calibration =
         parse(&text, path.parent().unwrap_or(Path::new("."))).map_err(|reason| bad(path, reason))?;
+    let mut table: toml::Table = toml::from_str(&text).map_err(|e| bad(path, e.to_string()))?;
+    if matches!(table.get("target"), Some(toml::Value::String(_))) {
+        let target: toml::Table =
+            toml::from_str(&calibration.target.to_toml()).map_err(|e| bad(path, e.to_string()))?;
+        table.insert("target".to_string(), toml::Value::Table(target));
+        let text = toml::to_string(&table).map_err(|e| bad(path, e.to_string()))?;
+        let inline = parse(&text, Path::new(".")).map_err(|reason| bad(path, reason))?;
+        return Ok((inline, text));
+    }
     Ok((calibration, text))
 }
 

@@ -518,7 +518,11 @@ pub struct SharedRecording {
 struct Demux {
     reader: McapReader,
     queues: BTreeMap<&'static str, std::collections::VecDeque<Vec<u8>>>,
+    buffered_bytes: usize,
 }
+
+/// The most a shared recording holds for the streams that have not read it yet.
+const MAX_BUFFERED_BYTES: usize = 256 << 20;
 
 impl std::fmt::Debug for SharedRecording {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -535,7 +539,10 @@ impl SharedRecording {
         let queues =
             topics.iter().filter(|t| STREAM_TOPICS.contains(t)).map(|t| (*t, Default::default())).collect();
         let reader = McapReader::open(path, name, STREAM_TOPICS)?;
-        Ok(Arc::new(Self { name: name.to_string(), state: std::sync::Mutex::new(Demux { reader, queues }) }))
+        Ok(Arc::new(Self {
+            name: name.to_string(),
+            state: std::sync::Mutex::new(Demux { reader, queues, buffered_bytes: 0 }),
+        }))
     }
 
     /// The name (URI) it was opened with.
@@ -554,8 +561,10 @@ impl SharedRecording {
 
     /// The next message on `topic`.
     pub fn next(&self, topic: &'static str) -> Result<Option<Vec<u8>>> {
-        let mut state = self.lock();
+        let mut guard = self.lock();
+        let state = &mut *guard;
         if let Some(data) = state.queues.get_mut(topic).and_then(std::collections::VecDeque::pop_front) {
+            state.buffered_bytes -= data.len();
             return Ok(Some(data));
         }
         while let Some((found, data)) = state.reader.next_message()? {
@@ -563,7 +572,18 @@ impl SharedRecording {
                 return Ok(Some(data));
             }
             if let Some(queue) = state.queues.get_mut(&*found) {
+                state.buffered_bytes += data.len();
                 queue.push_back(data);
+                if state.buffered_bytes > MAX_BUFFERED_BYTES {
+                    return Err(Error::source(
+                        &self.name,
+                        format!(
+                            "no {topic} message within {} MB of the other streams: the recording's streams are not \
+                             interleaved in time (or {topic} ended long before them)",
+                            MAX_BUFFERED_BYTES >> 20
+                        ),
+                    ));
+                }
             }
         }
         Ok(None)
@@ -756,10 +776,19 @@ pub struct RecordedStreams {
 pub fn read_streams(path: &Path, name: &str) -> Result<RecordedStreams> {
     let mut reader = McapReader::open(path, name, &[LM_TOPIC, ROBOT_TOPIC, TRACKER_TOPIC])?;
     let mut out = RecordedStreams::default();
-    let (mut robot_time, mut tracker_time) = (None, None);
+    let (mut robot_time, mut tracker_time, mut lm_time) = (None, None, None);
     while let Some((topic, data)) = reader.next_message()? {
         match &*topic {
-            LM_TOPIC => out.lm.push(decode::<LmMessage>(name, LM_TOPIC, &data)?),
+            LM_TOPIC => {
+                let m = decode::<LmMessage>(name, LM_TOPIC, &data)?;
+                check_order(
+                    name,
+                    &format!("LM pose of frame {}", m.frame_index),
+                    &mut lm_time,
+                    seconds(m.host_ts_ns),
+                )?;
+                out.lm.push(m);
+            }
             ROBOT_TOPIC => {
                 let state = robot_state(name, &data)?;
                 check_order(name, &format!("robot message {}", state.seq), &mut robot_time, state.time_s)?;

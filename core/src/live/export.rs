@@ -99,6 +99,16 @@ pub fn synchronise_recorded(
         .fold(f64::INFINITY, f64::min);
     let k0 = ((first - ARRIVAL_TOLERANCE_S) / period_s).ceil() as i64;
     let k1 = ((last + ARRIVAL_TOLERANCE_S) / period_s).floor() as i64;
+    let count = k1.saturating_sub(k0).saturating_add(1);
+    if count > crate::limits::MAX_MAT_ROWS as i64 {
+        return Err(Error::source(
+            name,
+            format!(
+                "the streams overlap from {first:.3} s to {last:.3} s: {count} samples, more than the {} a dataset file may hold",
+                crate::limits::MAX_MAT_ROWS
+            ),
+        ));
+    }
     stats.first_sample_s = k0 as f64 * period_s;
     let (mut a, mut b, mut c) = (0, 0, 0);
     let mut previous_lm = None;

@@ -38,6 +38,11 @@ impl LiveCorrector {
         Self { corrector, period_s, next_step_s: None }
     }
 
+    /// The model's period, s.
+    pub fn period_s(&self) -> f64 {
+        self.period_s
+    }
+
     /// The corrected pose of a measurement at `time_s`, and whether it was a step.
     pub fn correct(&mut self, time_s: f64, measurement: &Measurement) -> (XyzRpy, bool) {
         match self.next_step_s {
@@ -46,8 +51,11 @@ impl LiveCorrector {
             }
             _ => {
                 // The next step is a period on, or (after a gap of more than a period) a period after this one.
-                let next = self.next_step_s.map_or(time_s, |n| n.max(time_s - self.period_s)) + self.period_s;
-                self.next_step_s = Some(next.max(time_s + ARRIVAL_TOLERANCE_S));
+                let next = match self.next_step_s {
+                    Some(n) if time_s < n + self.period_s => n + self.period_s,
+                    _ => time_s + self.period_s,
+                };
+                self.next_step_s = Some(next);
                 (self.corrector.correct(measurement), true)
             }
         }
@@ -135,7 +143,9 @@ impl TrackLine {
         let covariance = match (&estimate.pose, &estimate.fb_from_tool) {
             (Some(pose), Some(fb)) => Some(fb_covariance(calibration, pose, fb)),
             _ => None,
-        };
+        }
+        // The estimator's covariance is infinite where it could not be computed: none, rather than NaNs.
+        .filter(|c| c.iter().flatten().all(|v| v.is_finite()));
         Self {
             frame: frame_index as u64,
             time_s,
@@ -280,6 +290,14 @@ mod tests {
             assert_eq!(pose.rpy_rad.x, (steps.len() + usize::from(!step)) as f64, "frame {i}");
         }
         assert_eq!(steps.len(), 10, "{steps:?}");
+        // After a gap of more than a period (no pose for 0.35 s), the frame that ends it is a step and the
+        // next step is a whole period later, not the next frame.
+        let mut live = LiveCorrector::new(Box::new(Counter(0)), 0.1);
+        assert!(live.correct(0.0, &m).1);
+        assert!(live.correct(0.35, &m).1);
+        assert!(!live.correct(0.3527, &m).1);
+        assert!(!live.correct(0.44, &m).1);
+        assert!(live.correct(0.45, &m).1);
         let mut lm = LiveCorrector::new(Box::new(LmOnly), 0.1);
         assert!(lm.correct(0.0, &m).1);
     }

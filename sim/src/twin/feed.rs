@@ -66,6 +66,7 @@ impl SampleFeed {
     /// Tells the simulating thread to stop (its run ends with an error), e.g. when the readers failed.
     pub fn cancel(&self) {
         self.lock().cancelled = true;
+        self.grown.notify_all();
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, FeedState> {

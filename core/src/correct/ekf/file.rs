@@ -97,13 +97,21 @@ impl EkfModel {
             (None, None) => None,
             _ => return Err(bad("torque_model and torque_covariance come together".to_string())),
         };
+        let error_transition: nalgebra::Matrix6<f64> =
+            matrix("error_transition", &f.error_transition).map_err(bad)?;
+        let radius = error_transition.complex_eigenvalues().iter().map(|c| c.norm()).fold(0.0, f64::max);
+        if radius.is_nan() || radius >= 1.0 {
+            return Err(bad(format!(
+                "error_transition has spectral radius {radius:.4}: the error would grow without bound"
+            )));
+        }
         Ok(Self {
             intercept: vector("intercept", &f.intercept).map_err(bad)?,
             ar1: vector("ar1", &f.ar1).map_err(bad)?,
             ar2: vector("ar2", &f.ar2).map_err(bad)?,
             process_covariance: matrix("process_covariance", &f.process_covariance).map_err(bad)?,
             bias: matrix::<BIAS_FEATURES, OUTPUTS>("bias", &f.bias).map_err(bad)?,
-            error_transition: matrix("error_transition", &f.error_transition).map_err(bad)?,
+            error_transition,
             error_covariance: matrix("error_covariance", &f.error_covariance).map_err(bad)?,
             torque_model,
             lm_white_variance: f.lm_white_variance,
