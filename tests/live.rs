@@ -329,6 +329,27 @@ fn bad_input(d: &Path, rec: &Path, calibration: &Path, frames: &Path, model: &Pa
     let short = format!("mcap:{}", no_tracker.display());
     let tracked = ok(&["track", "--camera", &short, "--robot", &short]);
     assert!(tracked.lines().count() >= 20 && tracked.contains("\"lm\":{"), "{tracked}");
+
+    // The same lines as datagrams to a listener on this machine, one per frame.
+    let socket = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+    socket.set_read_timeout(Some(std::time::Duration::from_secs(5))).unwrap();
+    let udp = format!("udp:{}", socket.local_addr().unwrap());
+    let summary: serde_json::Value =
+        serde_json::from_str(&ok(&["track", "--camera", &short, "--robot", &short, "--out", &udp, "--json"]))
+            .unwrap();
+    let mut buffer = vec![0u8; 65536];
+    let (mut received, mut previous) = (0, None);
+    while let Ok(n) = socket.recv(&mut buffer) {
+        let line: serde_json::Value = serde_json::from_slice(&buffer[..n]).unwrap();
+        let frame = line["frame"].as_u64();
+        assert!(frame > previous, "datagrams in frame order: {frame:?} after {previous:?}");
+        previous = frame;
+        received += 1;
+        if received == summary["frames"].as_u64().unwrap() {
+            break;
+        }
+    }
+    assert_eq!(received, summary["frames"].as_u64().unwrap());
     fails(&["export", s(&no_tracker), "--out", s(&d.join("x"))], "no valid tracker measurements");
 }
 
