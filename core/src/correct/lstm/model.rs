@@ -126,7 +126,7 @@ impl LstmModel {
             state: LstmState::zeros(self.hidden()),
             gates: vec![0.0; 4 * self.hidden()],
             stream: FeatureStream::new(),
-            model: self,
+            model: std::sync::Arc::new(self),
         }
     }
 }
@@ -134,7 +134,8 @@ impl LstmModel {
 /// An [`LstmModel`] applied to a stream: the state runs on from the first sample, never reset by itself.
 #[derive(Clone, Debug)]
 pub struct LstmCorrector {
-    model: LstmModel,
+    /// Shared: a copy of the corrector (the live loop's between-step frames) copies only the state.
+    model: std::sync::Arc<LstmModel>,
     stream: FeatureStream,
     state: LstmState,
     gates: Vec<f64>,

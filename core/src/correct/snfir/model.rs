@@ -101,7 +101,7 @@ impl SnfirModel {
     /// A corrector that applies this model to a stream.
     pub fn corrector(self) -> SnfirCorrector {
         let history = InputHistory::new(self.scaling, self.jump_threshold_mm, max_lag(&self.variables));
-        SnfirCorrector { values: vec![0.0; self.variables.len()], history, model: self }
+        SnfirCorrector { values: vec![0.0; self.variables.len()], history, model: std::sync::Arc::new(self) }
     }
 
     /// Writes the model file.
@@ -264,7 +264,8 @@ fn parse_term(name: &str, variables: &HashMap<String, u16>) -> Option<Term> {
 /// An [`SnfirModel`] applied to a stream.
 #[derive(Clone, Debug)]
 pub struct SnfirCorrector {
-    model: SnfirModel,
+    /// Shared: a copy of the corrector (the live loop's between-step frames) copies only the lags.
+    model: std::sync::Arc<SnfirModel>,
     history: InputHistory,
     /// Variable values of the current sample.
     values: Vec<f64>,
