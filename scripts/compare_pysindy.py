@@ -45,7 +45,10 @@ def main():
     ap.add_argument("--dataset", default=os.path.join(here, "..", "..", "shared", "dataset"))
     ap.add_argument("--process", default="milling-roll")
     ap.add_argument("--fraction", type=float, default=0.7)
-    ap.add_argument("--millpose", default=os.path.join(here, "..", "target", "release", "millpose"))
+    # The release binary where cargo puts it (CARGO_TARGET_DIR when set, as in CI), or $MILLPOSE.
+    default = os.environ.get("MILLPOSE") or os.path.join(
+        os.environ.get("CARGO_TARGET_DIR") or os.path.join(here, "..", "target"), "release", "millpose")
+    ap.add_argument("--millpose", default=default)
     args = ap.parse_args()
 
     import pysindy
