@@ -25,7 +25,9 @@ use clap::{Parser, Subcommand};
 /// streams and a rerun recording), `millpose evaluate --dataset DIR` (the paper's tables on its public dataset), `millpose
 /// detect IMAGE...` and `millpose pose --camera C --target T IMAGE...` (markers and target poses),
 /// `millpose target` (the paper's five-face target as a file) and `millpose render SCENARIO.toml` (the twin
-/// camera's frames of a simulated run, with exact truth).
+/// camera's frames of a simulated run, with exact truth). On a cell (real, or the twin through `twin:`
+/// sources): `record` a run with the tracker, `export` it as the dataset's files, `train` a correction and
+/// `track` the tool with it.
 #[derive(Parser, Debug)]
 #[command(name = "millpose", version, propagate_version = true, max_term_width = 110)]
 struct Cli {
