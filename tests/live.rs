@@ -350,6 +350,25 @@ fn bad_input(d: &Path, rec: &Path, calibration: &Path, frames: &Path, model: &Pa
         }
     }
     assert_eq!(received, summary["frames"].as_u64().unwrap());
+
+    // The live view written to a rerun recording; a bad viewer address refused.
+    let rrd = d.join("track.rrd");
+    ok(&[
+        "track",
+        "--camera",
+        &short,
+        "--robot",
+        &short,
+        "--out",
+        &format!("jsonl:{}", d.join("v.jsonl").display()),
+        "--rerun-save",
+        s(&rrd),
+    ]);
+    assert!(std::fs::metadata(&rrd).unwrap().len() > 10_000);
+    fails(
+        &["track", "--camera", &short, "--robot", &short, "--rerun-connect", "nowhere"],
+        "not a viewer's address",
+    );
     fails(&["export", s(&no_tracker), "--out", s(&d.join("x"))], "no valid tracker measurements");
 }
 

@@ -50,9 +50,8 @@ pub struct TrackArgs {
     #[arg(long, value_name = "SINK", default_value = "-")]
     pub out: String,
     /// Stream the live view (the image, the LM and corrected tool, the latency) to a running rerun viewer
-    /// (start `rerun` first): `--rerun-connect` for a local one, `--rerun-connect=rerun+http://HOST:9876/proxy`.
-    #[arg(long, value_name = "URL", num_args = 0..=1, require_equals = true,
-          default_missing_value = crate::rerun_log::DEFAULT_VIEWER_URL, value_parser = crate::rerun_log::viewer_url)]
+    /// (start `rerun` first): `--rerun-connect rerun+http://127.0.0.1:9876/proxy` for a local one.
+    #[arg(long, value_name = "ADDR", value_parser = crate::rerun_log::viewer_url)]
     pub rerun_connect: Option<String>,
     /// Write the live view to a rerun recording (`rerun FILE` opens it).
     #[arg(long, value_name = "FILE.rrd")]
