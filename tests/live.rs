@@ -82,24 +82,10 @@ fn record_export_train_track_on_the_twin() {
     assert!(calibration.is_file());
 
     // record from the twin, then export: the paper's 10 Hz files.
-    let twin = format!("twin:{SCENARIO}");
     let rec = d.join("m1.mcap");
-    let summary = ok(&[
-        "record",
-        "--camera",
-        &twin,
-        "--robot",
-        &twin,
-        "--tracker",
-        &twin,
-        "--calibration",
-        s(&calibration),
-        "--duration",
-        SECONDS,
-        "--out",
-        s(&rec),
-        "--json",
-    ]);
+    let mut args = record_twin(SECONDS, &rec);
+    args.extend(["--calibration", s(&calibration), "--json"].map(String::from));
+    let summary = ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
     let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
     assert!(summary["messages"]["images"].as_u64().unwrap() >= 440, "{summary}");
     python_reader(&rec, &summary);
@@ -372,25 +358,31 @@ fn bad_input(d: &Path, rec: &Path, calibration: &Path, frames: &Path, model: &Pa
     fails(&["export", s(&no_tracker), "--out", s(&d.join("x"))], "no valid tracker measurements");
 }
 
+/// `record`'s arguments for every stream of the twin of [`SCENARIO`], for `seconds`, into `out`.
+fn record_twin(seconds: &str, out: &Path) -> Vec<String> {
+    let twin = format!("twin:{SCENARIO}");
+    let args = [
+        "record",
+        "--camera",
+        &twin,
+        "--robot",
+        &twin,
+        "--tracker",
+        &twin,
+        "--duration",
+        seconds,
+        "--out",
+        s(out),
+    ];
+    args.map(String::from).to_vec()
+}
+
 #[test]
 fn a_recording_killed_mid_run_is_read_to_its_last_chunk() {
     let dir = tempfile::tempdir().unwrap();
     let rec: PathBuf = dir.path().join("killed.mcap");
-    let twin = format!("twin:{SCENARIO}");
     let mut child = Command::new(env!("CARGO_BIN_EXE_millpose"))
-        .args([
-            "record",
-            "--camera",
-            &twin,
-            "--robot",
-            &twin,
-            "--tracker",
-            &twin,
-            "--duration",
-            "600",
-            "--out",
-            s(&rec),
-        ])
+        .args(record_twin("600", &rec))
         .env("LP_NUM_THREADS", "1")
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
