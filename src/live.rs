@@ -263,22 +263,3 @@ impl Pacer {
         }
     }
 }
-
-/// Refuses a frame of another size than the calibration's camera.
-pub fn check_frame_size(
-    uri: &SourceUri,
-    frame: &millpose_core::sources::CameraFrame,
-    calibration: &Calibration,
-) -> Result<()> {
-    let (w, h) = (frame.image.width, frame.image.height);
-    let c = &calibration.camera;
-    if (w, h) != (c.width as usize, c.height as usize) {
-        bail!(
-            "{uri}: frame {} is {w} x {h} pixels, the calibration's camera {} x {}: wrong camera or calibration",
-            frame.index,
-            c.width,
-            c.height
-        );
-    }
-    Ok(())
-}

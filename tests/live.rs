@@ -87,12 +87,15 @@ fn record_export_train_track_on_the_twin() {
     args.extend(["--calibration", s(&calibration), "--json"].map(String::from));
     let summary = ok(&args.iter().map(String::as_str).collect::<Vec<_>>());
     let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
+    // 45 s of a 10 Hz camera is 450 frames; the bound leaves room for the sensor's dropped frames.
     assert!(summary["messages"]["images"].as_u64().unwrap() >= 440, "{summary}");
     python_reader(&rec, &summary);
     let export = d.join("export");
     let doc: serde_json::Value =
         serde_json::from_str(&ok(&["export", s(&rec), "--out", s(&export), "--json"])).unwrap();
     let rows = doc["stats"]["rows"].as_u64().unwrap();
+    // At most one row per 0.1 s of the 45 s (451 with both ends); from the first multiple of 0.1 s after the
+    // first frame arrived (0.09 s), 449 without drops.
     assert!((440..=451).contains(&rows), "{doc}");
     assert!(doc["truncated"].is_null());
 
@@ -129,6 +132,7 @@ fn record_export_train_track_on_the_twin() {
     assert_eq!(track.len() as u64, summary["frames"].as_u64().unwrap());
     assert_eq!(summary["dropped_frames"], 0);
     let corrected = track.iter().filter(|l| !l["corrected"].is_null()).count();
+    // Only a frame without a pose, or before the first robot message, goes uncorrected: a few at most.
     assert!(corrected as f64 > 0.95 * track.len() as f64, "{corrected} of {}", track.len());
     assert!(track.iter().all(|l| l["latency_ms"]["total"].as_f64().unwrap() >= 0.0));
 
@@ -187,6 +191,7 @@ fn record_export_train_track_on_the_twin() {
     ]);
     let doc: serde_json::Value =
         serde_json::from_str(&ok(&["export", s(&rec2), "--out", s(&d.join("export2")), "--json"])).unwrap();
+    // The same 45 s from files (the torques at the dataset's 10 Hz): about as many rows as the twin's export.
     assert!(doc["stats"]["rows"].as_u64().unwrap() > 400, "{doc}");
     let jsonl2 = d.join("track2.jsonl");
     ok(&[
@@ -314,6 +319,7 @@ fn bad_input(d: &Path, rec: &Path, calibration: &Path, frames: &Path, model: &Pa
     ]);
     let short = format!("mcap:{}", no_tracker.display());
     let tracked = ok(&["track", "--camera", &short, "--robot", &short]);
+    // 2 s of a 10 Hz camera: 20 frames or 21, each a line.
     assert!(tracked.lines().count() >= 20 && tracked.contains("\"lm\":{"), "{tracked}");
 
     // The same lines as datagrams to a listener on this machine, one per frame.
@@ -350,6 +356,8 @@ fn bad_input(d: &Path, rec: &Path, calibration: &Path, frames: &Path, model: &Pa
         "--rerun-save",
         s(&rrd),
     ]);
+    // A recording with content: one frame with its image is about 140 kB (measured), so this checks only
+    // that the view was written, not what it holds.
     assert!(std::fs::metadata(&rrd).unwrap().len() > 10_000);
     fails(
         &["track", "--camera", &short, "--robot", &short, "--rerun-connect", "nowhere"],
@@ -399,6 +407,7 @@ fn a_recording_killed_mid_run_is_read_to_its_last_chunk() {
     let doc: serde_json::Value =
         serde_json::from_str(&ok(&["export", s(&rec), "--out", s(&dir.path().join("export")), "--json"]))
             .unwrap();
+    // 4 MB of chunks hold about 20 frames (200 kB each): at least a second of rows survives the kill.
     assert!(doc["stats"]["rows"].as_u64().unwrap() >= 10, "{doc}");
     assert!(!doc["truncated"].is_null(), "a killed recording ends early: {doc}");
 }

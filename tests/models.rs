@@ -25,6 +25,8 @@ fn saved_models_correct_as_the_trained_ones() {
         assert!(files.len() >= 2, "{name}: {files:?}");
         let (manifest, loaded_name, mut loaded) = model_file::load(&path).unwrap();
         assert_eq!((loaded_name, manifest.sample_period_s), (name, 0.1));
+        // The files keep every value to the last bit; the bound allows only for sums taken in another order
+        // (a loaded SNFIR model lists its terms per output, the trained one per library column).
         for (k, s) in test.iter().enumerate() {
             let (a, b) = (trained.correct(&s.measurement()), loaded.correct(&s.measurement()));
             let close =

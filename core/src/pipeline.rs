@@ -87,6 +87,20 @@ impl PosePipeline {
         &self.detections
     }
 
+    /// Refuses a frame of another size than the calibration's camera (another camera, or the wrong
+    /// calibration: its poses would be wrong without any other sign).
+    pub fn check_frame(&self, frame: &CameraFrame) -> std::result::Result<(), String> {
+        let (w, h) = (frame.image.width, frame.image.height);
+        let c = &self.calibration.camera;
+        if (w, h) != (c.width as usize, c.height as usize) {
+            return Err(format!(
+                "frame {} is {w} x {h} pixels, the calibration's camera {} x {}: wrong camera or calibration",
+                frame.index, c.width, c.height
+            ));
+        }
+        Ok(())
+    }
+
     /// Detects, solves and transforms one frame.
     pub fn process(&mut self, frame: &CameraFrame) -> FrameEstimate {
         self.process_timed(frame).0

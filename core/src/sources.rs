@@ -84,6 +84,40 @@ pub enum TrackerStatus {
     Invalid,
 }
 
+impl TrackerStatus {
+    /// The name files carry: `ok` or `invalid`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Ok => "ok",
+            Self::Invalid => "invalid",
+        }
+    }
+}
+
+/// A tool pose as the tracker's files carry it: position in mm and the quaternion `[w, x, y, z]`, which must
+/// be of unit length to 1e-3 (it is normalised).
+pub fn pose_from_mm_quaternion(
+    position_mm: [f64; 3],
+    wxyz: [f64; 4],
+) -> std::result::Result<Isometry3<f64>, String> {
+    if let Some(v) = position_mm.iter().chain(&wxyz).find(|v| !v.is_finite()) {
+        return Err(format!("value {v} is not a finite number"));
+    }
+    let q = nalgebra::Quaternion::new(wxyz[0], wxyz[1], wxyz[2], wxyz[3]);
+    if (q.norm() - 1.0).abs() > 1e-3 {
+        return Err(format!("the quaternion's length is {:.6}, not 1", q.norm()));
+    }
+    let t = nalgebra::Translation3::new(position_mm[0] * 1e-3, position_mm[1] * 1e-3, position_mm[2] * 1e-3);
+    Ok(Isometry3::from_parts(t, nalgebra::UnitQuaternion::from_quaternion(q)))
+}
+
+/// The position (mm) and quaternion `[w, x, y, z]` of a pose, as [`pose_from_mm_quaternion`] reads them.
+pub fn mm_quaternion(pose: &Isometry3<f64>) -> ([f64; 3], [f64; 4]) {
+    let t = pose.translation.vector * 1e3;
+    let q = pose.rotation.quaternion();
+    ([t.x, t.y, t.z], [q.w, q.i, q.j, q.k])
+}
+
 /// One measurement of the laser tracker.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrackerMeasurement {

@@ -8,7 +8,7 @@ use serde::Serialize;
 use millpose_core::io::mcap_recording::{McapRecorder, TopicCounts};
 use millpose_core::pipeline::{PipelineConfig, PosePipeline};
 
-use crate::live::{Inputs, Pacer, Uris, calibration_for, check_frame_size, with_inputs};
+use crate::live::{Inputs, Pacer, Uris, calibration_for, with_inputs};
 
 /// Record a machining run: camera frames, robot torques and joint angles, tracker poses, the LM pose.
 ///
@@ -118,7 +118,7 @@ fn record(args: &RecordArgs, uris: &Uris, inputs: Inputs<'_>) -> Result<RecordSu
         if args.duration.is_some_and(|d| frame.time_s - t0 > d) {
             break;
         }
-        check_frame_size(&uris.camera, &frame, &calibration)?;
+        pipeline.check_frame(&frame).map_err(|e| anyhow::anyhow!("{}: {e}", uris.camera))?;
         while let Some(state) = next_robot.filter(|s| s.time_s <= frame.time_s) {
             recorder.robot(&state)?;
             next_robot = robot.next_state()?;

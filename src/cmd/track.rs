@@ -16,7 +16,7 @@ use millpose_core::pose::XyzRpy;
 use millpose_core::recording::{DATASET_SAMPLE_PERIOD_SECS, Measurement};
 use millpose_core::sources::{CameraFrame, RobotState};
 
-use crate::live::{Inputs, Pacer, Uris, calibration_for, check_frame_size, with_inputs};
+use crate::live::{Inputs, Pacer, Uris, calibration_for, with_inputs};
 use crate::rerun_log::track::TrackLog;
 
 /// Track the tool: per camera frame, detection, LM pose, the calibrated chain and the correction with the
@@ -240,7 +240,7 @@ fn track(
                 if args.duration.is_some_and(|d| frame.time_s - t0 > d) {
                     break;
                 }
-                check_frame_size(&uris.camera, &frame, &calibration)?;
+                pipeline.check_frame(&frame).map_err(|e| anyhow::anyhow!("{}: {e}", uris.camera))?;
                 while let Some(state) = next.filter(|s| s.time_s <= frame.time_s + ARRIVAL_TOLERANCE_S) {
                     if let Some(r) = recorder.as_mut() {
                         r.robot(&state)?;

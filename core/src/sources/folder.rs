@@ -109,16 +109,6 @@ impl FolderCamera {
         }
         Ok(Self { name: name.to_string(), rows, next: 0 })
     }
-
-    /// Frames listed.
-    pub fn len(&self) -> usize {
-        self.rows.len()
-    }
-
-    /// Whether no frames are listed (never: [`open`](Self::open) refuses that).
-    pub fn is_empty(&self) -> bool {
-        self.rows.is_empty()
-    }
 }
 
 /// The images in `dir` by the number their file name ends with.

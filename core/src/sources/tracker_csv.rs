@@ -10,9 +10,10 @@
 
 use std::path::Path;
 
-use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion};
-
-use super::{TrackerMeasurement, TrackerStatus, TrackerStream, check_order, nanoseconds, seconds};
+use super::{
+    TrackerMeasurement, TrackerStatus, TrackerStream, check_order, mm_quaternion, nanoseconds,
+    pose_from_mm_quaternion, seconds,
+};
 use crate::{Error, Result};
 
 /// The header line.
@@ -59,28 +60,22 @@ impl CsvTracker {
             };
             let meas_id = u64::try_from(int(0)?).map_err(|_| at("meas_id is negative".to_string()))?;
             let (device_ts_ns, host_ts_ns) = (int(1)?, int(2)?);
-            let position = [num(3)?, num(4)?, num(5)?];
-            let q = Quaternion::new(num(6)?, num(7)?, num(8)?, num(9)?);
-            if (q.norm() - 1.0).abs() > 1e-3 {
-                return Err(at(format!("the quaternion's length is {:.6}, not 1", q.norm())));
-            }
+            let fb_from_tool =
+                pose_from_mm_quaternion([num(3)?, num(4)?, num(5)?], [num(6)?, num(7)?, num(8)?, num(9)?])
+                    .map_err(&at)?;
             let status = match fields[10] {
                 "ok" | "OK" | "0" => TrackerStatus::Ok,
                 "invalid" | "INVALID" => TrackerStatus::Invalid,
                 s if s.parse::<i64>().is_ok() => TrackerStatus::Invalid,
                 s => {
                     return Err(at(format!(
-                        "status `{}`, expected ok, invalid or an integer code",
+                        "status {}, expected ok, invalid or an integer code",
                         crate::limits::shown(s)
                     )));
                 }
             };
             let time_s = seconds(host_ts_ns);
             check_order(name, &format!("line {}", n + 1), &mut previous, time_s)?;
-            let fb_from_tool = Isometry3::from_parts(
-                Translation3::new(position[0] * 1e-3, position[1] * 1e-3, position[2] * 1e-3),
-                UnitQuaternion::from_quaternion(q),
-            );
             out.push(TrackerMeasurement {
                 meas_id,
                 time_s,
@@ -104,23 +99,19 @@ impl TrackerStream for CsvTracker {
 
 /// One CSV line for `m` (without the newline), the way [`CsvTracker`] reads it.
 pub fn line(m: &TrackerMeasurement) -> String {
-    let t = m.fb_from_tool.translation.vector * 1e3;
-    let q = m.fb_from_tool.rotation.quaternion();
-    let status = match m.status {
-        TrackerStatus::Ok => "ok",
-        TrackerStatus::Invalid => "invalid",
-    };
+    let (p, q) = mm_quaternion(&m.fb_from_tool);
     format!(
-        "{},{},{},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{status}",
+        "{},{},{},{:?},{:?},{:?},{:?},{:?},{:?},{:?},{}",
         m.meas_id,
         nanoseconds(m.device_time_s),
         nanoseconds(m.time_s),
-        t.x,
-        t.y,
-        t.z,
-        q.w,
-        q.i,
-        q.j,
-        q.k
+        p[0],
+        p[1],
+        p[2],
+        q[0],
+        q[1],
+        q[2],
+        q[3],
+        m.status.name()
     )
 }

@@ -176,18 +176,16 @@ pub struct FedRobot<'a> {
 
 impl RobotStream for FedRobot<'_> {
     fn next_state(&mut self) -> millpose_core::Result<Option<RobotState>> {
-        let sample =
-            self.feed.sample(self.next).map_err(|e| millpose_core::Error::source("twin robot", e))?;
-        let Some(s) = sample.filter(|s| s.time_secs <= self.end_s) else { return Ok(None) };
-        let state = RobotState {
-            seq: self.next as u64,
+        let Some((index, s)) = next_sample(self.feed, &mut self.next, self.end_s, "twin robot")? else {
+            return Ok(None);
+        };
+        Ok(Some(RobotState {
+            seq: index as u64,
             time_s: s.time_secs,
             device_time_s: s.time_secs,
             torques_nm: s.torques_nm,
             joints_rad: Some(s.joints_rad),
-        };
-        self.next += 1;
-        Ok(Some(state))
+        }))
     }
 }
 
@@ -205,19 +203,30 @@ pub struct FedTrackerStream<'a> {
 
 impl TrackerStream for FedTrackerStream<'_> {
     fn next_measurement(&mut self) -> millpose_core::Result<Option<TrackerMeasurement>> {
-        let sample =
-            self.feed.sample(self.next).map_err(|e| millpose_core::Error::source("twin tracker", e))?;
-        let Some(s) = sample.filter(|s| s.time_secs <= self.end_s) else { return Ok(None) };
-        let m = TrackerMeasurement {
-            meas_id: self.next as u64,
+        let Some((index, s)) = next_sample(self.feed, &mut self.next, self.end_s, "twin tracker")? else {
+            return Ok(None);
+        };
+        Ok(Some(TrackerMeasurement {
+            meas_id: index as u64,
             time_s: s.time_secs,
             device_time_s: s.time_secs,
             fb_from_tool: s.fb_from_tool_tracker * tool_from_reported(),
             status: TrackerStatus::Ok,
-        };
-        self.next += 1;
-        Ok(Some(m))
+        }))
     }
+}
+
+/// Sample `*next` of the feed with its index, if it is not past `end_s` (waiting for it), moving `*next` on.
+fn next_sample(
+    feed: &SampleFeed,
+    next: &mut usize,
+    end_s: f64,
+    stream: &str,
+) -> millpose_core::Result<Option<(usize, MachiningSample)>> {
+    let sample = feed.sample(*next).map_err(|e| millpose_core::Error::source(stream, e))?;
+    let Some(s) = sample.filter(|s| s.time_secs <= end_s) else { return Ok(None) };
+    *next += 1;
+    Ok(Some((*next - 1, s)))
 }
 
 fn nearest(samples: &[MachiningSample], time_s: f64) -> millpose_core::Result<&MachiningSample> {
