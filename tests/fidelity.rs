@@ -156,6 +156,82 @@ fn a_short_twin_run_is_judged_against_the_real_process() {
     assert!(!out.status.success() && text(&out).contains("20 Hz"), "{}", text(&out));
 }
 
+/// The square roots of the eigenvalues of the positions' covariance, mm, largest first (the path's spread,
+/// whatever frame it is written in).
+fn spread(rows: &[[f64; 6]]) -> [f64; 3] {
+    let n = rows.len() as f64;
+    let points: Vec<nalgebra::Vector3<f64>> =
+        rows.iter().map(|r| nalgebra::Vector3::new(r[0], r[1], r[2])).collect();
+    let mean = points.iter().sum::<nalgebra::Vector3<f64>>() / n;
+    let covariance =
+        points.iter().map(|p| (p - mean) * (p - mean).transpose()).sum::<nalgebra::Matrix3<f64>>() / n;
+    let mut values: Vec<f64> = covariance.symmetric_eigenvalues().iter().map(|v| v.max(0.0).sqrt()).collect();
+    values.sort_by(|a, b| b.total_cmp(a));
+    [values[0], values[1], values[2]]
+}
+
+#[test]
+fn a_replayed_path_moves_as_the_real_one_and_bad_replays_are_refused() {
+    let Some(dataset) = common::dataset_dir() else { return };
+    let run = tempfile::tempdir().unwrap();
+    let scenario = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("scenarios/replay/milling-1.toml");
+    let truth = dataset.join("Ground_Truth_Milling_1.mat");
+    let replay = format!("toolpath.replay={}", truth.display());
+    let args = |extra: &[&str]| {
+        let mut a =
+            vec!["run", scenario.to_str().unwrap(), "--method", "lm", "--no-recording", "--set", &replay];
+        a.extend_from_slice(extra);
+        a.iter().map(|s| s.to_string()).collect::<Vec<_>>()
+    };
+    let out = Command::new(env!("CARGO_BIN_EXE_millpose"))
+        .args(args(&["--duration", "60", "--out", run.path().to_str().unwrap()]))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", text(&out));
+    // The twin's tracker saw the tool spread over the path as the real tracker did over the rows of the same
+    // minute (the frames differ; the spread does not depend on them), within 5 % (the smoothing, the
+    // deflections and the row at the minute's end). Rows the real sampler held for several periods take their time in the replay.
+    let cut =
+        millpose_sim::process::paths::ProcessSpec::of(millpose_core::dataset::Process::Milling1).replay_cut();
+    let replay = millpose_sim::process::replay::ReplayedPath::load(&truth, &cut).unwrap();
+    let rows = replay.rows_by(60.0);
+    let real = millpose_core::dataset::read_rows(&truth).unwrap();
+    let twin = millpose_core::dataset::read_rows(&run.path().join("Ground_Truth_Milling_1.mat")).unwrap();
+    // The scenario's logger takes 7.05 rows a second, as the real one did: about as many rows as the real
+    // recording has over the same motion (within 3 %: its first rows, at rest, are timed at the mean).
+    assert_eq!(twin.len(), 424);
+    assert!(
+        rows.abs_diff(twin.len()) <= rows / 30,
+        "{rows} real rows in the first minute, {} of the twin",
+        twin.len()
+    );
+    eprintln!(
+        "milling-1's replay: {} rows, {:.1} s; {} held, {} gaps",
+        replay.rows,
+        replay.duration_secs(),
+        replay.held_rows,
+        replay.gaps
+    );
+    let (a, b) = (spread(&real[..rows]), spread(&twin));
+    for (r, t) in a.iter().zip(&b) {
+        assert!((t - r).abs() <= 0.05 * r.max(5.0), "spread {b:?} mm against the real {a:?}");
+    }
+    let doc = fidelity(run.path().to_str().unwrap(), "milling-1", &["--against", dataset.to_str().unwrap()]);
+    assert_eq!(doc.judged, 14, "{:?}", doc.comparison);
+    // The real path turns joint 4, which the synthetic one barely does.
+    assert!(doc.recording.tq_std_4 > 50.0, "{:?}", doc.recording);
+
+    for (extra, says) in [
+        (vec!["--set", "toolpath.replay=no/such/file.mat"], "[toolpath] replay"),
+        (vec!["--set", "duration_s=5000"], "longer than the replayed path"),
+    ] {
+        let mut all = args(&["--out", run.path().to_str().unwrap()]);
+        all.extend(extra.iter().map(|s| s.to_string()));
+        let out = Command::new(env!("CARGO_BIN_EXE_millpose")).args(&all).output().unwrap();
+        assert!(!out.status.success() && text(&out).contains(says), "{extra:?}: {}", text(&out));
+    }
+}
+
 #[test]
 fn bad_input_is_a_clear_error() {
     let out = millpose(&["fidelity", "/no/such/dir", "--process", "milling-1"]);

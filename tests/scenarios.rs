@@ -62,20 +62,17 @@ fn check_kpis(name: &str, doc: &ReportDocument) {
     let um = doc.tracker.unwrap().position_um_mean;
     assert!((1.0..50.0).contains(&um), "{name}: tracker error {um} um");
 
-    // Each correction method improves on the LM pose by at least 10 % when trained on the largest split (a
-    // short run's 30 % split is too short for the paper's 325-column SNFIR library). Since the drives report
-    // their friction, whose sign follows the direction of motion, the torques carry steps the pose error
-    // does not: paper-mode SNFIR gained 20 % on milling-1's two minutes with the friction alone, 31 % with
-    // the camera latency too (the real cell: 67 % over the whole process).
+    // Each correction method's gain over the LM pose, trained on the largest split (a short run's 30 % split
+    // is too short for the paper's 325-column SNFIR library), lies in a band: at least 10 %, and at most 95 %,
+    // since a twin whose error every method removes is too easy (the real cell's gains over whole processes:
+    // 49-73 %). Measured on the two-minute runs with the cell of issue 17 (the drives' friction, the camera's
+    // latency, focus breathing, the registration, hand-glued faces): EKF 71-91 %, paper-mode SNFIR 47-91 %
+    // (milling-yaw over 300 s: 45 % and 70 %).
     let last_split = |m: &MethodReport| m.splits.last().unwrap().metric.et_mm;
     let lm_last = last_split(lm);
     for m in doc.processes[0].methods.iter().filter(|m| m.method != MethodName::Lm) {
-        let m_et = last_split(m);
-        assert!(
-            m_et < 0.9 * lm_last,
-            "{name}: {} E_T {m_et} mm is not clearly below LM's {lm_last}",
-            m.method
-        );
+        let gain = 1.0 - last_split(m) / lm_last;
+        assert!((0.1..=0.95).contains(&gain), "{name}: {} gains {gain:.3} over LM's {lm_last} mm", m.method);
     }
     // The EKF improves on all three splits.
     let ekf = method(doc, MethodName::Ekf).metric.et_mm;
@@ -189,9 +186,17 @@ fn read_recording(path: &PathBuf) -> Recording {
 #[test]
 fn the_other_processes_meet_their_kpis() {
     let dir = tempfile::tempdir().unwrap();
-    for name in ["milling-2", "hole-milling", "milling-roll", "milling-yaw", "milling-pitch"] {
+    // Milling-yaw turns the target through 60 deg: two minutes do not show its correctors every face it
+    // turns to, five do.
+    for (name, seconds) in [
+        ("milling-2", "120"),
+        ("hole-milling", "120"),
+        ("milling-roll", "120"),
+        ("milling-yaw", "300"),
+        ("milling-pitch", "120"),
+    ] {
         let out = dir.path().join(name);
-        let doc = run(name, "120", "lm,ekf,snfir-paper", &out, &["--no-recording"]);
+        let doc = run(name, seconds, "lm,ekf,snfir-paper", &out, &["--no-recording"]);
         check_kpis(name, &doc);
     }
 }

@@ -139,6 +139,14 @@ pub fn load_torques(path: &Path) -> Result<Vec<[f64; 6]>> {
     Ok(rows)
 }
 
+/// Reads one pose file of the layout (`Camera_LM_*` or `Ground_Truth_*`, variable named as the file), checked
+/// like [`load_suffix`] checks it.
+pub fn load_poses(path: &Path) -> Result<Vec<[f64; 6]>> {
+    let rows = read_rows(path)?;
+    check_plausible(path, &rows, POSE_BOUNDS)?;
+    Ok(rows)
+}
+
 /// The rows of one file of the layout exactly as stored (variable named as the file), unchecked.
 pub fn read_rows(path: &Path) -> Result<Vec<[f64; 6]>> {
     let variable = path.file_stem().and_then(|s| s.to_str()).unwrap_or_default();

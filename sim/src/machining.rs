@@ -8,12 +8,15 @@
 //! the motors; the cutting force at the tool tip (feed frame from the path's direction) is applied; the
 //! plant steps.
 
+use std::sync::Arc;
+
 use nalgebra::{Isometry3, Point3, Vector3};
 
 use crate::cell::Cell;
 use crate::error::{Error, Result};
+use crate::process::ProcessPath;
 use crate::process::paths::ProcessSpec;
-use crate::process::toolpath::Toolpath;
+use crate::process::replay::ReplayedPath;
 use crate::robot::controller::{Controller, ControllerConfig};
 use crate::robot::dynamics::{Dynamics, Wrench};
 use crate::robot::kinematics::{IkConfig, IkFailure, Joints};
@@ -47,6 +50,8 @@ pub struct MachiningConfig {
     pub seed: u64,
     /// Apply the cutting forces (off: air cutting, for comparisons).
     pub cutting_forces: bool,
+    /// A recorded path to follow instead of the process's programmed one.
+    pub replay: Option<Arc<ReplayedPath>>,
 }
 
 impl MachiningConfig {
@@ -63,6 +68,15 @@ impl MachiningConfig {
             ik: IkConfig::default(),
             seed: 1,
             cutting_forces: true,
+            replay: None,
+        }
+    }
+
+    /// The path the run follows: the replayed one, else the process's toolpath over the run.
+    pub fn path(&self) -> ProcessPath {
+        match &self.replay {
+            Some(replay) => ProcessPath::Replayed(Arc::clone(replay)),
+            None => ProcessPath::Programmed(self.process.toolpath(self.duration_secs)),
         }
     }
 }
@@ -188,8 +202,21 @@ pub fn simulate_with(
     let model = RobotModel::from_urdf(&kr240::urdf())?;
     let dynamics = Dynamics::new(model.clone(), Some(cell.payload));
     let controller = Controller::new(config.controller, &config.plant);
-    let path: Toolpath = config.process.toolpath(config.duration_secs);
+    let path = config.path();
     let dt = config.plant.step_secs;
+    if let Some(replay) = &config.replay
+        && config.duration_secs > replay.duration_secs() + dt
+    {
+        return Err(Error::config(
+            "duration_secs",
+            format!(
+                "{} s is longer than the replayed path from {} ({:.1} s)",
+                config.duration_secs,
+                replay.source.display(),
+                replay.duration_secs()
+            ),
+        ));
+    }
     let base_from_fb = cell.fb_from_base.inverse();
     let desired = |t: f64| base_from_fb * cell.fb_from_workpiece * path.sample(t).workpiece_from_tool;
     let ik = |target: &Isometry3<f64>, seed: &Joints, t: f64| -> Result<Joints> {

@@ -46,6 +46,7 @@ mod placement;
 pub mod sections;
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
@@ -55,13 +56,16 @@ use millpose_core::limits::{MAX_DURATION_S, check_file_name};
 use millpose_core::target::Target;
 use millpose_core::target::five_face::FiveFaceConfig;
 
+use crate::process::ProcessPath;
+use crate::process::paths::ProcessSpec;
+use crate::process::replay::ReplayedPath;
 use crate::render::geometry::BodyConfig;
 use crate::render::sensor::SensorConfig;
 use crate::{Error, Result};
 
 pub use sections::{
     CalibrationSection, CameraSection, CellSection, DrivesSection, ErrorsSection, EvaluationSection,
-    RecordingSection, RenderSection, TargetSection,
+    LoggerSection, RecordingSection, RenderSection, TargetSection, ToolpathSection,
 };
 
 /// A scenario as written in its file.
@@ -116,6 +120,12 @@ pub struct ScenarioFile {
     /// The calibration motion (`kind = "target-calibration"`).
     #[serde(default)]
     pub calibration: CalibrationSection,
+    /// What the robot follows (the process's toolpath, or a recorded path replayed).
+    #[serde(default)]
+    pub toolpath: ToolpathSection,
+    /// The data logger that takes the rows, where a recording shows it is not `sample_rate_hz`.
+    #[serde(default)]
+    pub logger: LoggerSection,
 }
 
 millpose_core::named_enum! {
@@ -150,6 +160,8 @@ pub struct Scenario {
     pub camera: Camera,
     /// The target.
     pub target: Target,
+    /// The recorded path `[toolpath] replay` names, read.
+    pub replay: Option<Arc<ReplayedPath>>,
 }
 
 /// The default camera: a plausible calibration of the paper's Basler acA2040-120um at 640 x 480 (an 8.5 mm
@@ -162,6 +174,14 @@ pub fn default_camera() -> Camera {
 }
 
 impl Scenario {
+    /// The path the robot follows over `duration_s`: the replayed one, else the process's toolpath.
+    pub fn toolpath(&self, duration_s: f64) -> ProcessPath {
+        match &self.replay {
+            Some(replay) => ProcessPath::Replayed(Arc::clone(replay)),
+            None => ProcessPath::Programmed(ProcessSpec::of(self.file.process).toolpath(duration_s)),
+        }
+    }
+
     /// Reads and checks a scenario file.
     pub fn load(path: &Path) -> Result<Self> {
         let text = millpose_core::limits::read_text_capped(path, millpose_core::limits::MAX_TEXT_FILE_BYTES)?;
@@ -263,9 +283,26 @@ impl Scenario {
         file.target.validate().map_err(bad)?;
         file.render.validate().map_err(bad)?;
         file.drives.validate().map_err(bad)?;
+        file.logger.validate().map_err(bad)?;
         let c = &file.camera;
         c.validate_placement().map_err(bad)?;
-        Ok(Self { file, path: path.to_path_buf(), camera, target })
+        let replay = match &file.toolpath.replay {
+            Some(f) => {
+                let cut = ProcessSpec::of(file.process).replay_cut();
+                let replay = ReplayedPath::load(&dir.join(f), &cut)
+                    .map_err(|e| bad(format!("[toolpath] replay: {e}")))?;
+                if file.duration_s > replay.duration_secs() + 1.0 / file.sample_rate_hz {
+                    return Err(bad(format!(
+                        "duration_s = {} is longer than the replayed path ({:.1} s)",
+                        file.duration_s,
+                        replay.duration_secs()
+                    )));
+                }
+                Some(Arc::new(replay))
+            }
+            None => None,
+        };
+        Ok(Self { file, path: path.to_path_buf(), camera, target, replay })
     }
 
     /// The whole file this scenario resolves to: every section and field written out with its value (the
@@ -283,6 +320,7 @@ impl Scenario {
             file.camera.direction = Some(file.camera.direction.unwrap_or(direction));
         }
         file.target.file = file.target.file.map(|f| absolute(&dir.join(f)));
+        file.toolpath.replay = file.toolpath.replay.map(|f| absolute(&dir.join(f)));
         file.target.quiet_zone_cells =
             Some(file.target.quiet_zone_cells.unwrap_or(BodyConfig::default().quiet_zone_cells));
         file

@@ -9,12 +9,14 @@ mod calibration_motion;
 mod camera_pool;
 pub mod drawn_errors;
 mod feed;
+pub mod hand_eye;
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use millpose_core::camera::Camera;
 use millpose_core::io::run::DrawnErrors;
 use millpose_core::pipeline::{Calibration, SampleSchedule};
+use millpose_core::pose::MM_PER_M;
 use millpose_core::progress::Progress;
 use millpose_core::target::Target;
 
@@ -39,6 +41,7 @@ pub fn machining_config(scenario: &Scenario, duration_s: f64) -> MachiningConfig
     let mut config = MachiningConfig::new(ProcessSpec::of(scenario.file.process), duration_s);
     config.seed = scenario.file.seed;
     config.tracker.seed = scenario.file.seed;
+    config.replay = scenario.replay.clone();
     let drives = &scenario.file.drives;
     config.controller.coulomb_friction_nm = drives.coulomb_friction_nm;
     config.controller.viscous_friction_nm_s_per_rad = drives.viscous_friction_nm_s_per_rad;
@@ -59,6 +62,21 @@ pub fn tool_from_reported() -> Isometry3<f64> {
         UnitQuaternion::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI),
     )
 }
+
+/// Poses of the target along the scenario's whole path (nominal, every 1/[`REGISTRATION_POSES`] of it)
+/// that the camera-to-base registration uses ([`hand_eye`]).
+fn registration_poses(scenario: &Scenario, cell: &Cell) -> Vec<Isometry3<f64>> {
+    let duration = scenario.file.duration_s;
+    let path = scenario.toolpath(duration);
+    let tool_from_target = cell.flange_from_tool.inverse() * cell.flange_from_target;
+    (0..REGISTRATION_POSES)
+        .map(|k| duration * (k as f64 + 0.5) / REGISTRATION_POSES as f64)
+        .map(|t| cell.fb_from_workpiece * path.sample(t).workpiece_from_tool * tool_from_target)
+        .collect()
+}
+
+/// How many poses along the path the camera-to-base registration takes.
+pub const REGISTRATION_POSES: usize = 200;
 
 /// The simulated cell of a scenario, after its machining run.
 #[derive(Debug)]
@@ -101,13 +119,36 @@ impl Twin {
         let run = MachiningRun { samples: Vec::new(), steps: 0 };
         let fb_from_camera = scenario.fb_from_camera(&cell)?;
 
-        let drawn = CellErrors::draw(&scenario);
-        let errors = drawn.report(&scenario);
+        let mut drawn = CellErrors::draw(&scenario);
+        let poses = registration_poses(&scenario, &cell);
+        let centre =
+            poses.iter().map(|p| p.translation.vector).sum::<Vector3<f64>>() / poses.len().max(1) as f64;
+        let e = &scenario.file.errors;
+        let breathing = hand_eye::focus_breathing(
+            e.lens_focal_length_mm / MM_PER_M,
+            e.intrinsics_calibrated_at_mm / MM_PER_M,
+            (fb_from_camera.translation.vector - centre).norm(),
+        );
+        drawn.camera.fx *= 1.0 + breathing;
+        drawn.camera.fy *= 1.0 + breathing;
+        let optics = hand_eye::Optics {
+            calibrated: &scenario.camera,
+            true_camera: &drawn.camera,
+            design: &scenario.target,
+            built: &drawn.target,
+        };
+        let registered = e
+            .hand_eye_registration
+            .then(|| hand_eye::register(&optics, &fb_from_camera, &poses, &drawn.camera_to_base))
+            .flatten();
+        let mut errors = drawn.report(&scenario);
+        errors.focus_breathing_rel = breathing;
+        errors.registration_poses = if registered.is_some() { poses.len() } else { 0 };
         let target_from_tool = cell.flange_from_target.inverse() * cell.flange_from_tool;
         let calibration = Calibration {
             camera: scenario.camera,
             target: scenario.target.clone(),
-            fb_from_camera: fb_from_camera * drawn.camera_to_base,
+            fb_from_camera: registered.unwrap_or(fb_from_camera * drawn.camera_to_base),
             target_from_tool: target_from_tool * drawn.target_to_tool * tool_from_reported(),
         };
         let CellErrors { camera, target, .. } = drawn;
@@ -127,10 +168,17 @@ impl Twin {
     /// The synchronised samples: every `1 / sample_rate_hz` over the run, from its start (known before
     /// the run is simulated).
     pub fn schedule(&self) -> SampleSchedule {
-        let period_s = 1.0 / self.scenario.file.sample_rate_hz;
+        let file = &self.scenario.file;
+        let period_s = 1.0 / file.logger.rate_hz.unwrap_or(file.sample_rate_hz);
         let end = last_sample_time(&self.machining).unwrap_or(0.0);
         let count = (end / period_s + 1e-9).floor() as usize + 1;
         SampleSchedule { start_s: 0.0, period_s, count }
+    }
+
+    /// How often the tracker's and the controller's values reach the sampler, as a period (`[logger]
+    /// held_rate_hz`; `None`: with every machining sample).
+    pub fn held_period_s(&self) -> Option<f64> {
+        self.scenario.file.logger.held_rate_hz.map(|r| 1.0 / r)
     }
 
     /// The camera rig of the true cell.

@@ -62,6 +62,54 @@ fn process_scenarios_state_only_their_process_seed_and_sync_offset() {
 }
 
 #[test]
+fn replay_scenarios_share_one_cell_and_state_only_their_path_and_sync_offset() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/replay");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect();
+    files.sort();
+    assert_eq!(files.len(), 4, "{files:?}");
+    let dataset = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/dataset");
+    for path in files {
+        let text = std::fs::read_to_string(&path).unwrap();
+        let keys: Vec<&str> = (text.lines().map(|l| l.split('#').next().unwrap().trim()))
+            .filter(|l| !l.is_empty())
+            .map(|l| l.split('=').next().unwrap().trim())
+            .collect();
+        let common = [
+            "name",
+            "description",
+            "process",
+            "duration_s",
+            "seed",
+            "[toolpath]",
+            "replay",
+            "[errors]",
+            "seed",
+        ];
+        let offset = ["[sensor]", "pipeline_latency_s"];
+        let logger = ["[logger]", "rate_hz", "held_rate_hz"];
+        let allowed =
+            [common.to_vec(), [&common[..], &logger].concat(), [&common[..], &offset, &logger].concat()];
+        assert!(allowed.contains(&keys), "{}: {keys:?}", path.display());
+        assert!(text.contains("[errors]\nseed = 1\n"), "{}: not the shared cell", path.display());
+        if dataset.join("Ground_Truth_Milling_1.mat").is_file() {
+            let scenario = Scenario::load(&path).unwrap();
+            let replay = scenario.replay.as_ref().unwrap();
+            // The whole recording is machined, and its logger takes as many rows as the real one did.
+            let d = scenario.file.duration_s;
+            assert!(
+                (replay.duration_secs() - d).abs() < 0.1,
+                "{}: {}",
+                path.display(),
+                replay.duration_secs()
+            );
+            let rate = scenario.file.logger.rate_hz.unwrap_or(scenario.file.sample_rate_hz);
+            let rows = d * rate + 1.0;
+            assert!((rows / replay.rows as f64 - 1.0).abs() < 0.002, "{}: {rows} rows", path.display());
+        }
+    }
+}
+
+#[test]
 fn shipped_sweeps_plan_jobs_that_load() {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios/sweeps");
     let mut count = 0;

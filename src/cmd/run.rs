@@ -198,7 +198,8 @@ pub fn machine(args: &RunArgs, scenario: Scenario) -> Result<(ReportDocument, Op
     let workers = args.render_threads.unwrap_or_else(default_render_threads);
     let mut adapter = String::new();
     let feed = SampleFeed::default();
-    let (mut torques, mut tracker) = (FedTorques(&feed), FedTracker(&feed));
+    let held = twin.held_period_s();
+    let (mut torques, mut tracker) = (FedTorques(&feed, held), FedTracker(&feed, held));
     let (physics, frames) = std::thread::scope(|scope| {
         let physics = scope.spawn(|| {
             let started = std::time::Instant::now();

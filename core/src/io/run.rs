@@ -49,6 +49,14 @@ pub struct DrawnErrors {
     pub target_to_tool_deg: f64,
     /// Largest corner displacement of the built target from its design, mm.
     pub target_corner_max_mm: f64,
+    /// The lens's focal length at the working distance against its calibration's, relative (focus
+    /// breathing; part of `focal_length_px`).
+    #[serde(default)]
+    pub focus_breathing_rel: f64,
+    /// Poses of the target the camera-to-base registration was solved from (0: none could be solved, and
+    /// the drawn error applies at the camera).
+    #[serde(default)]
+    pub registration_poses: usize,
 }
 
 /// What the camera stream gave, and its detections against the renderer's truth.

@@ -93,6 +93,15 @@ impl ProcessSpec {
         }
     }
 
+    /// The rates and depth a replay of this process's recording needs.
+    pub fn replay_cut(&self) -> super::replay::ReplayCut {
+        super::replay::ReplayCut {
+            feed_m_s: self.cut.feed_mm_per_min / 60_000.0,
+            rapid_m_s: RAPID_M_S,
+            ap_m: self.cut.ap_mm / 1000.0,
+        }
+    }
+
     /// A toolpath at least `duration_secs` long (whole layers).
     pub fn toolpath(&self, duration_secs: f64) -> Toolpath {
         let timing = self.timing();

@@ -9,7 +9,6 @@ use super::Scenario;
 use super::sections::default_camera_placement;
 use crate::Result;
 use crate::cell::Cell;
-use crate::process::paths::ProcessSpec;
 use crate::render::geometry::{Background, BodyConfig};
 use crate::render::gpu::RenderSettings;
 use crate::render::rig::{RigConfig, look_at};
@@ -28,7 +27,7 @@ impl Scenario {
         }
         let centre_in_target = self.body_centre();
         let duration = self.file.duration_s;
-        let path = ProcessSpec::of(self.file.process).toolpath(duration);
+        let path = self.toolpath(duration);
         let tool_from_target = cell.flange_from_tool.inverse() * cell.flange_from_target;
         let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
         let steps = (duration * 10.0).ceil() as usize;

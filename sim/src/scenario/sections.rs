@@ -66,6 +66,10 @@ pub struct CellSection {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ErrorsSection {
+    /// Seed of these draws (default: the scenario's `seed`): scenarios that give the same one share one
+    /// physical cell, whatever their other random streams.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub seed: Option<u64>,
     /// Position of each printed face of the target (its markers move together), per axis, mm.
     pub target_face_position_mm: f64,
     /// Orientation of each face about its centre, per axis, degrees.
@@ -80,9 +84,21 @@ pub struct ErrorsSection {
     pub principal_point_px: f64,
     /// Error of the calibrated first radial distortion coefficient.
     pub distortion_k1: f64,
-    /// Camera-to-base (hand-eye) calibration, position per axis, mm.
+    /// The lens's focal length, mm: with `intrinsics_calibrated_at_mm`, how much its focal length breathes
+    /// between focus at the calibration and at the camera's working distance (thin-lens law).
+    pub lens_focal_length_mm: f64,
+    /// The distance the lens's intrinsics were calibrated at (a checkerboard near the lens), mm; the lens
+    /// then focused on the working distance images with a shorter focal length than calibrated (0: calibrated
+    /// where it works).
+    pub intrinsics_calibrated_at_mm: f64,
+    /// Whether the camera's pose in FB is registered to the tracker's poses of the built target along the
+    /// machining path ([`crate::twin::hand_eye`]), absorbing there what the lens and the target get wrong;
+    /// false: it is the true pose with the drawn `camera_to_base` error on the camera.
+    pub hand_eye_registration: bool,
+    /// Camera-to-base (hand-eye) calibration, position per axis, mm: the registration's error where the
+    /// target was during it (the centre of the machining path's poses).
     pub camera_to_base_mm: f64,
-    /// Camera-to-base calibration, rotation per axis, degrees.
+    /// Camera-to-base calibration, rotation per axis about that centre, degrees.
     pub camera_to_base_deg: f64,
     /// Target-to-tool calibration, position per axis, mm.
     pub target_to_tool_mm: f64,
@@ -91,16 +107,23 @@ pub struct ErrorsSection {
 }
 
 impl Default for ErrorsSection {
-    /// Typical of a careful shop-floor setup: a 3D-printed body with stuck-on markers, a checkerboard
-    /// calibration of the lens, a hand-eye calibration against the tracker.
+    /// The paper's cell: a 3D-printed body with markers glued on by hand, each face 1 mm and 1 deg off its
+    /// design (sized from the real LM pose's rotation error, raw E_R 0.67 deg on milling-1, which the
+    /// faces' errors dominate: with 0.3 mm and 0.3 deg the twin's was 0.21 deg); a checkerboard calibration
+    /// of the lens close to it (300 mm, so the lens breathes at the working distance); a hand-eye
+    /// registration against the tracker along the machining path.
     fn default() -> Self {
         Self {
-            target_face_position_mm: 0.3,
-            target_face_rotation_deg: 0.3,
+            seed: None,
+            target_face_position_mm: 1.0,
+            target_face_rotation_deg: 1.0,
             target_print_mm: 0.0,
             focal_length_rel: 0.002,
             principal_point_px: 1.0,
             distortion_k1: 0.005,
+            lens_focal_length_mm: 8.5,
+            intrinsics_calibrated_at_mm: 300.0,
+            hand_eye_registration: true,
             camera_to_base_mm: 1.0,
             camera_to_base_deg: 0.05,
             target_to_tool_mm: 0.5,
@@ -113,12 +136,16 @@ impl ErrorsSection {
     /// No error at all.
     pub fn none() -> Self {
         Self {
+            seed: None,
             target_face_position_mm: 0.0,
             target_face_rotation_deg: 0.0,
             target_print_mm: 0.0,
             focal_length_rel: 0.0,
             principal_point_px: 0.0,
             distortion_k1: 0.0,
+            lens_focal_length_mm: 8.5,
+            intrinsics_calibrated_at_mm: 0.0,
+            hand_eye_registration: false,
             camera_to_base_mm: 0.0,
             camera_to_base_deg: 0.0,
             target_to_tool_mm: 0.0,
@@ -134,6 +161,8 @@ impl ErrorsSection {
             ("focal_length_rel", self.focal_length_rel, 0.2),
             ("principal_point_px", self.principal_point_px, 100.0),
             ("distortion_k1", self.distortion_k1, 0.5),
+            ("lens_focal_length_mm", self.lens_focal_length_mm, 1000.0),
+            ("intrinsics_calibrated_at_mm", self.intrinsics_calibrated_at_mm, 1.0e5),
             ("camera_to_base_mm", self.camera_to_base_mm, 100.0),
             ("camera_to_base_deg", self.camera_to_base_deg, 10.0),
             ("target_to_tool_mm", self.target_to_tool_mm, 100.0),
@@ -220,6 +249,51 @@ impl DrivesSection {
         }
         Ok(())
     }
+}
+
+/// `[logger]`: the data logger that wrote a recording's rows, where the data shows it is not the 10 Hz it
+/// is said to be (a recording's property, like its sync offset). The logger's loop takes, each time round,
+/// the latest value of every stream: the camera's latest pose, and the tracker's and the controller's
+/// latest values, which reach it `held_rate_hz` times a second (sample and hold). A loop slower than the
+/// devices' updates makes a row step one update or two (never more while it is under twice as slow): on
+/// milling-1's steady contours 29.5 % of the updates are skipped (steps of 1.99 and 3.98 mm at the 19.9 mm/s
+/// feed), so its loop ran at 7.05 Hz; milling-2 21.6 % (7.84 Hz), hole-milling 28.1 % (7.19 Hz). The rows
+/// are written as the dataset's, said to be 10 Hz (`sample_rate_hz`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LoggerSection {
+    /// How often the logger's loop takes a row, Hz (default: `sample_rate_hz`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub rate_hz: Option<f64>,
+    /// How often the tracker's and the controller's values reach the logger, Hz (default: with every
+    /// machining sample, 100 Hz).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub held_rate_hz: Option<f64>,
+}
+
+impl LoggerSection {
+    /// Checks the values.
+    pub fn validate(&self) -> Result<(), String> {
+        for (name, value) in [("rate_hz", self.rate_hz), ("held_rate_hz", self.held_rate_hz)] {
+            if let Some(v) = value
+                && !(v.is_finite() && v > 0.0 && v <= 100.0)
+            {
+                return Err(format!("[logger] {name} = {v} is not in (0, 100]"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `[toolpath]`: what the robot follows. Left out, the process's programmed toolpath
+/// ([`crate::process::paths`]); with `replay`, a real recording's ground truth (see
+/// [`crate::process::replay`] for how its rows are timed, smoothed and placed into the cell).
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ToolpathSection {
+    /// A `Ground_Truth_Milling_*.mat` of the public dataset's layout, relative to the scenario file.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub replay: Option<PathBuf>,
 }
 
 /// `[recording]`: how much of the run the rerun recording keeps.

@@ -31,7 +31,7 @@ impl CellErrors {
     /// The errors of `scenario`, drawn from its seed in a fixed order (intrinsics, target, camera, tool).
     pub fn draw(scenario: &Scenario) -> Self {
         let e = scenario.file.errors;
-        let mut rng = Stream::CellErrors.rng(scenario.file.seed);
+        let mut rng = Stream::CellErrors.rng(e.seed.unwrap_or(scenario.file.seed));
         let calibrated = scenario.camera;
         let mut camera = calibrated;
         let focal = 1.0 + e.focal_length_rel * standard_normal(&mut rng);
@@ -63,6 +63,8 @@ impl CellErrors {
             target_to_tool_mm: tm,
             target_to_tool_deg: td,
             target_corner_max_mm: corner_max * MM_PER_M,
+            focus_breathing_rel: 0.0,
+            registration_poses: 0,
         }
     }
 }

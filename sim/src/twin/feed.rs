@@ -135,30 +135,41 @@ impl SampleFeed {
     }
 
     /// The sample nearest `time_s` (waiting for the samples around it).
+    /// The sample nearest the latest update at or before `time_s` of a device that updates every
+    /// `held_period_s` (sample and hold; `None`: the sample nearest `time_s`).
+    fn held(&self, time_s: f64, held_period_s: Option<f64>) -> millpose_core::Result<MachiningSample> {
+        match held_period_s {
+            Some(p) => self.nearest(((time_s + 1e-9) / p).floor() * p),
+            None => self.nearest(time_s),
+        }
+    }
+
     fn nearest(&self, time_s: f64) -> millpose_core::Result<MachiningSample> {
         self.when_past(time_s, |samples, _| nearest(samples, time_s).copied())
             .map_err(|e| millpose_core::Error::config("machining run", e))?
     }
 }
 
-/// The controller's torque reports from a [`SampleFeed`] (at the machining samples, nearest in time).
+/// The controller's torque reports from a [`SampleFeed`] (at the machining samples, nearest in time), held
+/// between the updates that reach the sampler every `.1` seconds where that is given.
 #[derive(Clone, Copy, Debug)]
-pub struct FedTorques<'a>(pub &'a SampleFeed);
+pub struct FedTorques<'a>(pub &'a SampleFeed, pub Option<f64>);
 
 impl TorqueSource for FedTorques<'_> {
     fn torques_at(&mut self, time_s: f64) -> millpose_core::Result<[f64; JOINTS]> {
-        Ok(self.0.nearest(time_s)?.torques_nm)
+        Ok(self.0.held(time_s, self.1)?.torques_nm)
     }
 }
 
 /// The AT960's tool poses through the calibrated frame chain, from a [`SampleFeed`] (at the machining
-/// samples, nearest in time), in the reported tool frame ([`tool_from_reported`]).
+/// samples, nearest in time), in the reported tool frame ([`tool_from_reported`]), held between the updates
+/// that reach the sampler every `.1` seconds where that is given.
 #[derive(Clone, Copy, Debug)]
-pub struct FedTracker<'a>(pub &'a SampleFeed);
+pub struct FedTracker<'a>(pub &'a SampleFeed, pub Option<f64>);
 
 impl TrackerSource for FedTracker<'_> {
     fn fb_from_tool_at(&mut self, time_s: f64) -> millpose_core::Result<Isometry3<f64>> {
-        Ok(self.0.nearest(time_s)?.fb_from_tool_tracker * tool_from_reported())
+        Ok(self.0.held(time_s, self.1)?.fb_from_tool_tracker * tool_from_reported())
     }
 }
 

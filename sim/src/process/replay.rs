@@ -1,0 +1,371 @@
+//! A recorded path replayed: the tool follows the laser tracker's ground truth of a real process (the public
+//! dataset's `Ground_Truth_Milling_*.mat`, 10 Hz rows of `[Tx Ty Tz (mm), roll pitch yaw (deg)]` in the real
+//! cell's FB), placed into the twin's workpiece frame, so that twin and real cell are compared on the same
+//! motion.
+//!
+//! From rows to a path the robot can follow, in four documented steps:
+//! 1. **Time.** The rows are the 10 Hz sampler's, which often lets two or more periods pass between rows:
+//!    in steady motion a row's step is then a whole multiple of the others' (on milling-1's contours the
+//!    steps go 1.99 and 3.98 mm, about 40 % of them doubled; its rapid moves 8 mm with 16 and 32 mm ones
+//!    between). Where most of a row's ten neighbours move whole multiples of the smallest of them (within
+//!    10 %, each at least [`STEADY_STEP_M`]), the row stands for the multiple its own step is (up to
+//!    [`MAX_HELD_PERIODS`]); elsewhere (a varying speed, as on milling-roll, or at rest) for the mean of the
+//!    steady rows (the logger's loop runs at one rate; one period where no row is steady). A step longer than [`JUMP_PERIODS`] rapid steps (a gap in the recording) is given the time the rapid
+//!    speed needs.
+//! 2. **Smoothing.** Positions and orientations (as rotation vectors from the mean orientation) are
+//!    resampled onto the period's grid and smoothed with a Gaussian of [`SMOOTHING_S`] (the tracker's
+//!    +-10 um and the sampler's timing left out of the commanded path; a sharp corner is rounded by about
+//!    a millimetre at the feed rate).
+//! 3. **Placement** (the fit into the cell). The dataset's FB has y up: the spindle points along -y (the
+//!    layers of milling-1 and the helices of hole-milling descend in y, the retracts climb). Its axes go to
+//!    the workpiece frame's as x -> x, y -> z, z -> -y; the orientation's change from its mean turns with
+//!    them, on top of the twin's vertical tool. The path is shifted so that the centre of the box around
+//!    the points cut lies on the workpiece's z axis and the highest point cut is one depth of cut below its
+//!    top face.
+//! 4. **Cutting.** The recording does not say when the tool cuts: a point is cut when the path moves there
+//!    at the process's feed rate ([`FEED_BAND`] of it), so rapid moves, plunges at rest and stops are not.
+//!
+//! Between grid points the position is a Catmull-Rom cubic (C1) and the orientation a slerp.
+
+use std::path::{Path, PathBuf};
+
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
+
+use super::toolpath::{PathSample, vertical_tool};
+use millpose_core::pose::{MM_PER_M, XyzRpy};
+
+/// The recording's sample period, s (the dataset's 10 Hz).
+pub const PERIOD_S: f64 = 0.1;
+/// Neighbours' median step below which a row's step is taken as one period, m (0.5 mm: 5 mm/s).
+pub const STEADY_STEP_M: f64 = 0.5e-3;
+/// Most periods one row may stand for in steady motion.
+pub const MAX_HELD_PERIODS: f64 = 4.0;
+/// Rows each side whose steps tell whether the motion is steady.
+pub const NEIGHBOURS: usize = 5;
+/// How far a step may be from a whole multiple of the smallest neighbouring step, as a share of it.
+pub const MULTIPLE_TOLERANCE: f64 = 0.1;
+/// Share of the neighbours that must move whole multiples for the motion to count as steady.
+pub const STEADY_SHARE: f64 = 0.8;
+/// A step longer than this many rapid steps is a gap in the recording.
+pub const JUMP_PERIODS: f64 = 3.0;
+/// Standard deviation of the smoothing, s.
+pub const SMOOTHING_S: f64 = 0.1;
+/// Speeds that count as cutting, as fractions of the feed rate.
+pub const FEED_BAND: (f64, f64) = (0.25, 1.5);
+
+/// The rate and depth of the process whose recording is replayed.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReplayCut {
+    /// Feed rate, m/s.
+    pub feed_m_s: f64,
+    /// Speed of the rapid moves, m/s.
+    pub rapid_m_s: f64,
+    /// Depth of cut, m.
+    pub ap_m: f64,
+}
+
+/// A recorded path, timed, smoothed and placed in the workpiece frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReplayedPath {
+    /// The file it was read from.
+    pub source: PathBuf,
+    /// Rows read.
+    pub rows: usize,
+    /// How many rows stood for more than one period (step 1).
+    pub held_rows: usize,
+    /// Gaps in the recording, timed at the rapid speed (step 1).
+    pub gaps: usize,
+    /// The shift of the placement (step 3), workpiece frame, m.
+    pub shift_m: Vector3<f64>,
+    /// The time given to each row (step 1), s.
+    row_times: Vec<f64>,
+    positions: Vec<Vector3<f64>>,
+    rotations: Vec<UnitQuaternion<f64>>,
+    cutting: Vec<bool>,
+}
+
+/// The dataset's FB axes in the workpiece frame (x -> x, y -> z, z -> -y).
+pub fn workpiece_from_dataset() -> Rotation3<f64> {
+    Rotation3::from_matrix_unchecked(Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0))
+}
+
+impl ReplayedPath {
+    /// Reads a ground-truth file of the dataset's layout and makes the path of `cut` from it.
+    pub fn load(path: &Path, cut: &ReplayCut) -> Result<Self, String> {
+        let rows = millpose_core::dataset::load_poses(path).map_err(|e| e.to_string())?;
+        Self::from_rows(&rows, cut, path).map_err(|e| format!("{}: {e}", path.display()))
+    }
+
+    /// The path of `rows` (dataset rows, in order), `source` naming them.
+    pub fn from_rows(rows: &[[f64; 6]], cut: &ReplayCut, source: &Path) -> Result<Self, String> {
+        if rows.len() < 2 {
+            return Err(format!("{} rows: a path needs at least 2", rows.len()));
+        }
+        let poses: Vec<XyzRpy> = rows.iter().map(XyzRpy::from_dataset_row).collect();
+        let points: Vec<Vector3<f64>> = poses.iter().map(|p| p.position_m).collect();
+        let (times, held_rows, gaps) = row_times(&points, cut.rapid_m_s);
+        // Orientations as rotation vectors from their mean (the first row's, refined once).
+        let rotations: Vec<UnitQuaternion<f64>> =
+            poses.iter().map(|p| UnitQuaternion::from_rotation_matrix(&p.rotation())).collect();
+        let mut mean = rotations[0];
+        for _ in 0..2 {
+            let sum: Vector3<f64> = rotations.iter().map(|r| (r * mean.inverse()).scaled_axis()).sum();
+            mean = UnitQuaternion::from_scaled_axis(sum / rotations.len() as f64) * mean;
+        }
+        let turns: Vec<Vector3<f64>> = rotations.iter().map(|r| (r * mean.inverse()).scaled_axis()).collect();
+
+        let grid = resample(&times, &points);
+        let turn_grid = resample(&times, &turns);
+        let sigma = SMOOTHING_S / PERIOD_S;
+        let axes = workpiece_from_dataset();
+        let placed: Vec<Vector3<f64>> = smooth(&grid, sigma).iter().map(|p| axes * p).collect();
+        let turned: Vec<UnitQuaternion<f64>> = smooth(&turn_grid, sigma)
+            .iter()
+            .map(|w| UnitQuaternion::from_scaled_axis(axes * w) * vertical_tool(0.0))
+            .collect();
+
+        let speeds: Vec<f64> = (0..placed.len()).map(|k| grid_velocity(&placed, k).norm()).collect();
+        let (low, high) = (FEED_BAND.0 * cut.feed_m_s, FEED_BAND.1 * cut.feed_m_s);
+        let cutting: Vec<bool> = speeds.iter().map(|s| (low..=high).contains(s)).collect();
+        let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
+        for (p, _) in placed.iter().zip(&cutting).filter(|(_, c)| **c) {
+            lo = lo.inf(p);
+            hi = hi.sup(p);
+        }
+        if !lo.x.is_finite() {
+            return Err(format!(
+                "the path never moves at the process's feed rate ({:.1} to {:.1} mm/s), so no point of it is cut",
+                low * MM_PER_M,
+                high * MM_PER_M
+            ));
+        }
+        let shift_m = Vector3::new(-(lo.x + hi.x) / 2.0, -(lo.y + hi.y) / 2.0, -cut.ap_m - hi.z);
+        let positions = placed.iter().map(|p| p + shift_m).collect();
+        Ok(Self {
+            source: source.to_path_buf(),
+            rows: rows.len(),
+            held_rows,
+            gaps,
+            shift_m,
+            row_times: times,
+            positions,
+            rotations: turned,
+            cutting,
+        })
+    }
+
+    /// How many of the recording's rows the replay has passed by `t` s (the rows timed at or before it).
+    pub fn rows_by(&self, t: f64) -> usize {
+        self.row_times.partition_point(|&r| r <= t + 1e-9)
+    }
+
+    /// Length of the replay, s.
+    pub fn duration_secs(&self) -> f64 {
+        (self.positions.len() - 1) as f64 * PERIOD_S
+    }
+
+    /// The path at time `t` (clamped to its span).
+    pub fn sample(&self, t: f64) -> PathSample {
+        let last = self.positions.len() - 1;
+        let u = (t / PERIOD_S).clamp(0.0, last as f64);
+        let k = (u.floor() as usize).min(last - 1);
+        let f = u - k as f64;
+        let (p0, p1) = (self.positions[k], self.positions[k + 1]);
+        let (m0, m1) = (grid_velocity(&self.positions, k), grid_velocity(&self.positions, k + 1));
+        // Cubic Hermite with the grid's central-difference tangents (m/s, so times the period).
+        let (f2, f3) = (f * f, f * f * f);
+        let position = p0 * (2.0 * f3 - 3.0 * f2 + 1.0)
+            + m0 * (PERIOD_S * (f3 - 2.0 * f2 + f))
+            + p1 * (-2.0 * f3 + 3.0 * f2)
+            + m1 * (PERIOD_S * (f3 - f2));
+        let inside = (0.0..=self.duration_secs()).contains(&t);
+        let velocity = if inside {
+            p0 * (6.0 * f2 - 6.0 * f) / PERIOD_S
+                + m0 * (3.0 * f2 - 4.0 * f + 1.0)
+                + p1 * (-6.0 * f2 + 6.0 * f) / PERIOD_S
+                + m1 * (3.0 * f2 - 2.0 * f)
+        } else {
+            Vector3::zeros()
+        };
+        let rotation = self.rotations[k].slerp(&self.rotations[k + 1], f);
+        let speed = velocity.norm();
+        PathSample {
+            workpiece_from_tool: Isometry3::from_parts(Translation3::from(position), rotation),
+            cutting: self.cutting[if f < 0.5 { k } else { k + 1 }],
+            direction: velocity.try_normalize(1e-9).unwrap_or_else(Vector3::zeros),
+            speed_m_s: speed,
+        }
+    }
+}
+
+/// The time of each row (step 1), with the count of rows that stood for more than one period and of gaps.
+fn row_times(points: &[Vector3<f64>], rapid_m_s: f64) -> (Vec<f64>, usize, usize) {
+    let steps: Vec<f64> = points.windows(2).map(|w| (w[1] - w[0]).norm()).collect();
+    let rapid_step = rapid_m_s * PERIOD_S;
+    let periods: Vec<Option<f64>> = (0..steps.len())
+        .map(|i| if steps[i] > JUMP_PERIODS * rapid_step { None } else { held_periods(&steps, i) })
+        .collect();
+    // Where the motion does not show it, a row stands for the steady rows' mean (the logger's loop runs at
+    // one rate).
+    let steady: Vec<f64> = periods.iter().flatten().copied().collect();
+    let mean = if steady.is_empty() { 1.0 } else { steady.iter().sum::<f64>() / steady.len() as f64 };
+    let (mut held, mut gaps) = (0, 0);
+    let mut times = Vec::with_capacity(points.len());
+    times.push(0.0);
+    for (i, &step) in steps.iter().enumerate() {
+        let n = if step > JUMP_PERIODS * rapid_step {
+            gaps += 1;
+            (step / rapid_step).ceil()
+        } else {
+            periods[i].unwrap_or(mean)
+        };
+        if periods[i].is_some_and(|n| n > 1.0) {
+            held += 1;
+        }
+        times.push(times[i] + n * PERIOD_S);
+    }
+    (times, held, gaps)
+}
+
+/// How many periods row `i + 1` stands for (`steps[i]` from row `i`) where the motion shows it: in steady
+/// motion, where most of its [`NEIGHBOURS`] each side move whole multiples of the smallest of them (within
+/// [`MULTIPLE_TOLERANCE`]), the multiple its own step is (up to [`MAX_HELD_PERIODS`]); else `None`.
+fn held_periods(steps: &[f64], i: usize) -> Option<f64> {
+    let around: Vec<f64> = (i.saturating_sub(NEIGHBOURS)..(i + NEIGHBOURS + 1).min(steps.len()))
+        .filter(|&j| j != i && steps[j] >= STEADY_STEP_M)
+        .map(|j| steps[j])
+        .collect();
+    if around.len() < NEIGHBOURS {
+        return None;
+    }
+    let base = around.iter().copied().fold(f64::INFINITY, f64::min);
+    let multiple = |s: f64| {
+        let n = (s / base).round();
+        ((1.0..=MAX_HELD_PERIODS).contains(&n) && (s / base - n).abs() <= MULTIPLE_TOLERANCE).then_some(n)
+    };
+    let steady = around.iter().filter(|s| multiple(**s).is_some()).count();
+    if (steady as f64) < STEADY_SHARE * around.len() as f64 {
+        return None;
+    }
+    multiple(steps[i])
+}
+
+/// `values` at `times` (growing) linearly interpolated onto the grid `0, PERIOD_S, ...` up to the last time.
+fn resample(times: &[f64], values: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
+    let end = times.last().copied().unwrap_or(0.0);
+    let count = (end / PERIOD_S).round() as usize + 1;
+    let mut out = Vec::with_capacity(count);
+    let mut i = 0;
+    for g in 0..count {
+        let t = g as f64 * PERIOD_S;
+        while i + 2 < times.len() && times[i + 1] <= t {
+            i += 1;
+        }
+        let (t0, t1) = (times[i], times[(i + 1).min(times.len() - 1)]);
+        let f = if t1 > t0 { ((t - t0) / (t1 - t0)).clamp(0.0, 1.0) } else { 0.0 };
+        out.push(values[i].lerp(&values[(i + 1).min(values.len() - 1)], f));
+    }
+    out
+}
+
+/// A Gaussian smoothing of `values` with `sigma` grid steps (cut at 3 sigma, renormalised at the ends).
+fn smooth(values: &[Vector3<f64>], sigma: f64) -> Vec<Vector3<f64>> {
+    let reach = (3.0 * sigma).ceil() as isize;
+    let weights: Vec<f64> = (-reach..=reach).map(|d| (-0.5 * (d as f64 / sigma).powi(2)).exp()).collect();
+    let n = values.len() as isize;
+    (0..n)
+        .map(|k| {
+            let (mut sum, mut total) = (Vector3::zeros(), 0.0);
+            for (d, w) in (-reach..=reach).zip(&weights) {
+                let j = k + d;
+                if (0..n).contains(&j) {
+                    sum += values[j as usize] * *w;
+                    total += w;
+                }
+            }
+            sum / total
+        })
+        .collect()
+}
+
+/// The velocity at grid point `k` (central differences, one-sided at the ends), m/s.
+fn grid_velocity(points: &[Vector3<f64>], k: usize) -> Vector3<f64> {
+    let last = points.len() - 1;
+    let (a, b) = (k.saturating_sub(1), (k + 1).min(last));
+    if b == a { Vector3::zeros() } else { (points[b] - points[a]) / ((b - a) as f64 * PERIOD_S) }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, reason = "tests fail loudly")]
+    use super::*;
+
+    const CUT: ReplayCut = ReplayCut { feed_m_s: 0.02, rapid_m_s: 0.08, ap_m: 0.001 };
+
+    /// A square in the dataset's x-z plane at height y = -115 mm, cut at 20 mm/s, with a retract above.
+    fn square_rows() -> Vec<[f64; 6]> {
+        let mut rows = Vec::new();
+        let corners = [(-50.0, -50.0), (50.0, -50.0), (50.0, 50.0), (-50.0, 50.0), (-50.0, -50.0)];
+        for w in corners.windows(2) {
+            let ((x0, z0), (x1, z1)) = (w[0], w[1]);
+            for k in 0..50 {
+                let f = f64::from(k) / 50.0;
+                rows.push([x0 + (x1 - x0) * f, -115.0, z0 + (z1 - z0) * f, 0.1, -0.05, 0.2]);
+            }
+        }
+        for k in 0..20 {
+            // 7 mm a row: a speed whole multiples of the cut's 2 mm would read as held rows.
+            rows.push([-50.0, -115.0 + 7.0 * f64::from(k), -50.0, 0.1, -0.05, 0.2]);
+        }
+        rows
+    }
+
+    #[test]
+    fn a_square_lands_on_the_workpiece_and_is_cut_at_the_feed_rate() {
+        let path = ReplayedPath::from_rows(&square_rows(), &CUT, Path::new("square")).unwrap();
+        assert_eq!((path.held_rows, path.gaps), (0, 0));
+        // 219 rows of 0.1 s; where the speed changes (the retract) the neighbours' median is off by a row.
+        assert!((path.duration_secs() - 21.9).abs() < 1e-9, "{}", path.duration_secs());
+        // The middle of the first side: dataset (0, -115, -50) mm -> workpiece (0, 50, about -1) mm (the
+        // retract's smoothed start, passing through the feed rate at most 0.6 mm higher, is the top cut).
+        let mid = path.sample(2.5);
+        let p = mid.workpiece_from_tool.translation.vector * MM_PER_M;
+        assert!(p.x.abs() < 1e-6 && (p.y - 50.0).abs() < 1e-6 && p.z < -1.0 && p.z > -1.6, "{p:?}");
+        assert!(mid.cutting && (mid.speed_m_s - 0.02).abs() < 1e-6, "{mid:?}");
+        assert!((mid.direction - Vector3::x()).norm() < 1e-6);
+        // The tool points down; the retract is not cut.
+        let down = mid.workpiece_from_tool.rotation * Vector3::z();
+        assert!((down + Vector3::z()).norm() < 1e-9, "{down:?}");
+        assert!(!path.sample(21.0).cutting);
+        // C1 across a grid point.
+        let (a, b) = (path.sample(3.0 - 1e-6), path.sample(3.0 + 1e-6));
+        assert!((a.speed_m_s - b.speed_m_s).abs() < 1e-6);
+    }
+
+    #[test]
+    fn held_rows_and_gaps_get_their_time() {
+        let mut rows = square_rows();
+        // Row 30 missing (a double step) and two rows after 60 (a triple one): the time is the same.
+        rows.remove(30);
+        rows.drain(60..62);
+        let path = ReplayedPath::from_rows(&rows, &CUT, Path::new("square")).unwrap();
+        let whole = ReplayedPath::from_rows(&square_rows(), &CUT, Path::new("square")).unwrap();
+        assert_eq!((path.held_rows, path.gaps), (2, 0));
+        assert!((path.duration_secs() - whole.duration_secs()).abs() < 1e-9, "{}", path.duration_secs());
+        let mut jumped = square_rows();
+        for row in &mut jumped[100..] {
+            row[0] += 150.0;
+        }
+        let path = ReplayedPath::from_rows(&jumped, &CUT, Path::new("jumped")).unwrap();
+        assert_eq!(path.gaps, 1);
+        assert!(path.duration_secs() > 21.9 + 1.5, "150 mm at 80 mm/s takes 1.9 s");
+    }
+
+    #[test]
+    fn a_path_that_never_cuts_is_refused() {
+        let still = vec![[0.0, 0.0, 0.0, 0.0, 0.0, 0.0]; 10];
+        let e = ReplayedPath::from_rows(&still, &CUT, Path::new("still")).unwrap_err();
+        assert!(e.contains("never moves at the process's feed rate"), "{e}");
+        assert!(ReplayedPath::from_rows(&still[..1], &CUT, Path::new("one")).is_err());
+    }
+}
