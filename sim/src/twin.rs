@@ -165,8 +165,8 @@ impl Twin {
         })
     }
 
-    /// The synchronised samples: every `1 / sample_rate_hz` over the run, from its start (known before
-    /// the run is simulated).
+    /// The synchronised samples: every `1 / sample_rate_hz` over the run (or as often as the recording's
+    /// `[logger]` took its rows), from its start (known before the run is simulated).
     pub fn schedule(&self) -> SampleSchedule {
         let file = &self.scenario.file;
         let period_s = 1.0 / file.logger.rate_hz.unwrap_or(file.sample_rate_hz);
