@@ -197,9 +197,9 @@ fn a_replayed_path_moves_as_the_real_one_and_bad_replays_are_refused() {
     let rows = replay.rows_by(60.0);
     let real = millpose_core::dataset::read_rows(&truth).unwrap();
     let twin = millpose_core::dataset::read_rows(&run.path().join("Ground_Truth_Milling_1.mat")).unwrap();
-    // The scenario's logger takes 7.05 rows a second, as the real one did: about as many rows as the real
+    // The scenario's logger takes 7.07 rows a second, as the real one did: about as many rows as the real
     // recording has over the same motion (within 3 %: its first rows, at rest, are timed at the mean).
-    assert_eq!(twin.len(), 424);
+    assert_eq!(twin.len(), 425);
     assert!(
         rows.abs_diff(twin.len()) <= rows / 30,
         "{rows} real rows in the first minute, {} of the twin",

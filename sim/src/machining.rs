@@ -205,7 +205,7 @@ pub fn simulate_with(
     let path = config.path();
     let dt = config.plant.step_secs;
     if let Some(replay) = &config.replay
-        && config.duration_secs > replay.duration_secs() + dt
+        && config.duration_secs > replay.duration_secs() + crate::process::replay::END_TOLERANCE_S
     {
         return Err(Error::config(
             "duration_secs",

@@ -291,7 +291,7 @@ impl Scenario {
                 let cut = ProcessSpec::of(file.process).replay_cut();
                 let replay = ReplayedPath::load(&dir.join(f), &cut)
                     .map_err(|e| bad(format!("[toolpath] replay: {e}")))?;
-                if file.duration_s > replay.duration_secs() + 1.0 / file.sample_rate_hz {
+                if file.duration_s > replay.duration_secs() + crate::process::replay::END_TOLERANCE_S {
                     return Err(bad(format!(
                         "duration_s = {} is longer than the replayed path ({:.1} s)",
                         file.duration_s,

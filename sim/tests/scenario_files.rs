@@ -91,7 +91,18 @@ fn replay_scenarios_share_one_cell_and_state_only_their_path_and_sync_offset() {
             [common.to_vec(), [&common[..], &logger].concat(), [&common[..], &offset, &logger].concat()];
         assert!(allowed.contains(&keys), "{}: {keys:?}", path.display());
         assert!(text.contains("[errors]\nseed = 1\n"), "{}: not the shared cell", path.display());
-        if dataset.join("Ground_Truth_Milling_1.mat").is_file() {
+        if !dataset.join("Ground_Truth_Milling_1.mat").is_file() {
+            eprintln!(
+                "skipped loading {}: the public dataset is not at {}",
+                path.display(),
+                dataset.display()
+            );
+        } else {
+            let mut file: millpose_sim::scenario::ScenarioFile = toml::from_str(&text).unwrap();
+            file.duration_s = 1.0;
+            let short = Scenario::parse(&toml::to_string(&file).unwrap(), &path).unwrap();
+            let replay = short.replay.as_ref().unwrap();
+            eprintln!("{}: {:.1} s replayed, {} rows", path.display(), replay.duration_secs(), replay.rows);
             let scenario = Scenario::load(&path).unwrap();
             let replay = scenario.replay.as_ref().unwrap();
             // The whole recording is machined, and its logger takes as many rows as the real one did.

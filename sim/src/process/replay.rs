@@ -36,7 +36,8 @@ use millpose_core::pose::{MM_PER_M, XyzRpy};
 
 /// The recording's sample period, s (the dataset's 10 Hz).
 pub const PERIOD_S: f64 = 0.1;
-/// Neighbours' median step below which a row's step is taken as one period, m (0.5 mm: 5 mm/s).
+/// Smallest step a neighbouring row must move to count in telling the motion steady, m (0.5 mm a row:
+/// 5 mm/s).
 pub const STEADY_STEP_M: f64 = 0.5e-3;
 /// Most periods one row may stand for in steady motion.
 pub const MAX_HELD_PERIODS: f64 = 4.0;
@@ -50,6 +51,8 @@ pub const STEADY_SHARE: f64 = 0.8;
 pub const JUMP_PERIODS: f64 = 3.0;
 /// Standard deviation of the smoothing, s.
 pub const SMOOTHING_S: f64 = 0.1;
+/// How much longer than a replayed path a run may be, s (one period: the path holds its last pose).
+pub const END_TOLERANCE_S: f64 = PERIOD_S;
 /// Speeds that count as cutting, as fractions of the feed rate.
 pub const FEED_BAND: (f64, f64) = (0.25, 1.5);
 
@@ -101,6 +104,10 @@ impl ReplayedPath {
         if rows.len() < 2 {
             return Err(format!("{} rows: a path needs at least 2", rows.len()));
         }
+        let speeds_ok = [cut.feed_m_s, cut.rapid_m_s].iter().all(|v| v.is_finite() && *v > 0.0);
+        if !(speeds_ok && cut.ap_m.is_finite() && cut.ap_m >= 0.0) {
+            return Err(format!("the cut's rates and depth must be positive numbers: {cut:?}"));
+        }
         let poses: Vec<XyzRpy> = rows.iter().map(XyzRpy::from_dataset_row).collect();
         let points: Vec<Vector3<f64>> = poses.iter().map(|p| p.position_m).collect();
         let (times, held_rows, gaps) = row_times(&points, cut.rapid_m_s);
@@ -115,6 +122,9 @@ impl ReplayedPath {
         let turns: Vec<Vector3<f64>> = rotations.iter().map(|r| (r * mean.inverse()).scaled_axis()).collect();
 
         let grid = resample(&times, &points);
+        if grid.len() < 2 {
+            return Err("the rows span less than one period".to_string());
+        }
         let turn_grid = resample(&times, &turns);
         let sigma = SMOOTHING_S / PERIOD_S;
         let axes = workpiece_from_dataset();
@@ -228,8 +238,8 @@ fn row_times(points: &[Vector3<f64>], rapid_m_s: f64) -> (Vec<f64>, usize, usize
 }
 
 /// How many periods row `i + 1` stands for (`steps[i]` from row `i`) where the motion shows it: in steady
-/// motion, where most of its [`NEIGHBOURS`] each side move whole multiples of the smallest of them (within
-/// [`MULTIPLE_TOLERANCE`]), the multiple its own step is (up to [`MAX_HELD_PERIODS`]); else `None`.
+/// motion, where most of its [`NEIGHBOURS`] each side move whole multiples (within [`MULTIPLE_TOLERANCE`]) of
+/// the smallest step that two of them make, the multiple its own step is (up to [`MAX_HELD_PERIODS`]); else `None`.
 fn held_periods(steps: &[f64], i: usize) -> Option<f64> {
     let around: Vec<f64> = (i.saturating_sub(NEIGHBOURS)..(i + NEIGHBOURS + 1).min(steps.len()))
         .filter(|&j| j != i && steps[j] >= STEADY_STEP_M)
@@ -238,7 +248,11 @@ fn held_periods(steps: &[f64], i: usize) -> Option<f64> {
     if around.len() < NEIGHBOURS {
         return None;
     }
-    let base = around.iter().copied().fold(f64::INFINITY, f64::min);
+    // The single-period step: the smallest that another neighbour matches (one slowed step alone is not).
+    let mut sorted = around.clone();
+    sorted.sort_by(f64::total_cmp);
+    let matched = |b: f64| around.iter().filter(|s| (**s / b - 1.0).abs() <= MULTIPLE_TOLERANCE).count() >= 2;
+    let base = sorted.iter().copied().find(|b| matched(*b))?;
     let multiple = |s: f64| {
         let n = (s / base).round();
         ((1.0..=MAX_HELD_PERIODS).contains(&n) && (s / base - n).abs() <= MULTIPLE_TOLERANCE).then_some(n)
@@ -253,7 +267,8 @@ fn held_periods(steps: &[f64], i: usize) -> Option<f64> {
 /// `values` at `times` (growing) linearly interpolated onto the grid `0, PERIOD_S, ...` up to the last time.
 fn resample(times: &[f64], values: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
     let end = times.last().copied().unwrap_or(0.0);
-    let count = (end / PERIOD_S).round() as usize + 1;
+    // The grid reaches the last row (its last point at or after it, held there).
+    let count = (end / PERIOD_S - 1e-9).ceil().max(0.0) as usize + 1;
     let mut out = Vec::with_capacity(count);
     let mut i = 0;
     for g in 0..count {
@@ -324,7 +339,7 @@ mod tests {
     fn a_square_lands_on_the_workpiece_and_is_cut_at_the_feed_rate() {
         let path = ReplayedPath::from_rows(&square_rows(), &CUT, Path::new("square")).unwrap();
         assert_eq!((path.held_rows, path.gaps), (0, 0));
-        // 219 rows of 0.1 s; where the speed changes (the retract) the neighbours' median is off by a row.
+        // 219 rows of 0.1 s.
         assert!((path.duration_secs() - 21.9).abs() < 1e-9, "{}", path.duration_secs());
         // The middle of the first side: dataset (0, -115, -50) mm -> workpiece (0, 50, about -1) mm (the
         // retract's smoothed start, passing through the feed rate at most 0.6 mm higher, is the top cut).
@@ -337,21 +352,40 @@ mod tests {
         let down = mid.workpiece_from_tool.rotation * Vector3::z();
         assert!((down + Vector3::z()).norm() < 1e-9, "{down:?}");
         assert!(!path.sample(21.0).cutting);
-        // C1 across a grid point.
-        let (a, b) = (path.sample(3.0 - 1e-6), path.sample(3.0 + 1e-6));
-        assert!((a.speed_m_s - b.speed_m_s).abs() < 1e-6);
+        // C1 across the grid points at the first corner (smoothed: the velocity turns over a few rows), and
+        // the velocity is the position's derivative between them.
+        let velocity = |t: f64| {
+            let s = path.sample(t);
+            s.direction * s.speed_m_s
+        };
+        let position = |t: f64| path.sample(t).workpiece_from_tool.translation.vector;
+        for g in [4.9, 5.0, 5.1] {
+            assert!((velocity(g - 1e-7) - velocity(g + 1e-7)).norm() < 1e-6, "a kink at {g} s");
+        }
+        for t in [4.93, 5.02, 5.17] {
+            let h = 1e-5;
+            let numeric = (position(t + h) - position(t - h)) / (2.0 * h);
+            assert!((numeric - velocity(t)).norm() < 1e-6, "{t} s: {numeric:?} against {:?}", velocity(t));
+        }
+        // Along x, turning towards -y (the dataset's +z) at the corner.
+        assert!(
+            velocity(5.0).x > 0.001 && velocity(5.0).y < -0.001,
+            "turning at the corner: {:?}",
+            velocity(5.0)
+        );
     }
 
     #[test]
     fn held_rows_and_gaps_get_their_time() {
         let mut rows = square_rows();
-        // Row 30 missing (a double step) and two rows after 60 (a triple one): the time is the same.
+        // Row 30 missing (a double step) and two rows after 60 (a triple one): the time is the same, but for
+        // the rows where the motion does not show it (at the retract), which take the steady rows' mean.
         rows.remove(30);
         rows.drain(60..62);
         let path = ReplayedPath::from_rows(&rows, &CUT, Path::new("square")).unwrap();
         let whole = ReplayedPath::from_rows(&square_rows(), &CUT, Path::new("square")).unwrap();
         assert_eq!((path.held_rows, path.gaps), (2, 0));
-        assert!((path.duration_secs() - whole.duration_secs()).abs() < 1e-9, "{}", path.duration_secs());
+        assert!((path.duration_secs() - whole.duration_secs()).abs() < 0.15, "{}", path.duration_secs());
         let mut jumped = square_rows();
         for row in &mut jumped[100..] {
             row[0] += 150.0;
@@ -359,6 +393,18 @@ mod tests {
         let path = ReplayedPath::from_rows(&jumped, &CUT, Path::new("jumped")).unwrap();
         assert_eq!(path.gaps, 1);
         assert!(path.duration_secs() > 21.9 + 1.5, "150 mm at 80 mm/s takes 1.9 s");
+    }
+
+    #[test]
+    fn one_slowed_step_does_not_make_its_neighbours_held() {
+        let mut rows = square_rows();
+        // Row 30 of the first side moved back by 1 mm: a 1 mm step, then a 3 mm one.
+        rows[30][0] -= 1.0;
+        let path = ReplayedPath::from_rows(&rows, &CUT, Path::new("square")).unwrap();
+        assert_eq!(path.held_rows, 0);
+        assert!((path.duration_secs() - 21.9).abs() < 1e-9, "{}", path.duration_secs());
+        let bad = ReplayCut { rapid_m_s: 0.0, ..CUT };
+        assert!(ReplayedPath::from_rows(&rows, &bad, Path::new("square")).unwrap_err().contains("positive"));
     }
 
     #[test]

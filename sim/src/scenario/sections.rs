@@ -93,7 +93,8 @@ pub struct ErrorsSection {
     pub intrinsics_calibrated_at_mm: f64,
     /// Whether the camera's pose in FB is registered to the tracker's poses of the built target along the
     /// machining path ([`crate::twin::hand_eye`]), absorbing there what the lens and the target get wrong;
-    /// false: it is the true pose with the drawn `camera_to_base` error on the camera.
+    /// false: it is the true pose with the drawn `camera_to_base` error on the camera (the lens's breathing
+    /// still applies, unabsorbed: set `intrinsics_calibrated_at_mm = 0` for an exact camera).
     pub hand_eye_registration: bool,
     /// Camera-to-base (hand-eye) calibration, position per axis, mm: the registration's error where the
     /// target was during it (the centre of the machining path's poses).
@@ -172,6 +173,14 @@ impl ErrorsSection {
             if !(value.is_finite() && (0.0..=max).contains(&value)) {
                 return Err(format!("[errors] {name} = {value} is not in [0, {max}]"));
             }
+        }
+        let at = self.intrinsics_calibrated_at_mm;
+        if at > 0.0 && at <= self.lens_focal_length_mm {
+            return Err(format!(
+                "[errors] intrinsics_calibrated_at_mm = {at} is not beyond the lens's focal length ({} mm): \
+                 give 0 for a lens calibrated where it works",
+                self.lens_focal_length_mm
+            ));
         }
         Ok(())
     }
@@ -256,8 +265,8 @@ impl DrivesSection {
 /// the latest value of every stream: the camera's latest pose, and the tracker's and the controller's
 /// latest values, which reach it `held_rate_hz` times a second (sample and hold). A loop slower than the
 /// devices' updates makes a row step one update or two (never more while it is under twice as slow): on
-/// milling-1's steady contours 29.5 % of the updates are skipped (steps of 1.99 and 3.98 mm at the 19.9 mm/s
-/// feed), so its loop ran at 7.05 Hz; milling-2 21.6 % (7.84 Hz), hole-milling 28.1 % (7.19 Hz). The rows
+/// milling-1's steady contours about 29 % of the updates are skipped (steps of 1.99 and 3.98 mm at the 19.9
+/// mm/s feed), so its loop ran at 7.07 Hz; milling-2 about 21 % (7.86 Hz), hole-milling 28 % (7.19 Hz). The rows
 /// are written as the dataset's, said to be 10 Hz (`sample_rate_hz`).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

@@ -134,7 +134,6 @@ impl SampleFeed {
         }
     }
 
-    /// The sample nearest `time_s` (waiting for the samples around it).
     /// The sample nearest the latest update at or before `time_s` of a device that updates every
     /// `held_period_s` (sample and hold; `None`: the sample nearest `time_s`).
     fn held(&self, time_s: f64, held_period_s: Option<f64>) -> millpose_core::Result<MachiningSample> {
@@ -144,6 +143,7 @@ impl SampleFeed {
         }
     }
 
+    /// The sample nearest `time_s` (waiting for the samples around it).
     fn nearest(&self, time_s: f64) -> millpose_core::Result<MachiningSample> {
         self.when_past(time_s, |samples, _| nearest(samples, time_s).copied())
             .map_err(|e| millpose_core::Error::config("machining run", e))?
@@ -151,7 +151,7 @@ impl SampleFeed {
 }
 
 /// The controller's torque reports from a [`SampleFeed`] (at the machining samples, nearest in time), held
-/// between the updates that reach the sampler every `.1` seconds where that is given.
+/// between the updates that reach the sampler every `self.1` seconds where that is given.
 #[derive(Clone, Copy, Debug)]
 pub struct FedTorques<'a>(pub &'a SampleFeed, pub Option<f64>);
 
@@ -163,7 +163,7 @@ impl TorqueSource for FedTorques<'_> {
 
 /// The AT960's tool poses through the calibrated frame chain, from a [`SampleFeed`] (at the machining
 /// samples, nearest in time), in the reported tool frame ([`tool_from_reported`]), held between the updates
-/// that reach the sampler every `.1` seconds where that is given.
+/// that reach the sampler every `self.1` seconds where that is given.
 #[derive(Clone, Copy, Debug)]
 pub struct FedTracker<'a>(pub &'a SampleFeed, pub Option<f64>);
 

@@ -80,20 +80,20 @@ pub fn camera_pose(optics: &Optics<'_>, camera_from_target: &Isometry3<f64>) -> 
 
 /// The registered `fb_from_camera`: the mean over `fb_from_targets` (true poses of the target) of what
 /// each pose says the camera's pose is, the tracker's truth against the camera's solved pose; then turned
-/// and shifted by `error` about the poses' centre. `None` when no pose could be solved.
+/// and shifted by `error` about the centre of the poses solved. `None` when no pose could be solved.
 pub fn register(
     optics: &Optics<'_>,
     fb_from_camera: &Isometry3<f64>,
     fb_from_targets: &[Isometry3<f64>],
     error: &Isometry3<f64>,
 ) -> Option<Isometry3<f64>> {
-    let estimates: Vec<Isometry3<f64>> = fb_from_targets
+    let (solved_poses, estimates): (Vec<&Isometry3<f64>>, Vec<Isometry3<f64>>) = fb_from_targets
         .iter()
         .filter_map(|fb_from_target| {
             let solved = camera_pose(optics, &(fb_from_camera.inverse() * fb_from_target))?;
-            Some(fb_from_target * solved.inverse())
+            Some((fb_from_target, fb_from_target * solved.inverse()))
         })
-        .collect();
+        .unzip();
     let first = estimates.first()?;
     let n = estimates.len() as f64;
     let translation = estimates.iter().map(|e| e.translation.vector).sum::<Vector3<f64>>() / n;
@@ -104,8 +104,7 @@ pub fn register(
         Translation3::from(translation),
         UnitQuaternion::from_scaled_axis(turn) * first.rotation,
     );
-    let centre = fb_from_targets.iter().map(|p| p.translation.vector).sum::<Vector3<f64>>()
-        / fb_from_targets.len() as f64;
+    let centre = solved_poses.iter().map(|p| p.translation.vector).sum::<Vector3<f64>>() / n;
     let about = Isometry3::from_parts(Translation3::from(centre), UnitQuaternion::identity());
     Some(about * error * about.inverse() * registered)
 }
@@ -113,7 +112,8 @@ pub fn register(
 /// The relative change of a lens's focal length (its image distance, which the pinhole model's focal length
 /// is) between focus at `calibrated_at_m` and at `working_m`, for a lens of focal length `lens_m` (thin-lens
 /// law `v = f d / (d - f)`): the true focal length is the calibrated one times `1 +` this. Zero when either
-/// distance is zero (focused where calibrated).
+/// distance is no longer than the lens's focal length (0: focused where calibrated; scenarios refuse other
+/// such distances).
 pub fn focus_breathing(lens_m: f64, calibrated_at_m: f64, working_m: f64) -> f64 {
     if lens_m <= 0.0 || calibrated_at_m <= lens_m || working_m <= lens_m {
         return 0.0;
@@ -171,6 +171,6 @@ mod tests {
         let errors: Vec<_> = poses.iter().map(|p| error_at(&registered, p)).collect();
         let mean = errors.iter().sum::<Vector3<f64>>() / 3.0;
         assert!(mean.norm() < 0.05, "{mean:?} mm mean");
-        assert!(errors[0].norm() > 1.5 && errors[0].norm() < 2.5, "{:?} mm nearest", errors[0]);
+        assert!(errors[0].norm() > 1.5 && errors[0].norm() < 2.5, "{:?} mm at the farthest", errors[0]);
     }
 }
