@@ -35,7 +35,13 @@ use crate::rerun_log::RunLog;
 /// `evaluate`'s protocol (first 30/50/70 % of the rows, validated on the rest).
 ///
 /// The LM error comes from physical causes (`[errors]` of the scenario: target construction, intrinsic and
-/// hand-eye calibration, sensor noise and blur), drawn from the seed; nothing is added to the answer.
+/// hand-eye calibration, sensor noise and blur, drawn from the seed; the lens's focus breathing; the camera's
+/// registration to the tracker along the path; `[sensor]` the camera's latency; `[drives]` the drives'
+/// friction); nothing is added to the answer.
+///
+/// `[toolpath] replay = "PATH/Ground_Truth_Milling_1.mat"` drives the robot along a real recording's path
+/// instead of the process's programmed one: `millpose run scenarios/replay/milling-1.toml` replays the public
+/// dataset's milling-1 (from `../shared/dataset`), and `millpose fidelity` compares the run with it.
 ///
 /// Writes into DIR (default `runs/<scenario>`): `<scenario>.rrd` (rerun recording: `pip install
 /// rerun-sdk==0.36.3`, then `rerun DIR/<scenario>.rrd`), the synchronised streams as the public dataset's
