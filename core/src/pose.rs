@@ -77,10 +77,34 @@ pub fn rotation_angle_between_rad(a: &Rotation3<f64>, b: &Rotation3<f64>) -> f64
     2.0 * q.imag().norm().atan2(q.w.abs())
 }
 
+/// The mean of `rotations` (`None` when there are none): from the first, `rounds` steps that each apply the
+/// mean of the rotations' turns from the mean so far, as rotation vectors (the Karcher mean's iteration; one
+/// step suffices for rotations a few degrees apart).
+pub fn mean_rotation(rotations: &[UnitQuaternion<f64>], rounds: usize) -> Option<UnitQuaternion<f64>> {
+    let mut mean = *rotations.first()?;
+    for _ in 0..rounds {
+        let sum: Vector3<f64> = rotations.iter().map(|r| (r * mean.inverse()).scaled_axis()).sum();
+        mean = UnitQuaternion::from_scaled_axis(sum / rotations.len() as f64) * mean;
+    }
+    Some(mean)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use proptest::prelude::*;
+
+    #[test]
+    fn the_mean_of_rotations_spread_about_one_is_that_one() {
+        let base = UnitQuaternion::from_euler_angles(0.3, -0.2, 1.1);
+        let turn = |x: f64, y: f64| UnitQuaternion::from_scaled_axis(Vector3::new(x, y, 0.0)) * base;
+        let rotations = [turn(0.05, 0.0), turn(-0.05, 0.0), turn(0.0, 0.04), turn(0.0, -0.04)];
+        let mean = mean_rotation(&rotations, 2).unwrap();
+        assert!(mean.angle_to(&base) < 1e-6, "{}", mean.angle_to(&base));
+        // From the first alone (no rounds) it is the first; with none there is no mean.
+        assert_eq!(mean_rotation(&rotations, 0), Some(rotations[0]));
+        assert_eq!(mean_rotation(&[], 2), None);
+    }
 
     #[test]
     fn dataset_row_round_trip_is_exact_to_rounding() {

@@ -103,4 +103,10 @@ impl Cell {
     pub fn probe_from_tool(&self) -> Isometry3<f64> {
         self.flange_from_probe.inverse() * self.flange_from_tool
     }
+
+    /// Where the target nominally is in FB (the arm rigid) while the tool is at `workpiece_from_tool`.
+    pub fn fb_from_target_nominal(&self, workpiece_from_tool: &Isometry3<f64>) -> Isometry3<f64> {
+        let tool_from_target = self.flange_from_tool.inverse() * self.flange_from_target;
+        self.fb_from_workpiece * workpiece_from_tool * tool_from_target
+    }
 }

@@ -74,10 +74,7 @@ impl MachiningConfig {
 
     /// The path the run follows: the replayed one, else the process's toolpath over the run.
     pub fn path(&self) -> ProcessPath {
-        match &self.replay {
-            Some(replay) => ProcessPath::Replayed(Arc::clone(replay)),
-            None => ProcessPath::Programmed(self.process.toolpath(self.duration_secs)),
-        }
+        ProcessPath::new(&self.process, self.replay.as_ref(), self.duration_secs)
     }
 }
 

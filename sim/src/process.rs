@@ -20,6 +20,14 @@ pub enum ProcessPath {
 }
 
 impl ProcessPath {
+    /// The replayed path where there is one, else the toolpath of `process` over `duration_s`.
+    pub fn new(process: &paths::ProcessSpec, replay: Option<&Arc<ReplayedPath>>, duration_s: f64) -> Self {
+        match replay {
+            Some(replay) => Self::Replayed(Arc::clone(replay)),
+            None => Self::Programmed(process.toolpath(duration_s)),
+        }
+    }
+
     /// The path at time `t` (clamped to its span).
     pub fn sample(&self, t: f64) -> PathSample {
         match self {

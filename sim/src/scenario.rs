@@ -176,10 +176,7 @@ pub fn default_camera() -> Camera {
 impl Scenario {
     /// The path the robot follows over `duration_s`: the replayed one, else the process's toolpath.
     pub fn toolpath(&self, duration_s: f64) -> ProcessPath {
-        match &self.replay {
-            Some(replay) => ProcessPath::Replayed(Arc::clone(replay)),
-            None => ProcessPath::Programmed(ProcessSpec::of(self.file.process).toolpath(duration_s)),
-        }
+        ProcessPath::new(&ProcessSpec::of(self.file.process), self.replay.as_ref(), duration_s)
     }
 
     /// Reads and checks a scenario file.

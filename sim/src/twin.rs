@@ -68,10 +68,9 @@ pub fn tool_from_reported() -> Isometry3<f64> {
 fn registration_poses(scenario: &Scenario, cell: &Cell) -> Vec<Isometry3<f64>> {
     let duration = scenario.file.duration_s;
     let path = scenario.toolpath(duration);
-    let tool_from_target = cell.flange_from_tool.inverse() * cell.flange_from_target;
     (0..REGISTRATION_POSES)
         .map(|k| duration * (k as f64 + 0.5) / REGISTRATION_POSES as f64)
-        .map(|t| cell.fb_from_workpiece * path.sample(t).workpiece_from_tool * tool_from_target)
+        .map(|t| cell.fb_from_target_nominal(&path.sample(t).workpiece_from_tool))
         .collect()
 }
 

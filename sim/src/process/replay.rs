@@ -7,11 +7,12 @@
 //! 1. **Time.** The rows are the 10 Hz sampler's, which often lets two or more periods pass between rows:
 //!    in steady motion a row's step is then a whole multiple of the others' (on milling-1's contours the
 //!    steps go 1.99 and 3.98 mm, about 40 % of them doubled; its rapid moves 8 mm with 16 and 32 mm ones
-//!    between). Where most of a row's ten neighbours move whole multiples of the smallest of them (within
-//!    10 %, each at least [`STEADY_STEP_M`]), the row stands for the multiple its own step is (up to
-//!    [`MAX_HELD_PERIODS`]); elsewhere (a varying speed, as on milling-roll, or at rest) for the mean of the
-//!    steady rows (the logger's loop runs at one rate; one period where no row is steady). A step longer than [`JUMP_PERIODS`] rapid steps (a gap in the recording) is given the time the rapid
-//!    speed needs.
+//!    between). Where most of a row's ten neighbours move whole multiples (within 10 %) of the smallest step
+//!    that two of them make (each at least [`STEADY_STEP_M`]), the row stands for the multiple its own step
+//!    is (up to [`MAX_HELD_PERIODS`]); elsewhere (a varying speed, as on milling-roll, or at rest) for the
+//!    mean of the steady rows (the logger's loop runs at one rate; one period where no row is steady). A step
+//!    longer than [`JUMP_PERIODS`] rapid steps (a gap in the recording) is given the time the rapid speed
+//!    needs.
 //! 2. **Smoothing.** Positions and orientations (as rotation vectors from the mean orientation) are
 //!    resampled onto the period's grid and smoothed with a Gaussian of [`SMOOTHING_S`] (the tracker's
 //!    +-10 um and the sampler's timing left out of the commanded path; a sharp corner is rounded by about
@@ -32,10 +33,11 @@ use std::path::{Path, PathBuf};
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 
 use super::toolpath::{PathSample, vertical_tool};
-use millpose_core::pose::{MM_PER_M, XyzRpy};
+use millpose_core::pose::{MM_PER_M, XyzRpy, mean_rotation};
+use millpose_core::recording::DATASET_SAMPLE_PERIOD_SECS;
 
 /// The recording's sample period, s (the dataset's 10 Hz).
-pub const PERIOD_S: f64 = 0.1;
+pub const PERIOD_S: f64 = DATASET_SAMPLE_PERIOD_SECS;
 /// Smallest step a neighbouring row must move to count in telling the motion steady, m (0.5 mm a row:
 /// 5 mm/s).
 pub const STEADY_STEP_M: f64 = 0.5e-3;
@@ -43,7 +45,7 @@ pub const STEADY_STEP_M: f64 = 0.5e-3;
 pub const MAX_HELD_PERIODS: f64 = 4.0;
 /// Rows each side whose steps tell whether the motion is steady.
 pub const NEIGHBOURS: usize = 5;
-/// How far a step may be from a whole multiple of the smallest neighbouring step, as a share of it.
+/// How far a step may be from a whole multiple of the single-period step, as a share of it.
 pub const MULTIPLE_TOLERANCE: f64 = 0.1;
 /// Share of the neighbours that must move whole multiples for the motion to count as steady.
 pub const STEADY_SHARE: f64 = 0.8;
@@ -111,14 +113,10 @@ impl ReplayedPath {
         let poses: Vec<XyzRpy> = rows.iter().map(XyzRpy::from_dataset_row).collect();
         let points: Vec<Vector3<f64>> = poses.iter().map(|p| p.position_m).collect();
         let (times, held_rows, gaps) = row_times(&points, cut.rapid_m_s);
-        // Orientations as rotation vectors from their mean (the first row's, refined once).
+        // Orientations as rotation vectors from their mean.
         let rotations: Vec<UnitQuaternion<f64>> =
             poses.iter().map(|p| UnitQuaternion::from_rotation_matrix(&p.rotation())).collect();
-        let mut mean = rotations[0];
-        for _ in 0..2 {
-            let sum: Vector3<f64> = rotations.iter().map(|r| (r * mean.inverse()).scaled_axis()).sum();
-            mean = UnitQuaternion::from_scaled_axis(sum / rotations.len() as f64) * mean;
-        }
+        let mean = mean_rotation(&rotations, 2).unwrap_or_else(UnitQuaternion::identity);
         let turns: Vec<Vector3<f64>> = rotations.iter().map(|r| (r * mean.inverse()).scaled_axis()).collect();
 
         let grid = resample(&times, &points);
@@ -238,8 +236,9 @@ fn row_times(points: &[Vector3<f64>], rapid_m_s: f64) -> (Vec<f64>, usize, usize
 }
 
 /// How many periods row `i + 1` stands for (`steps[i]` from row `i`) where the motion shows it: in steady
-/// motion, where most of its [`NEIGHBOURS`] each side move whole multiples (within [`MULTIPLE_TOLERANCE`]) of
-/// the smallest step that two of them make, the multiple its own step is (up to [`MAX_HELD_PERIODS`]); else `None`.
+/// motion, where most of its [`NEIGHBOURS`] each side move whole multiples (within [`MULTIPLE_TOLERANCE`])
+/// of the smallest step that two of them make, the multiple its own step is (up to [`MAX_HELD_PERIODS`]);
+/// else `None`.
 fn held_periods(steps: &[f64], i: usize) -> Option<f64> {
     let around: Vec<f64> = (i.saturating_sub(NEIGHBOURS)..(i + NEIGHBOURS + 1).min(steps.len()))
         .filter(|&j| j != i && steps[j] >= STEADY_STEP_M)

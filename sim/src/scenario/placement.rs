@@ -28,13 +28,11 @@ impl Scenario {
         let centre_in_target = self.body_centre();
         let duration = self.file.duration_s;
         let path = self.toolpath(duration);
-        let tool_from_target = cell.flange_from_tool.inverse() * cell.flange_from_target;
         let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
         let steps = (duration * 10.0).ceil() as usize;
         for k in 0..=steps {
             let t = (k as f64 / 10.0).min(duration);
-            let fb_from_target =
-                cell.fb_from_workpiece * path.sample(t).workpiece_from_tool * tool_from_target;
+            let fb_from_target = cell.fb_from_target_nominal(&path.sample(t).workpiece_from_tool);
             let p = (fb_from_target * centre_in_target).coords;
             lo = lo.inf(&p);
             hi = hi.sup(&p);

@@ -15,6 +15,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use millpose_core::camera::Camera;
 use millpose_core::lsq::LmConfig;
 use millpose_core::pnp::{Correspondence, reprojection};
+use millpose_core::pose::mean_rotation;
 use millpose_core::target::Target;
 
 /// A marker takes part in a pose when it faces the camera at least this much (the cosine between its
@@ -94,16 +95,11 @@ pub fn register(
             Some((fb_from_target, fb_from_target * solved.inverse()))
         })
         .unzip();
-    let first = estimates.first()?;
+    let rotations: Vec<UnitQuaternion<f64>> = estimates.iter().map(|e| e.rotation).collect();
+    let rotation = mean_rotation(&rotations, 1)?;
     let n = estimates.len() as f64;
     let translation = estimates.iter().map(|e| e.translation.vector).sum::<Vector3<f64>>() / n;
-    let turn =
-        estimates.iter().map(|e| (e.rotation * first.rotation.inverse()).scaled_axis()).sum::<Vector3<f64>>()
-            / n;
-    let registered = Isometry3::from_parts(
-        Translation3::from(translation),
-        UnitQuaternion::from_scaled_axis(turn) * first.rotation,
-    );
+    let registered = Isometry3::from_parts(Translation3::from(translation), rotation);
     let centre = solved_poses.iter().map(|p| p.translation.vector).sum::<Vector3<f64>>() / n;
     let about = Isometry3::from_parts(Translation3::from(centre), UnitQuaternion::identity());
     Some(about * error * about.inverse() * registered)
