@@ -9,6 +9,7 @@ pub mod record;
 pub mod refine_target;
 pub mod render;
 pub mod run;
+pub mod serve;
 pub mod sweep;
 pub mod target;
 pub mod track;

@@ -12,7 +12,7 @@ use millpose_core::io::{calibration, mcap_recording};
 use millpose_core::pipeline::Calibration;
 use millpose_core::progress::NoProgress;
 use millpose_core::sources::dataset_torques::DatasetTorques;
-use millpose_core::sources::folder::FolderCamera;
+use millpose_core::sources::folder::{FolderCamera, FollowedFolder};
 use millpose_core::sources::tracker_csv::CsvTracker;
 use millpose_core::sources::uri::{Role, Scheme, SourceUri};
 use millpose_core::sources::{CameraSource, RobotStream, TrackerStream};
@@ -51,6 +51,10 @@ impl Uris {
             robot: SourceUri::parse(robot, Role::Robot)?,
             tracker: tracker.map(|t| SourceUri::parse(t, Role::Tracker)).transpose()?,
         };
+        // A network source's address is checked before anything is opened.
+        for uri in uris.all().filter(|u| u.scheme.is_network()) {
+            millpose_core::wire::address(uri)?;
+        }
         let twins: Vec<&SourceUri> = uris.all().filter(|u| u.scheme == Scheme::Twin).collect();
         if let Some(first) = twins.first()
             && let Some(other) = twins.iter().find(|u| u.path != first.path)
@@ -127,6 +131,12 @@ fn shared(recordings: &Recordings, uri: &SourceUri) -> Result<Arc<SharedRecordin
 
 fn open_camera(uri: &SourceUri, recordings: &Recordings) -> Result<Box<dyn CameraSource + Send>> {
     Ok(match uri.scheme {
+        Scheme::Folder if uri.has("follow") => Box::new(FollowedFolder::open(
+            &uri.path,
+            &uri.text,
+            uri.number_option("wait_s", 30.0)?,
+            uri.number_option("idle_s", 3.0)?,
+        )),
         Scheme::Folder => Box::new(FolderCamera::open(&uri.path, &uri.text)?),
         Scheme::Mcap => Box::new(mcap_recording::McapCamera::shared(shared(recordings, uri)?)),
         other => bail!("{uri}: a {} source cannot give camera frames", other.name()),
@@ -142,6 +152,7 @@ fn open_robot<'a>(
         (Scheme::Mat, _) => Box::new(DatasetTorques::open(&uri.path, &uri.text)?),
         (Scheme::Mcap, _) => Box::new(mcap_recording::McapRobot::shared(shared(recordings, uri)?)),
         (Scheme::Twin, Some((feed, end_s))) => Box::new(FedRobot { feed, next: 0, end_s }),
+        (Scheme::Rsi | Scheme::Kvp, _) => millpose_core::wire::open_robot(uri)?,
         (other, _) => bail!("{uri}: a {} source cannot give robot messages", other.name()),
     })
 }
@@ -155,6 +166,7 @@ fn open_tracker<'a>(
         (Scheme::Csv, _) => Box::new(CsvTracker::open(&uri.path, &uri.text)?),
         (Scheme::Mcap, _) => Box::new(mcap_recording::McapTracker::shared(shared(recordings, uri)?)),
         (Scheme::Twin, Some((feed, end_s))) => Box::new(FedTrackerStream { feed, next: 0, end_s }),
+        (Scheme::Tcp, _) => millpose_core::wire::open_tracker(uri)?,
         (other, _) => bail!("{uri}: a {} source cannot give tracker measurements", other.name()),
     })
 }
@@ -234,6 +246,20 @@ pub fn with_inputs<T>(
             (Err(e), _) => Err(e),
         }
     })
+}
+
+/// The links' reports in words, one source a line with its counters, times and notes (empty without links).
+pub fn links_text(links: &[millpose_core::sources::LinkReport]) -> String {
+    let mut out = String::new();
+    for link in links {
+        let counts: Vec<String> = link.counts.iter().map(|(k, v)| format!("{k} {v}")).collect();
+        let times: Vec<String> = link.times_ms.iter().map(|(k, v)| format!("{k} {v:.3}")).collect();
+        out.push_str(&format!("  {}: {}\n", link.source, [counts, times].concat().join(", ")));
+        for note in &link.notes {
+            out.push_str(&format!("    {note}\n"));
+        }
+    }
+    out
 }
 
 /// Paces a replay by its timestamps: [`Pacer::wait`] sleeps until a message's host time, counted from the

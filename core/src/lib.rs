@@ -10,6 +10,7 @@
 
 pub mod aruco;
 pub mod camera;
+pub mod clock;
 pub mod correct;
 pub mod dataset;
 pub mod error;
@@ -32,5 +33,6 @@ pub mod refine_target;
 pub mod sources;
 pub mod stats;
 pub mod target;
+pub mod wire;
 
 pub use error::{Error, Result};

@@ -40,6 +40,11 @@ pub struct CameraFrame {
 pub trait CameraSource {
     /// The next delivered frame, `None` at the end of the stream.
     fn next_frame(&mut self) -> Result<Option<CameraFrame>>;
+
+    /// What the link to the device counted so far (drops, reconnects, faults), where the source has a link.
+    fn link_report(&self) -> Option<LinkReport> {
+        None
+    }
 }
 
 /// The robot controller's joint torques, sampled at any time (the twin's run, synchronised recordings).
@@ -73,6 +78,11 @@ pub struct RobotState {
 pub trait RobotStream {
     /// The next message, `None` at the end of the stream.
     fn next_state(&mut self) -> Result<Option<RobotState>>;
+
+    /// What the link to the controller counted so far, where the source has a link.
+    fn link_report(&self) -> Option<LinkReport> {
+        None
+    }
 }
 
 /// The tracker's verdict on a measurement.
@@ -137,6 +147,26 @@ pub struct TrackerMeasurement {
 pub trait TrackerStream {
     /// The next measurement, `None` at the end of the stream.
     fn next_measurement(&mut self) -> Result<Option<TrackerMeasurement>>;
+
+    /// What the link to the tracker counted so far, where the source has a link.
+    fn link_report(&self) -> Option<LinkReport> {
+        None
+    }
+}
+
+/// What a source's link to its device counted: messages, drops, reconnects, faults, and what the device
+/// would make of them. `record` and `track` print one per source in their summaries.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct LinkReport {
+    /// The source's URI.
+    pub source: String,
+    /// Counters by name (`telegrams`, `lost`, `late_replies`, `reconnects`, ...): see each source's docs.
+    pub counts: std::collections::BTreeMap<String, u64>,
+    /// Times in ms by name (e.g. the RSI reply time's `reply_p50_ms`, `reply_p99_ms`, `reply_max_ms`).
+    pub times_ms: std::collections::BTreeMap<String, f64>,
+    /// What happened, in words (the first malformed message, why the stream ended, what the controller
+    /// would do).
+    pub notes: Vec<String>,
 }
 
 /// Seconds from integer nanoseconds, as files carry them.

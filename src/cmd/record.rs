@@ -63,6 +63,8 @@ struct RecordSummary {
     recording: String,
     messages: TopicCounts,
     frames_with_pose: u64,
+    /// What each source's link to its device counted (network and followed sources).
+    links: Vec<millpose_core::sources::LinkReport>,
     first_s: Option<f64>,
     last_s: Option<f64>,
     wall_s: f64,
@@ -93,7 +95,8 @@ pub fn run(args: &RecordArgs) -> Result<()> {
             m.tracker,
             summary.last_s.zip(summary.first_s).map_or(0.0, |(l, f)| l - f),
             summary.wall_s
-        ))
+        ))?;
+        crate::output::stdout(&crate::live::links_text(&summary.links))
     }
 }
 
@@ -154,11 +157,13 @@ fn record(args: &RecordArgs, uris: &Uris, inputs: Inputs<'_>) -> Result<RecordSu
         }
     }
     let messages = recorder.finish()?;
+    let links = [camera.link_report(), robot.link_report(), tracker.as_ref().and_then(|t| t.link_report())];
     Ok(RecordSummary {
         format: "millpose-record-summary/1",
         recording: args.out.display().to_string(),
         messages,
         frames_with_pose: with_pose,
+        links: links.into_iter().flatten().collect(),
         first_s: first,
         last_s: last,
         wall_s: 0.0,

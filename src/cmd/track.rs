@@ -177,6 +177,7 @@ pub fn run(args: &TrackArgs) -> Result<()> {
         l.total.p99,
         l.total.max
     );
+    eprint!("{}", crate::live::links_text(&summary.links));
     Ok(())
 }
 
@@ -214,20 +215,21 @@ fn track(
     let realtime = args.realtime;
     let result = std::thread::scope(|scope| -> Result<()> {
         let queue = &queue;
-        let producer = scope.spawn(move || -> millpose_core::Result<()> {
-            let mut pacer = Pacer::new(realtime);
-            let result = (|| {
-                while let Some(frame) = camera.next_frame()? {
-                    pacer.wait(frame.time_s);
-                    if !queue.push((frame, Instant::now())) {
-                        break;
+        let producer =
+            scope.spawn(move || -> millpose_core::Result<Option<millpose_core::sources::LinkReport>> {
+                let mut pacer = Pacer::new(realtime);
+                let result = (|| {
+                    while let Some(frame) = camera.next_frame()? {
+                        pacer.wait(frame.time_s);
+                        if !queue.push((frame, Instant::now())) {
+                            break;
+                        }
                     }
-                }
-                Ok(())
-            })();
-            queue.close();
-            result
-        });
+                    Ok(())
+                })();
+                queue.close();
+                result.map(|()| camera.link_report())
+            });
         let consumed = (|| -> Result<()> {
             let mut latest: Option<RobotState> = None;
             let mut next = robot.next_state()?;
@@ -299,7 +301,8 @@ fn track(
         queue.close();
         let produced = producer.join().map_err(|_| anyhow::anyhow!("the camera's thread panicked"))?;
         consumed?;
-        produced?;
+        summary.links.extend(produced?);
+        summary.links.extend(robot.link_report());
         Ok(())
     });
     result?;

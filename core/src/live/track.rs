@@ -211,6 +211,8 @@ pub struct TrackSummary {
     pub wall_s: f64,
     /// Frames processed per second of wall time.
     pub frames_per_s: f64,
+    /// What each source's link to its device counted (network and followed sources).
+    pub links: Vec<crate::sources::LinkReport>,
 }
 
 /// Latency summaries per stage.

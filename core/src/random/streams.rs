@@ -19,6 +19,8 @@ pub enum Stream {
     Torques,
     /// The lighting of the target's faces, drawn once per camera.
     Lights,
+    /// The faults `millpose serve --faults` injects on the wire, each telegram and frame in turn.
+    WireFaults,
 }
 
 impl Stream {
@@ -28,7 +30,8 @@ impl Stream {
             Self::CellErrors => 0x6572_726f_7273,   // "errors"
             Self::Tracker => 0x0074_7261_636b_6572, // "tracker"
             Self::Torques => 0,
-            Self::Lights => 0x6c69_6768_7473, // "lights"
+            Self::Lights => 0x6c69_6768_7473,     // "lights"
+            Self::WireFaults => 0x6661_756c_7473, // "faults"
         }
     }
 

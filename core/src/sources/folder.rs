@@ -8,6 +8,11 @@
 //! One row per delivered frame, in order; an index missing from the rows is a dropped frame. Without the
 //! `file` column a frame's file is the image in DIR whose name's last digits are its index
 //! (`000017.png`, `frame_17.tiff`). Host times must not go backwards.
+//!
+//! `folder:DIR?follow` reads a folder that is still being written ([`FollowedFolder`]: a camera bridge,
+//! `millpose serve --frames DIR`): it waits for `frames.csv` to appear (`wait_s`, 30 s), reads each row as
+//! it is appended (the row must name its `file`, written before the row), and ends when no row has come
+//! for `idle_s` (3 s). Its link report counts `frames` and `dropped` (indices skipped).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
@@ -70,44 +75,195 @@ impl FolderCamera {
         let mut previous = None;
         for (n, line) in lines {
             let at = |reason: String| bad(format!("{} line {}: {reason}", csv.display(), n + 1));
-            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-            if fields.len() != header.len() {
-                return Err(at(format!("{} fields, expected {}", fields.len(), header.len())));
-            }
-            let int = |i: usize| -> Result<i64> {
-                fields[i].parse::<i64>().map_err(|_| {
-                    at(format!("{} `{}` is not an integer", header[i], crate::limits::shown(fields[i])))
-                })
-            };
-            let index =
-                usize::try_from(int(0)?).map_err(|_| at(format!("index {} is negative", fields[0])))?;
-            let exposure_us =
-                fields[3].parse::<f64>().ok().filter(|e| e.is_finite() && *e >= 0.0).ok_or_else(|| {
-                    at(format!("exposure_us `{}` is not a duration", crate::limits::shown(fields[3])))
-                })?;
-            if let Some(last) = rows.last()
-                && index <= last.index
-            {
-                return Err(at(format!("frame index {index} does not follow {}", last.index)));
-            }
-            let (device_ts_ns, host_ts_ns) = (int(1)?, int(2)?);
-            check_order(name, &format!("frame {index}"), &mut previous, seconds(host_ts_ns))?;
-            let file = if has_file {
-                dir.join(fields[4])
-            } else {
-                by_index.get(&index).cloned().ok_or_else(|| {
-                    at(format!(
-                        "no image file for frame {index} in {} (name it with the index, e.g. {index:06}.png)",
-                        dir.display()
-                    ))
-                })?
-            };
-            rows.push(Row { index, device_ts_ns, host_ts_ns, exposure_us, file });
+            let row = parse_row(line, &header, dir, &by_index, rows.last().map(|r| r.index)).map_err(at)?;
+            check_order(name, &format!("frame {}", row.index), &mut previous, seconds(row.host_ts_ns))?;
+            rows.push(row);
         }
         if rows.is_empty() {
             return Err(bad(format!("{} lists no frames", csv.display())));
         }
         Ok(Self { name: name.to_string(), rows, next: 0 })
+    }
+}
+
+/// One row of `frames.csv` (`header` its column names): its frame's file from the `file` column or else
+/// from `by_index`; the index must follow `last`.
+fn parse_row(
+    line: &str,
+    header: &[&str],
+    dir: &Path,
+    by_index: &HashMap<usize, PathBuf>,
+    last: Option<usize>,
+) -> std::result::Result<Row, String> {
+    let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+    if fields.len() != header.len() {
+        return Err(format!("{} fields, expected {}", fields.len(), header.len()));
+    }
+    let int = |i: usize| -> std::result::Result<i64, String> {
+        fields[i]
+            .parse::<i64>()
+            .map_err(|_| format!("{} {} is not an integer", header[i], crate::limits::shown(fields[i])))
+    };
+    let index = usize::try_from(int(0)?).map_err(|_| format!("index {} is negative", fields[0]))?;
+    let exposure_us = fields[3]
+        .parse::<f64>()
+        .ok()
+        .filter(|e| e.is_finite() && *e >= 0.0)
+        .ok_or_else(|| format!("exposure_us {} is not a duration", crate::limits::shown(fields[3])))?;
+    if let Some(last) = last
+        && index <= last
+    {
+        return Err(format!("frame index {index} does not follow {last}"));
+    }
+    let (device_ts_ns, host_ts_ns) = (int(1)?, int(2)?);
+    let file = match fields.get(4) {
+        Some(file) => dir.join(file),
+        None => by_index.get(&index).cloned().ok_or_else(|| {
+            format!(
+                "no image file for frame {index} in {} (name it with the index, e.g. {index:06}.png)",
+                dir.display()
+            )
+        })?,
+    };
+    Ok(Row { index, device_ts_ns, host_ts_ns, exposure_us, file })
+}
+
+/// A folder still being written: rows are read as they are appended (`folder:DIR?follow`).
+#[derive(Debug)]
+pub struct FollowedFolder {
+    name: String,
+    dir: PathBuf,
+    wait_s: f64,
+    idle_s: f64,
+    started: std::time::Instant,
+    last_row: Option<std::time::Instant>,
+    offset: u64,
+    partial: Vec<u8>,
+    lines: std::collections::VecDeque<String>,
+    header: Option<Vec<String>>,
+    last_index: Option<usize>,
+    previous: Option<f64>,
+    frames: u64,
+    dropped: u64,
+}
+
+impl FollowedFolder {
+    /// Follows `dir`: waits up to `wait_s` for its frames.csv, ends after `idle_s` without a new row.
+    pub fn open(dir: &Path, name: &str, wait_s: f64, idle_s: f64) -> Self {
+        Self {
+            name: name.to_string(),
+            dir: dir.to_path_buf(),
+            wait_s,
+            idle_s,
+            started: std::time::Instant::now(),
+            last_row: None,
+            offset: 0,
+            partial: Vec::new(),
+            lines: std::collections::VecDeque::new(),
+            header: None,
+            last_index: None,
+            previous: None,
+            frames: 0,
+            dropped: 0,
+        }
+    }
+
+    /// Reads what was appended since the last call; false when nothing was.
+    fn read_more(&mut self) -> Result<bool> {
+        use std::io::{Read, Seek};
+        let csv = self.dir.join(FRAMES_CSV);
+        let Ok(mut file) = std::fs::File::open(&csv) else { return Ok(false) };
+        file.seek(std::io::SeekFrom::Start(self.offset))
+            .map_err(|e| Error::source(&self.name, e.to_string()))?;
+        let mut bytes = Vec::new();
+        file.take(1 << 20).read_to_end(&mut bytes).map_err(|e| Error::source(&self.name, e.to_string()))?;
+        if bytes.is_empty() {
+            return Ok(false);
+        }
+        self.offset += bytes.len() as u64;
+        self.partial.extend(bytes);
+        while let Some(end) = self.partial.iter().position(|&b| b == b'\n') {
+            let line: Vec<u8> = self.partial.drain(..=end).collect();
+            self.lines.push_back(String::from_utf8_lossy(&line).trim().to_string());
+        }
+        if self.partial.len() > 4096 {
+            return Err(Error::source(
+                &self.name,
+                format!("{}: a line longer than 4096 bytes", csv.display()),
+            ));
+        }
+        Ok(true)
+    }
+}
+
+impl CameraSource for FollowedFolder {
+    fn next_frame(&mut self) -> Result<Option<CameraFrame>> {
+        loop {
+            while let Some(line) = self.lines.pop_front() {
+                if line.is_empty() {
+                    continue;
+                }
+                let bad = |reason: String| Error::source(&self.name, format!("{FRAMES_CSV}: {reason}"));
+                let Some(header) = &self.header else {
+                    let h: Vec<String> = line.split(',').map(|s| s.trim().to_string()).collect();
+                    if h != ["index", "device_ts_ns", "host_ts_ns", "exposure_us", "file"] {
+                        return Err(bad(format!(
+                            "header {}: a followed folder's rows must name their file \
+                             (index,device_ts_ns,host_ts_ns,exposure_us,file)",
+                            crate::limits::shown(&line)
+                        )));
+                    }
+                    self.header = Some(h);
+                    continue;
+                };
+                let header: Vec<&str> = header.iter().map(String::as_str).collect();
+                let row =
+                    parse_row(&line, &header, &self.dir, &HashMap::new(), self.last_index).map_err(bad)?;
+                check_order(
+                    &self.name,
+                    &format!("frame {}", row.index),
+                    &mut self.previous,
+                    seconds(row.host_ts_ns),
+                )?;
+                self.dropped += self.last_index.map_or(0, |l| (row.index - l - 1) as u64);
+                self.last_index = Some(row.index);
+                self.last_row = Some(std::time::Instant::now());
+                self.frames += 1;
+                let image = GrayImage::load(&row.file)
+                    .map_err(|e| Error::source(&self.name, format!("frame {}: {e}", row.index)))?;
+                return Ok(Some(CameraFrame {
+                    index: row.index,
+                    time_s: seconds(row.host_ts_ns),
+                    device_time_s: seconds(row.device_ts_ns),
+                    exposure_us: row.exposure_us,
+                    image,
+                }));
+            }
+            if self.read_more()? {
+                continue;
+            }
+            match self.last_row {
+                None if self.started.elapsed().as_secs_f64() > self.wait_s => {
+                    return Err(Error::source(
+                        &self.name,
+                        format!(
+                            "no frame listed in {} within {} s",
+                            self.dir.join(FRAMES_CSV).display(),
+                            self.wait_s
+                        ),
+                    ));
+                }
+                Some(t) if t.elapsed().as_secs_f64() > self.idle_s => return Ok(None),
+                _ => std::thread::sleep(std::time::Duration::from_millis(10)),
+            }
+        }
+    }
+
+    fn link_report(&self) -> Option<super::LinkReport> {
+        let mut report = super::LinkReport { source: self.name.clone(), ..super::LinkReport::default() };
+        report.counts.insert("frames".to_string(), self.frames);
+        report.counts.insert("dropped".to_string(), self.dropped);
+        Some(report)
     }
 }
 

@@ -35,60 +35,64 @@ impl CsvTracker {
         match lines.next() {
             Some((_, h)) if h.split(',').map(str::trim).eq(HEADER.split(',')) => {}
             Some((_, h)) => {
-                return Err(bad(format!("header `{}`, expected `{HEADER}`", crate::limits::shown(h))));
+                return Err(bad(format!("header {}, expected `{HEADER}`", crate::limits::shown(h))));
             }
             None => return Err(bad("empty file".to_string())),
         }
         let mut out = Vec::new();
         let mut previous = None;
         for (n, line) in lines {
-            let at = |reason: String| bad(format!("line {}: {reason}", n + 1));
-            let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-            if fields.len() != 11 {
-                return Err(at(format!("{} fields, expected 11 ({HEADER})", fields.len())));
-            }
-            let names: Vec<&str> = HEADER.split(',').collect();
-            let int = |i: usize| -> Result<i64> {
-                fields[i].parse::<i64>().map_err(|_| {
-                    at(format!("{} `{}` is not an integer", names[i], crate::limits::shown(fields[i])))
-                })
-            };
-            let num = |i: usize| -> Result<f64> {
-                fields[i].parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
-                    at(format!("{} `{}` is not a finite number", names[i], crate::limits::shown(fields[i])))
-                })
-            };
-            let meas_id = u64::try_from(int(0)?).map_err(|_| at("meas_id is negative".to_string()))?;
-            let (device_ts_ns, host_ts_ns) = (int(1)?, int(2)?);
-            let fb_from_tool =
-                pose_from_mm_quaternion([num(3)?, num(4)?, num(5)?], [num(6)?, num(7)?, num(8)?, num(9)?])
-                    .map_err(&at)?;
-            let status = match fields[10] {
-                "ok" | "OK" | "0" => TrackerStatus::Ok,
-                "invalid" | "INVALID" => TrackerStatus::Invalid,
-                s if s.parse::<i64>().is_ok() => TrackerStatus::Invalid,
-                s => {
-                    return Err(at(format!(
-                        "status {}, expected ok, invalid or an integer code",
-                        crate::limits::shown(s)
-                    )));
-                }
-            };
-            let time_s = seconds(host_ts_ns);
-            check_order(name, &format!("line {}", n + 1), &mut previous, time_s)?;
-            out.push(TrackerMeasurement {
-                meas_id,
-                time_s,
-                device_time_s: seconds(device_ts_ns),
-                fb_from_tool,
-                status,
-            });
+            let m = parse_row(line).map_err(|reason| bad(format!("line {}: {reason}", n + 1)))?;
+            check_order(name, &format!("line {}", n + 1), &mut previous, m.time_s)?;
+            out.push(m);
         }
         if out.is_empty() {
             return Err(bad("no measurements".to_string()));
         }
         Ok(Self { measurements: out.into_iter() })
     }
+}
+
+/// One row (without its newline): the measurement, its `time_s` the row's `host_ts_ns`.
+pub fn parse_row(line: &str) -> std::result::Result<TrackerMeasurement, String> {
+    let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+    if fields.len() != 11 {
+        return Err(format!("{} fields, expected 11 ({HEADER})", fields.len()));
+    }
+    let names: Vec<&str> = HEADER.split(',').collect();
+    let int = |i: usize| -> std::result::Result<i64, String> {
+        fields[i]
+            .parse::<i64>()
+            .map_err(|_| format!("{} {} is not an integer", names[i], crate::limits::shown(fields[i])))
+    };
+    let num =
+        |i: usize| -> std::result::Result<f64, String> {
+            fields[i].parse::<f64>().ok().filter(|v| v.is_finite()).ok_or_else(|| {
+                format!("{} {} is not a finite number", names[i], crate::limits::shown(fields[i]))
+            })
+        };
+    let meas_id = u64::try_from(int(0)?).map_err(|_| "meas_id is negative".to_string())?;
+    let (device_ts_ns, host_ts_ns) = (int(1)?, int(2)?);
+    let fb_from_tool =
+        pose_from_mm_quaternion([num(3)?, num(4)?, num(5)?], [num(6)?, num(7)?, num(8)?, num(9)?])?;
+    let status = match fields[10] {
+        "ok" | "OK" | "0" => TrackerStatus::Ok,
+        "invalid" | "INVALID" => TrackerStatus::Invalid,
+        s if s.parse::<i64>().is_ok() => TrackerStatus::Invalid,
+        s => {
+            return Err(format!(
+                "status {}, expected ok, invalid or an integer code",
+                crate::limits::shown(s)
+            ));
+        }
+    };
+    Ok(TrackerMeasurement {
+        meas_id,
+        time_s: seconds(host_ts_ns),
+        device_time_s: seconds(device_ts_ns),
+        fb_from_tool,
+        status,
+    })
 }
 
 impl TrackerStream for CsvTracker {

@@ -1,0 +1,203 @@
+//! On the wire: the adapters that read a real cell's devices, and the protocols they speak.
+//!
+//! | URI | role | protocol | module |
+//! |---|---|---|---|
+//! | `rsi:BIND:PORT` | robot | KUKA RSI: UDP, XML telegrams every 4 or 12 ms, the controller sends first | [`rsi`], [`rsi_link`] |
+//! | `kvp:HOST[:PORT]` | robot | KukaVarProxy: TCP, length-framed reads of KRL variables (port 7000) | [`kvp`], [`krl`], [`kvp_link`] |
+//! | `tcp:HOST:PORT` | tracker | the tracker CSV rows streamed by a bridge next to the tracker's software | [`tracker_tcp`] |
+//!
+//! Every link runs on a thread of its own ([`pump`]), so a slow consumer (detection) never delays the
+//! device's side of the protocol (the RSI reply); what it receives waits in a bounded queue (messages
+//! beyond it are dropped and counted, never queued without bound). Each message is stamped with the host's
+//! monotonic clock ([`crate::clock`]) on receipt. What a link counted (lost and late messages, reconnects,
+//! malformed input) is its [`crate::sources::LinkReport`].
+//!
+//! Every parser of outside bytes here is bounded: a telegram, a frame and a line have a largest size, and a
+//! message that breaks the protocol is counted (or ends the link with an error naming the source), never a
+//! panic.
+
+pub mod krl;
+pub mod kvp;
+pub mod kvp_link;
+pub mod pump;
+pub mod rsi;
+pub mod rsi_link;
+pub mod tracker_tcp;
+
+use std::net::{SocketAddr, ToSocketAddrs};
+
+use crate::sources::uri::{Scheme, SourceUri};
+use crate::sources::{RobotStream, TrackerStream};
+
+/// The address of a network source (`HOST:PORT`; `kvp:` defaults to port 7000).
+pub fn address(uri: &SourceUri) -> crate::Result<SocketAddr> {
+    let default = (uri.scheme == Scheme::Kvp).then_some(kvp_link::DEFAULT_PORT);
+    resolve(&uri.path.to_string_lossy(), default, &uri.text)
+}
+
+/// Opens a robot link named by an `rsi:` or `kvp:` URI, with the URI's options.
+pub fn open_robot(uri: &SourceUri) -> crate::Result<Box<dyn RobotStream + Send>> {
+    let addr = address(uri)?;
+    match uri.scheme {
+        Scheme::Rsi => {
+            let mut o = rsi_link::RsiOptions::default();
+            let tag = |name: &str, default: &str| uri.text_option(name).unwrap_or(default).to_string();
+            o.tags = rsi::RsiTags {
+                torque: tag("torque", &o.tags.torque),
+                axes: tag("axes", &o.tags.axes),
+                sensor_type: tag("sensor_type", &o.tags.sensor_type),
+            };
+            let cycle = uri.number_option("cycle_ms", o.cycle_ms as f64)?;
+            if cycle.fract() != 0.0 {
+                return Err(crate::Error::source(
+                    &uri.text,
+                    format!("cycle_ms={cycle}: a whole number of ms"),
+                ));
+            }
+            o.cycle_ms = cycle as u64;
+            o.first_timeout_s = uri.number_option("first_timeout_s", o.first_timeout_s)?;
+            o.stopped_after_s = uri.number_option("stopped_after_s", o.stopped_after_s)?;
+            Ok(Box::new(rsi_link::RsiRobot::bind(addr, &uri.text, o)?))
+        }
+        Scheme::Kvp => {
+            let d = kvp_link::KvpOptions::default();
+            let o = kvp_link::KvpOptions {
+                connect_timeout_s: uri.number_option("connect_timeout_s", d.connect_timeout_s)?,
+                reconnect_s: uri.number_option("reconnect_s", d.reconnect_s)?,
+                answer_timeout_s: uri.number_option("answer_timeout_s", d.answer_timeout_s)?,
+                period_s: uri.number_option("period_ms", d.period_s * 1e3)? * 1e-3,
+            };
+            Ok(Box::new(kvp_link::KvpRobot::connect(addr, &uri.text, o)?))
+        }
+        other => Err(crate::Error::source(&uri.text, format!("{}: is not a robot link", other.name()))),
+    }
+}
+
+/// Opens a tracker link named by a `tcp:` URI, with the URI's options.
+pub fn open_tracker(uri: &SourceUri) -> crate::Result<Box<dyn TrackerStream + Send>> {
+    if uri.scheme != Scheme::Tcp {
+        return Err(crate::Error::source(&uri.text, format!("{}: is not a tracker link", uri.scheme.name())));
+    }
+    let d = tracker_tcp::TrackerTcpOptions::default();
+    let o = tracker_tcp::TrackerTcpOptions {
+        connect_timeout_s: uri.number_option("connect_timeout_s", d.connect_timeout_s)?,
+        reconnect_s: uri.number_option("reconnect_s", d.reconnect_s)?,
+        stale_after_s: uri.number_option("stale_after_s", d.stale_after_s)?,
+    };
+    Ok(Box::new(tracker_tcp::TcpTracker::connect(address(uri)?, &uri.text, o)?))
+}
+
+/// Resolves `HOST:PORT` (or `HOST` with `default_port`), for the source named `name`.
+pub fn resolve(text: &str, default_port: Option<u16>, name: &str) -> crate::Result<SocketAddr> {
+    let bad = |reason: String| crate::Error::source(name, reason);
+    let with_port = match (text.rsplit_once(':'), default_port) {
+        (Some((host, port)), _) if !host.is_empty() && !host.ends_with(':') => {
+            port.parse::<u16>()
+                .map_err(|_| bad(format!("port {} is not a number 0-65535", crate::limits::shown(port))))?;
+            text.to_string()
+        }
+        (_, Some(port)) => format!("{text}:{port}"),
+        _ => return Err(bad(format!("{} is not HOST:PORT", crate::limits::shown(text)))),
+    };
+    with_port
+        .to_socket_addrs()
+        .map_err(|e| bad(format!("cannot resolve {}: {e}", crate::limits::shown(&with_port))))?
+        .next()
+        .ok_or_else(|| bad(format!("{} resolves to no address", crate::limits::shown(&with_port))))
+}
+
+/// Reply or round-trip times, for their percentiles: a histogram of 1 us bins up to 100 ms (and one bin
+/// beyond), so an hour at 250 Hz costs no more memory than a second.
+#[derive(Clone, Debug)]
+pub struct Latencies {
+    bins: Vec<u64>,
+    count: u64,
+    max_s: f64,
+}
+
+impl Default for Latencies {
+    fn default() -> Self {
+        Self { bins: vec![0; Self::BINS + 1], count: 0, max_s: 0.0 }
+    }
+}
+
+impl Latencies {
+    const BINS: usize = 100_000;
+
+    /// Adds one time, s.
+    pub fn add(&mut self, seconds: f64) {
+        let us = (seconds.max(0.0) * 1e6) as usize;
+        self.bins[us.min(Self::BINS)] += 1;
+        self.count += 1;
+        self.max_s = self.max_s.max(seconds);
+    }
+
+    /// How many were added.
+    pub fn count(&self) -> u64 {
+        self.count
+    }
+
+    /// The `q` quantile (0-1), ms: the upper edge of its 1 us bin; `None` when empty.
+    pub fn quantile_ms(&self, q: f64) -> Option<f64> {
+        if self.count == 0 {
+            return None;
+        }
+        let rank = ((q.clamp(0.0, 1.0) * self.count as f64).ceil() as u64).max(1);
+        let mut seen = 0;
+        for (us, n) in self.bins.iter().enumerate() {
+            seen += n;
+            if seen >= rank {
+                return Some(if us == Self::BINS { self.max_s * 1e3 } else { (us + 1) as f64 * 1e-3 });
+            }
+        }
+        Some(self.max_s * 1e3)
+    }
+
+    /// The largest, ms.
+    pub fn max_ms(&self) -> f64 {
+        self.max_s * 1e3
+    }
+
+    /// `prefix_p50_ms`, `prefix_p99_ms`, `prefix_p999_ms`, `prefix_max_ms` into `out`.
+    pub fn report_into(&self, prefix: &str, out: &mut std::collections::BTreeMap<String, f64>) {
+        for (name, q) in [("p50", 0.5), ("p99", 0.99), ("p999", 0.999)] {
+            if let Some(v) = self.quantile_ms(q) {
+                out.insert(format!("{prefix}_{name}_ms"), v);
+            }
+        }
+        if self.count > 0 {
+            out.insert(format!("{prefix}_max_ms"), self.max_ms());
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn addresses_resolve_with_their_port_or_the_default_and_bad_ones_say_why() {
+        assert_eq!(resolve("127.0.0.1:7000", None, "t").unwrap().port(), 7000);
+        assert_eq!(resolve("127.0.0.1", Some(7000), "t").unwrap().port(), 7000);
+        assert_eq!(resolve("localhost:49152", None, "t").unwrap().port(), 49152);
+        let e = resolve("127.0.0.1:http", None, "kvp:x").unwrap_err().to_string();
+        assert!(e.contains("kvp:x") && e.contains("port `http`"), "{e}");
+        assert!(resolve("127.0.0.1", None, "t").unwrap_err().to_string().contains("HOST:PORT"));
+        let kvp = SourceUri::parse("kvp:127.0.0.1", crate::sources::uri::Role::Robot).unwrap();
+        assert_eq!(address(&kvp).unwrap().port(), 7000);
+    }
+
+    #[test]
+    fn latency_quantiles_come_from_the_bins() {
+        let mut l = Latencies::default();
+        assert_eq!(l.quantile_ms(0.5), None);
+        for us in 1..=1000 {
+            l.add(us as f64 * 1e-6);
+        }
+        l.add(0.5);
+        assert!((l.quantile_ms(0.5).unwrap() - 0.501).abs() < 0.0015);
+        assert!((l.quantile_ms(0.99).unwrap() - 0.991).abs() < 0.0015);
+        assert_eq!(l.quantile_ms(1.0).unwrap(), 500.0);
+        assert_eq!(l.count(), 1001);
+    }
+}
