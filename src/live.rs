@@ -64,6 +64,19 @@ impl Uris {
         Ok(uris)
     }
 
+    /// A GenICam camera's region from the calibration (its image size), unless the URI sets one.
+    pub fn size_camera_from(&mut self, calibration: Option<&Path>) -> Result<()> {
+        if self.camera.scheme != Scheme::Genicam || self.camera.has("width") {
+            return Ok(());
+        }
+        if let Some(path) = calibration {
+            let c = calibration::load(path)?;
+            self.camera.options.push(("width".to_string(), c.camera.width.to_string()));
+            self.camera.options.push(("height".to_string(), c.camera.height.to_string()));
+        }
+        Ok(())
+    }
+
     fn all(&self) -> impl Iterator<Item = &SourceUri> {
         [Some(&self.camera), Some(&self.robot), self.tracker.as_ref()].into_iter().flatten()
     }
@@ -138,6 +151,7 @@ fn open_camera(uri: &SourceUri, recordings: &Recordings) -> Result<Box<dyn Camer
             uri.number_option("idle_s", 3.0)?,
         )),
         Scheme::Folder => Box::new(FolderCamera::open(&uri.path, &uri.text)?),
+        Scheme::Genicam => millpose_core::wire::open_camera(uri)?,
         Scheme::Mcap => Box::new(mcap_recording::McapCamera::shared(shared(recordings, uri)?)),
         other => bail!("{uri}: a {} source cannot give camera frames", other.name()),
     })

@@ -134,6 +134,7 @@ fn serve_record_export_train_track_on_the_wire() {
     let injected = &serve["rsi"];
     assert!(injected["stopped"].is_null(), "{serve}");
     let seen = link(&recorded, "rsi:");
+    eprintln!("serve injected: {}\nrecord's links: {}", serve, recorded["links"]);
     for (pc, controller) in [
         ("lost", "lost"),
         ("duplicates", "duplicated"),

@@ -6,6 +6,7 @@
 mod files;
 mod images;
 mod models;
+mod wire;
 
 use std::path::{Path, PathBuf};
 
@@ -14,6 +15,7 @@ use super::mutate::Rng;
 use files::{detections, mat, recording, scenario, target};
 use images::{camera, image};
 use models::{lstm_model, lstm_weights, snfir_model};
+use wire::{calibration_toml, frames_csv, krl_value, kvp_stream, mcap_recording, rsi_telegram, tracker_row};
 
 /// How a format's inputs are mutated.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -32,7 +34,7 @@ pub type Mutation = fn(&mut Vec<u8>, &mut Rng);
 type Maker = fn(&Path) -> Format;
 
 /// Every format by name.
-const MAKERS: [(&str, Maker); 10] = [
+const MAKERS: [(&str, Maker); 17] = [
     ("mat", mat),
     ("image", image),
     ("camera", camera),
@@ -43,6 +45,13 @@ const MAKERS: [(&str, Maker); 10] = [
     ("snfir-model", snfir_model),
     ("lstm-model", lstm_model),
     ("lstm-weights", lstm_weights),
+    ("rsi-telegram", rsi_telegram),
+    ("kvp-stream", kvp_stream),
+    ("krl-value", krl_value),
+    ("tracker-row", tracker_row),
+    ("frames-csv", frames_csv),
+    ("calibration-toml", calibration_toml),
+    ("mcap-recording", mcap_recording),
 ];
 
 /// The names of all formats.

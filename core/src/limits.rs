@@ -40,6 +40,10 @@ pub const MAX_JSON_FILE_BYTES: u64 = 256 << 20;
 pub const MAX_MAT_FILE_BYTES: u64 = 256 << 20;
 /// Most rows of a dataset matrix: 55 hours at 10 Hz, 5.5 hours at 100 Hz (the paper's longest is 83 153).
 pub const MAX_MAT_ROWS: usize = 2_000_000;
+/// The largest record read from an MCAP recording: a message holding the largest image
+/// ([`MAX_IMAGE_PIXELS`] mono8, 67 MB in base64) with its JSON fields. A length field beyond it is a
+/// broken file, refused before anything is allocated for it.
+pub const MAX_MCAP_RECORD_BYTES: usize = 96 << 20;
 /// Largest model weights file read, bytes.
 pub const MAX_WEIGHTS_FILE_BYTES: u64 = 256 << 20;
 /// Longest simulated run, s (the paper's longest recording is 8 315 s).

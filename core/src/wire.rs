@@ -16,6 +16,8 @@
 //! message that breaks the protocol is counted (or ends the link with an error naming the source), never a
 //! panic.
 
+#[cfg(feature = "genicam")]
+pub mod genicam;
 pub mod krl;
 pub mod kvp;
 pub mod kvp_link;
@@ -71,6 +73,80 @@ pub fn open_robot(uri: &SourceUri) -> crate::Result<Box<dyn RobotStream + Send>>
         }
         other => Err(crate::Error::source(&uri.text, format!("{}: is not a robot link", other.name()))),
     }
+}
+
+/// Opens a GenICam camera named by a `genicam:` URI (`genicam:NAME?fps=375&format=Mono8&width=640&height=480`).
+pub fn open_camera(uri: &SourceUri) -> crate::Result<Box<dyn crate::sources::CameraSource + Send>> {
+    let bad = |reason: String| crate::Error::source(&uri.text, reason);
+    let whole = |name: &str| -> crate::Result<Option<usize>> {
+        uri.text_option(name)
+            .map(|v| {
+                v.parse::<usize>().map_err(|_| bad(format!("option {name}={v}: a whole number of pixels")))
+            })
+            .transpose()
+    };
+    let size = match (whole("width")?, whole("height")?) {
+        (Some(w), Some(h)) => Some((w, h)),
+        (None, None) => None,
+        _ => return Err(bad("width and height go together".to_string())),
+    };
+    let offset = match (whole("x")?, whole("y")?) {
+        (Some(x), Some(y)) => Some((x, y)),
+        (None, None) => None,
+        _ => return Err(bad("x and y go together".to_string())),
+    };
+    let mono12 = match uri.text_option("format") {
+        None | Some("Mono8") => false,
+        Some("Mono12") => true,
+        Some(other) => return Err(bad(format!("format={}: Mono8 or Mono12", crate::limits::shown(other)))),
+    };
+    let fps = uri.text_option("fps").map(|_| uri.number_option("fps", 1.0)).transpose()?;
+    let exposure_us =
+        uri.text_option("exposure_us").map(|_| uri.number_option("exposure_us", 1.0)).transpose()?;
+    let timeout_s = uri.number_option("timeout_s", 5.0)?;
+    let name = uri.path.to_string_lossy().to_string();
+    let name = (name != "first").then_some(name);
+    genicam_camera(GenicamSetup { name, size, offset, mono12, fps, exposure_us, timeout_s }, uri)
+}
+
+/// What `genicam:` asks of the camera (the feature's options, checked without it).
+#[allow(dead_code, reason = "read only with the genicam feature")]
+struct GenicamSetup {
+    name: Option<String>,
+    size: Option<(usize, usize)>,
+    offset: Option<(usize, usize)>,
+    mono12: bool,
+    fps: Option<f64>,
+    exposure_us: Option<f64>,
+    timeout_s: f64,
+}
+
+#[cfg(feature = "genicam")]
+fn genicam_camera(
+    s: GenicamSetup,
+    uri: &SourceUri,
+) -> crate::Result<Box<dyn crate::sources::CameraSource + Send>> {
+    let options = genicam::GenicamOptions {
+        name: s.name,
+        size: s.size,
+        offset: s.offset,
+        mono12: s.mono12,
+        fps: s.fps,
+        exposure_us: s.exposure_us,
+        timeout_s: s.timeout_s,
+    };
+    Ok(Box::new(genicam::GenicamCamera::open(options, &uri.text)?))
+}
+
+#[cfg(not(feature = "genicam"))]
+fn genicam_camera(
+    _: GenicamSetup,
+    uri: &SourceUri,
+) -> crate::Result<Box<dyn crate::sources::CameraSource + Send>> {
+    Err(crate::Error::source(
+        &uri.text,
+        "this millpose was built without GenICam cameras: install libaravis-dev and build with --features genicam",
+    ))
 }
 
 /// Opens a tracker link named by a `tcp:` URI, with the URI's options.

@@ -18,9 +18,12 @@ use crate::live::{Inputs, Pacer, Uris, calibration_for, with_inputs};
 /// `/pose/lm`). A crash or a kill leaves a file that `export` reads up to its last whole chunk (about a
 /// megabyte, a few frames).
 ///
-/// Sources (see docs/live.md): camera `folder:DIR` (frames and frames.csv), `mcap:FILE`, `twin:SCENARIO`;
-/// robot `mat:PATH` (the dataset's torques), `mcap:FILE`, `twin:SCENARIO`; tracker `csv:FILE`, `mcap:FILE`,
-/// `twin:SCENARIO`. Twin sources simulate the scenario's cell in process.
+/// Sources (see docs/live.md and docs/wire.md): camera `folder:DIR` (frames and frames.csv; `?follow` for a
+/// folder still being written), `genicam:NAME` (a GenICam camera, with `--features genicam`), `mcap:FILE`,
+/// `twin:SCENARIO`; robot `mat:PATH` (the dataset's torques), `rsi:BIND:PORT` (KUKA RSI), `kvp:HOST[:PORT]`
+/// (KukaVarProxy), `mcap:FILE`, `twin:SCENARIO`; tracker `csv:FILE`, `tcp:HOST:PORT` (a tracker bridge),
+/// `mcap:FILE`, `twin:SCENARIO`. Twin sources simulate the scenario's cell in process; `millpose serve`
+/// puts it on the wire.
 ///
 /// Example: millpose record --camera twin:scenarios/milling-1.toml --robot twin:scenarios/milling-1.toml
 ///          --tracker twin:scenarios/milling-1.toml --duration 30 --out m1.mcap
@@ -71,7 +74,8 @@ struct RecordSummary {
 }
 
 pub fn run(args: &RecordArgs) -> Result<()> {
-    let uris = Uris::parse(&args.camera, &args.robot, args.tracker.as_deref())?;
+    let mut uris = Uris::parse(&args.camera, &args.robot, args.tracker.as_deref())?;
+    uris.size_camera_from(args.calibration.as_deref())?;
     if let Some(d) = args.duration
         && !(d.is_finite() && d > 0.0)
     {

@@ -29,7 +29,11 @@ use crate::rerun_log::track::TrackLog;
 /// arrival). The model steps on its training period (0.1 s); frames between steps are corrected on a copy
 /// of its state. When processing falls behind a `--realtime` camera the oldest frames are dropped and
 /// counted (at most 2 wait); an unpaced replay loses nothing. The summary at the end (frames, drops, stale
-/// inputs, latency p50/p99/max per stage) goes to stderr, or stdout with --json.
+/// inputs, latency p50/p99/max per stage, and what each device link counted) goes to stderr, or stdout
+/// with --json.
+///
+/// Sources as `record`'s (docs/live.md, docs/wire.md): a live cell is e.g. `--camera genicam:NAME?fps=375`
+/// or `--camera folder:DIR?follow`, `--robot rsi:0.0.0.0:49152` or `--robot kvp:HOST`.
 ///
 /// Example: millpose track --camera mcap:m1.mcap --robot mcap:m1.mcap --model models/m1.model.toml --out jsonl:m1.jsonl
 #[derive(clap::Args, Debug)]
@@ -136,7 +140,8 @@ pub fn run(args: &TrackArgs) -> Result<()> {
     {
         bail!("--duration {d}: must be a positive number of seconds");
     }
-    let uris = Uris::parse(&args.camera, &args.robot, None)?;
+    let mut uris = Uris::parse(&args.camera, &args.robot, None)?;
+    uris.size_camera_from(args.calibration.as_deref())?;
     let (corrector, period_s): (Box<dyn Corrector>, f64) = match &args.model {
         Some(path) => {
             let (manifest, _, corrector) = model_file::load(path)?;

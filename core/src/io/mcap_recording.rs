@@ -14,6 +14,7 @@
 //! (ns); the MCAP log time is the host time, the publish time the device's. A file cut short (a crash, a
 //! kill) is read up to its last whole chunk.
 
+mod guard;
 mod messages;
 mod replay;
 

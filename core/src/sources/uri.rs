@@ -10,6 +10,7 @@
 //! | `rsi:BIND:PORT` | | yes | | KUKA RSI: the controller's telegrams, answered ([`crate::wire::rsi_link`]) |
 //! | `kvp:HOST[:PORT]` | | yes | | KukaVarProxy reads ([`crate::wire::kvp_link`]) |
 //! | `tcp:HOST:PORT` | | | yes | tracker rows from a bridge ([`crate::wire::tracker_tcp`]) |
+//! | `genicam:NAME` | yes | | | a GenICam camera through libaravis (the `genicam` feature) |
 //!
 //! Options follow a `?`, `&`-separated: `folder:DIR?follow&idle_s=5`, `rsi:0.0.0.0:49152?torque=GearTorque`.
 //! Each scheme takes its own ([`Scheme::options`]); another is an error that lists them.
@@ -42,7 +43,7 @@ impl Role {
     /// The schemes that can deliver this role.
     pub fn schemes(self) -> &'static [Scheme] {
         match self {
-            Self::Camera => &[Scheme::Folder, Scheme::Mcap, Scheme::Twin],
+            Self::Camera => &[Scheme::Folder, Scheme::Mcap, Scheme::Twin, Scheme::Genicam],
             Self::Robot => &[Scheme::Mat, Scheme::Mcap, Scheme::Twin, Scheme::Rsi, Scheme::Kvp],
             Self::Tracker => &[Scheme::Csv, Scheme::Mcap, Scheme::Twin, Scheme::Tcp],
         }
@@ -68,12 +69,23 @@ pub enum Scheme {
     Kvp,
     /// A tracker bridge (TCP): its address.
     Tcp,
+    /// A GenICam camera through libaravis: its device id.
+    Genicam,
 }
 
 impl Scheme {
     /// Every scheme.
-    pub const ALL: [Self; 8] =
-        [Self::Folder, Self::Mat, Self::Csv, Self::Mcap, Self::Twin, Self::Rsi, Self::Kvp, Self::Tcp];
+    pub const ALL: [Self; 9] = [
+        Self::Folder,
+        Self::Mat,
+        Self::Csv,
+        Self::Mcap,
+        Self::Twin,
+        Self::Rsi,
+        Self::Kvp,
+        Self::Tcp,
+        Self::Genicam,
+    ];
 
     /// The scheme's name, before the colon.
     pub fn name(self) -> &'static str {
@@ -86,6 +98,7 @@ impl Scheme {
             Self::Rsi => "rsi",
             Self::Kvp => "kvp",
             Self::Tcp => "tcp",
+            Self::Genicam => "genicam",
         }
     }
 
@@ -96,6 +109,7 @@ impl Scheme {
             Self::Rsi => &["torque", "axes", "sensor_type", "cycle_ms", "first_timeout_s", "stopped_after_s"],
             Self::Kvp => &["connect_timeout_s", "reconnect_s", "answer_timeout_s", "period_ms"],
             Self::Tcp => &["connect_timeout_s", "reconnect_s", "stale_after_s"],
+            Self::Genicam => &["width", "height", "x", "y", "format", "fps", "exposure_us", "timeout_s"],
             Self::Mat | Self::Csv | Self::Mcap | Self::Twin => &[],
         }
     }

@@ -44,7 +44,15 @@ impl McapReader {
     pub fn open(path: &Path, name: &str, topics: &'static [&'static str]) -> Result<Self> {
         let file = File::open(path)
             .map_err(|e| Error::source(name, format!("cannot open {}: {e}", path.display())))?;
-        let options = ::mcap::sans_io::LinearReaderOptions::default().with_skip_end_magic(true);
+        super::guard::check_records(path).map_err(|e| {
+            Error::source(name, format!("{} is not a readable MCAP file: {e}", path.display()))
+        })?;
+        let options = ::mcap::sans_io::LinearReaderOptions::default()
+            .with_skip_end_magic(true)
+            // A chunk's CRC is checked before any record in it is parsed: the mcap crate allocates what a
+            // string's length field says, so a corrupted chunk must not reach its parser.
+            .with_prevalidate_chunk_crcs(true)
+            .with_record_length_limit(crate::limits::MAX_MCAP_RECORD_BYTES);
         let messages = ::mcap::io::MessageReader::new_with_options(BufReader::new(file), options);
         Ok(Self { name: name.to_string(), messages, topics, truncated: None, finished: false, seen: false })
     }
