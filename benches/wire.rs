@@ -67,7 +67,7 @@ fn phase(
     calibration: &millpose_core::pipeline::Calibration,
     threads: usize,
 ) {
-    let options = RsiOptions { cycle_ms: CYCLE_MS, stopped_after_s: 0.5, ..RsiOptions::default() };
+    let options = RsiOptions { cycle_ms: Some(CYCLE_MS), stopped_after_s: 0.5, ..RsiOptions::default() };
     let mut robot =
         RsiRobot::bind("127.0.0.1:0".parse().unwrap_or_else(|_| fail("address")), "rsi:bench", options)
             .unwrap_or_else(|e| fail(&e.to_string()));

@@ -12,9 +12,9 @@ use std::path::{Path, PathBuf};
 
 use super::Verdict;
 use super::mutate::Rng;
-use files::{detections, mat, recording, scenario, target};
+use files::{detections, mat, recording, scenario, sweep, target};
 use images::{camera, image};
-use models::{lstm_model, lstm_weights, snfir_model};
+use models::{ekf_model, lstm_model, lstm_weights, snfir_model};
 use wire::{calibration_toml, frames_csv, krl_value, kvp_stream, mcap_recording, rsi_telegram, tracker_row};
 
 /// How a format's inputs are mutated.
@@ -34,7 +34,7 @@ pub type Mutation = fn(&mut Vec<u8>, &mut Rng);
 type Maker = fn(&Path) -> Format;
 
 /// Every format by name.
-const MAKERS: [(&str, Maker); 17] = [
+const MAKERS: [(&str, Maker); 19] = [
     ("mat", mat),
     ("image", image),
     ("camera", camera),
@@ -52,6 +52,8 @@ const MAKERS: [(&str, Maker); 17] = [
     ("frames-csv", frames_csv),
     ("calibration-toml", calibration_toml),
     ("mcap-recording", mcap_recording),
+    ("ekf-model", ekf_model),
+    ("sweep-toml", sweep),
 ];
 
 /// The names of all formats.

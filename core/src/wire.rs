@@ -49,14 +49,16 @@ pub fn open_robot(uri: &SourceUri) -> crate::Result<Box<dyn RobotStream + Send>>
                 axes: tag("axes", &o.tags.axes),
                 sensor_type: tag("sensor_type", &o.tags.sensor_type),
             };
-            let cycle = uri.number_option("cycle_ms", o.cycle_ms as f64)?;
-            if cycle.fract() != 0.0 {
-                return Err(crate::Error::source(
-                    &uri.text,
-                    format!("cycle_ms={cycle}: a whole number of ms"),
-                ));
+            if uri.text_option("cycle_ms").is_some() {
+                let cycle = uri.number_option("cycle_ms", 4.0)?;
+                if cycle.fract() != 0.0 {
+                    return Err(crate::Error::source(
+                        &uri.text,
+                        format!("cycle_ms={cycle}: a whole number of ms"),
+                    ));
+                }
+                o.cycle_ms = Some(cycle as u64);
             }
-            o.cycle_ms = cycle as u64;
             o.first_timeout_s = uri.number_option("first_timeout_s", o.first_timeout_s)?;
             o.stopped_after_s = uri.number_option("stopped_after_s", o.stopped_after_s)?;
             Ok(Box::new(rsi_link::RsiRobot::bind(addr, &uri.text, o)?))
@@ -159,6 +161,7 @@ pub fn open_tracker(uri: &SourceUri) -> crate::Result<Box<dyn TrackerStream + Se
         connect_timeout_s: uri.number_option("connect_timeout_s", d.connect_timeout_s)?,
         reconnect_s: uri.number_option("reconnect_s", d.reconnect_s)?,
         stale_after_s: uri.number_option("stale_after_s", d.stale_after_s)?,
+        silence_s: uri.number_option("silence_s", d.silence_s)?,
     };
     Ok(Box::new(tracker_tcp::TcpTracker::connect(address(uri)?, &uri.text, o)?))
 }

@@ -186,7 +186,7 @@ impl Sweep {
             bad(format!(
                 "scenario = {}: {} ({e})",
                 shown(&file.scenario.display().to_string()),
-                joined.display()
+                shown(&joined.display().to_string())
             ))
         })?;
         if let Some(d) = file.duration_s

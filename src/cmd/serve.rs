@@ -260,8 +260,9 @@ pub fn run(args: &ServeArgs) -> Result<()> {
                     })
                     .context("starting the twin camera's renderers")
                     .and_then(|r| r);
-                if written.is_err() {
-                    // The other devices wait for the camera's first frame: a camera that failed ends the run.
+                if written.is_err() || !cell.started() {
+                    // The other devices wait for the camera's first frame: a camera that failed, or ended
+                    // before its first frame, ends the run.
                     cell.stop();
                 }
                 written
@@ -344,6 +345,8 @@ fn write_frames(
         if !cell.sleep_until(frame.time_s) {
             break;
         }
+        // The frame reaches the host now (a bridge stamps it on arrival, then writes it).
+        let host_ts_ns = host_now_ns();
         note_behind(frame.time_s, cell);
         if faults.camera_drop > 0.0 && rng.random::<f64>() < faults.camera_drop {
             counts.dropped += 1;
@@ -357,7 +360,7 @@ fn write_frames(
             "{},{},{},{},{file}\n",
             frame.index,
             nanoseconds(frame.device_time_s),
-            host_now_ns(),
+            host_ts_ns,
             frame.exposure_us
         );
         csv.write_all(row.as_bytes())?;

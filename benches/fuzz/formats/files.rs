@@ -183,3 +183,26 @@ pub(super) fn detections(dir: &Path) -> Format {
         structural: None,
     }
 }
+
+pub(super) fn sweep(dir: &Path) -> Format {
+    let path = root().join("scenarios/sweeps/scratch-fuzz.toml");
+    let _ = dir;
+    let seeds = ["m1-calibration.toml", "m1-grid-ci.toml"]
+        .iter()
+        .filter_map(|name| std::fs::read(root().join("scenarios/sweeps").join(name)).ok())
+        .collect();
+    Format {
+        name: "sweep-toml",
+        kind: Kind::Text,
+        seeds,
+        check: Box::new(move |bytes| {
+            // Parsed as if it lay beside the repository's sweeps (its scenario paths are relative to it).
+            let sweep = millpose_sim::sweep::Sweep::parse(text(bytes)?, &path).map_err(err)?;
+            let _ = sweep.fixed.len();
+            Ok(())
+        }),
+        generate: None,
+        generated_share: 0.0,
+        structural: None,
+    }
+}

@@ -97,3 +97,27 @@ pub(super) fn lstm_model(dir: &Path) -> Format {
 pub(super) fn lstm_weights(dir: &Path) -> Format {
     lstm_format(dir, "lstm-weights", Kind::Binary, 1)
 }
+
+pub(super) fn ekf_model(dir: &Path) -> Format {
+    use millpose_core::correct::ekf::filter::EkfCorrector;
+    use millpose_core::correct::ekf::fit::EkfModel;
+    let path = dir.join("m.ekf.toml");
+    let model = EkfModel::fit(&samples(600), &millpose_core::correct::ekf::EkfConfig::default())
+        .unwrap_or_else(|e| panic!("{e}"));
+    model.save(&path).unwrap_or_else(|e| panic!("{e}"));
+    let seed = std::fs::read(&path).unwrap_or_default();
+    Format {
+        name: "ekf-model",
+        kind: Kind::Text,
+        seeds: vec![seed],
+        check: Box::new(move |bytes| {
+            write(&path, bytes);
+            let model = EkfModel::load(&path).map_err(err)?;
+            stream(&mut EkfCorrector::new(model));
+            Ok(())
+        }),
+        generate: None,
+        generated_share: 0.0,
+        structural: None,
+    }
+}

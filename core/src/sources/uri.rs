@@ -108,7 +108,7 @@ impl Scheme {
             Self::Folder => &["follow", "idle_s", "wait_s"],
             Self::Rsi => &["torque", "axes", "sensor_type", "cycle_ms", "first_timeout_s", "stopped_after_s"],
             Self::Kvp => &["connect_timeout_s", "reconnect_s", "answer_timeout_s", "period_ms"],
-            Self::Tcp => &["connect_timeout_s", "reconnect_s", "stale_after_s"],
+            Self::Tcp => &["connect_timeout_s", "reconnect_s", "stale_after_s", "silence_s"],
             Self::Genicam => &["width", "height", "x", "y", "format", "fps", "exposure_us", "timeout_s"],
             Self::Mat | Self::Csv | Self::Mcap | Self::Twin => &[],
         }
@@ -196,16 +196,18 @@ impl SourceUri {
         self.options.iter().rev().find(|(n, _)| n == name).map(|(_, v)| v.as_str())
     }
 
-    /// The option `name` as a positive number of seconds (or other unit), `default` when absent.
+    /// The option `name` as a positive number (seconds, ms, Hz: at most 1e6), `default` when absent.
     pub fn number_option(&self, name: &str, default: f64) -> Result<f64> {
         match self.text_option(name) {
             None => Ok(default),
-            Some(v) => v.parse::<f64>().ok().filter(|v| v.is_finite() && *v > 0.0).ok_or_else(|| {
-                Error::source(
-                    &self.text,
-                    format!("option {name}={}: not a positive number", crate::limits::shown(v)),
-                )
-            }),
+            Some(v) => {
+                v.parse::<f64>().ok().filter(|v| v.is_finite() && *v > 0.0 && *v <= 1e6).ok_or_else(|| {
+                    Error::source(
+                        &self.text,
+                        format!("option {name}={}: not a positive number up to 1e6", crate::limits::shown(v)),
+                    )
+                })
+            }
         }
     }
 }

@@ -112,6 +112,7 @@ fn run(link: &Link<RobotState>, addr: SocketAddr, options: &KvpOptions) -> Resul
     let mut seq = 0u64;
     let mut last_ping = Instant::now();
     let period = Duration::from_secs_f64(options.period_s);
+    let mut last_state = Instant::now();
     let mut round_start = Instant::now();
     while !link.stopped() {
         let next = round_start + period;
@@ -137,6 +138,7 @@ fn run(link: &Link<RobotState>, addr: SocketAddr, options: &KvpOptions) -> Resul
                     joints_rad,
                 };
                 seq += 1;
+                last_state = Instant::now();
                 times.report_into("round_trip", &mut link.report().times_ms);
                 if !link.deliver(state) {
                     return Ok(());
@@ -144,6 +146,14 @@ fn run(link: &Link<RobotState>, addr: SocketAddr, options: &KvpOptions) -> Resul
             }
             Ok(Round::Unanswered) => {
                 link.count("unanswered_rounds", 1);
+                // A proxy that answers but never with torques would leave the reader waiting for ever.
+                if last_state.elapsed().as_secs_f64() > options.connect_timeout_s {
+                    return Err(format!(
+                        "the proxy at {addr} answers, but not $TORQUE_AXIS_ACT, for {} s: is the robot's \
+                         controller running, and is the variable readable on this KSS?",
+                        options.connect_timeout_s
+                    ));
+                }
                 std::thread::sleep(Duration::from_millis(10));
             }
             Ok(Round::SwitchToAxes(why)) => {
@@ -208,11 +218,12 @@ fn round(
     if ping {
         names.push(PING.to_string());
     }
-    let first_id = s.next_id;
+    let mut ids = Vec::with_capacity(names.len());
     let mut bytes = Vec::new();
     for name in &names {
         let request = Request::read(s.next_id, name);
-        s.next_id = s.next_id.wrapping_add(1).max(1);
+        ids.push(s.next_id);
+        s.next_id = s.next_id.wrapping_add(1);
         bytes.extend(request.encode().map_err(Broken::Failed)?);
     }
     let t_request = host_now_s();
@@ -226,8 +237,8 @@ fn round(
                 link.count("malformed", 1);
                 Broken::Link(format!("an answer that is not KukaVarProxy's: {e}"))
             })?;
-            let slot = usize::from(answer.id.wrapping_sub(first_id));
-            match answers.get_mut(slot) {
+            let slot = ids.iter().position(|&id| id == answer.id);
+            match slot.and_then(|i| answers.get_mut(i)) {
                 Some(a @ None) => *a = Some((answer, host_now_s())),
                 _ => link.count("unexpected_answers", 1),
             }

@@ -75,7 +75,7 @@ impl<T> Link<T> {
 /// The consumer's side of a link.
 pub struct Pump<T> {
     name: String,
-    rx: Receiver<Event<T>>,
+    rx: Option<Receiver<Event<T>>>,
     shared: Arc<Shared>,
     thread: Option<std::thread::JoinHandle<()>>,
     done: bool,
@@ -97,28 +97,32 @@ impl<T: Send + 'static> Pump<T> {
         let thread = std::thread::Builder::new()
             .name(format!("link {}", name.chars().take(20).collect::<String>()))
             .spawn(move || {
-                let end = match run(&link) {
-                    Ok(()) => Event::End,
-                    Err(reason) => Event::Failed(reason),
+                // A link that panics fails its stream (it does not look like its end).
+                let end = match std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| run(&link))) {
+                    Ok(Ok(())) => Event::End,
+                    Ok(Err(reason)) => Event::Failed(reason),
+                    Err(_) => Event::Failed("the link's thread failed (a bug: please report it)".to_string()),
                 };
                 // The end waits for room: it is never dropped (unless the consumer is gone).
                 let _ = link.tx.send(end);
             })
             .map_err(|e| crate::Error::source(name, format!("cannot start the link's thread: {e}")))?;
-        Ok(Self { name: name.to_string(), rx, shared, thread: Some(thread), done: false })
+        Ok(Self { name: name.to_string(), rx: Some(rx), shared, thread: Some(thread), done: false })
     }
 
     /// The next message; `None` at the end of the stream; the link's failure as the source's error.
     pub fn next_message(&mut self) -> crate::Result<Option<T>> {
-        if self.done {
-            return Ok(None);
-        }
+        let Some(rx) = self.rx.as_ref().filter(|_| !self.done) else { return Ok(None) };
         loop {
-            match self.rx.recv_timeout(Duration::from_secs(1)) {
+            match rx.recv_timeout(Duration::from_secs(1)) {
                 Ok(Event::Item(item)) => return Ok(Some(item)),
-                Ok(Event::End) | Err(RecvTimeoutError::Disconnected) => {
+                Ok(Event::End) => {
                     self.done = true;
                     return Ok(None);
+                }
+                Err(RecvTimeoutError::Disconnected) => {
+                    self.done = true;
+                    return Err(crate::Error::source(&self.name, "the link's thread ended without a word"));
                 }
                 Ok(Event::Failed(reason)) => {
                     self.done = true;
@@ -138,8 +142,8 @@ impl<T: Send + 'static> Pump<T> {
 impl<T> Drop for Pump<T> {
     fn drop(&mut self) {
         self.shared.stop.store(true, Ordering::Relaxed);
-        // Empty the queue so a link blocked on delivering its end can finish, then wait for it.
-        while self.rx.try_recv().is_ok() {}
+        // The receiver goes first: a link blocked on delivering its end is released, then waited for.
+        drop(self.rx.take());
         if let Some(thread) = self.thread.take() {
             let _ = thread.join();
         }

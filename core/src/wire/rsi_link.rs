@@ -6,7 +6,10 @@
 //! than the last, answered but not delivered); `duplicates` (the same IPOC again); `late_telegrams` (the
 //! next IPOC arriving more than two cycles after the last); `malformed` (not a `<Rob>` telegram: no reply
 //! goes out); `without_torques` (no torque element: answered, not delivered); `late_replies` (a reply that
-//! left more than a cycle after its telegram came). Times: `reply_*` (telegram in to reply out).
+//! left more than a cycle after its telegram came); `foreign_telegrams` (from another sender than the
+//! controller's: not answered); `restarts` (the IPOC jumped far back: counting starts again). Times:
+//! `reply_*` (telegram in to reply out). The cycle is learned from the IPOCs (the smallest step between
+//! two) unless `cycle_ms` says it.
 //!
 //! What the controller does with this: a telegram not answered within the cycle is counted by the ETHERNET
 //! object (its `Delay`), and when the count of late replies in a row reaches the object's `Timeout`, RSI
@@ -28,8 +31,9 @@ use crate::sources::{LinkReport, RobotState, RobotStream};
 pub struct RsiOptions {
     /// The configured element names.
     pub tags: RsiTags,
-    /// The RSI cycle, ms (4 in IPO_FAST mode, 12 otherwise): the step of the IPOC and the reply's budget.
-    pub cycle_ms: u64,
+    /// The RSI cycle, ms (4 in IPO_FAST mode, 12 otherwise): the step of the IPOC and the reply's budget;
+    /// `None` learns it from the telegrams (the smallest step between two IPOCs).
+    pub cycle_ms: Option<u64>,
     /// How long to wait for the first telegram, s.
     pub first_timeout_s: f64,
     /// The silence after which the controller is taken to have stopped, s.
@@ -38,7 +42,7 @@ pub struct RsiOptions {
 
 impl Default for RsiOptions {
     fn default() -> Self {
-        Self { tags: RsiTags::default(), cycle_ms: 4, first_timeout_s: 30.0, stopped_after_s: 1.0 }
+        Self { tags: RsiTags::default(), cycle_ms: None, first_timeout_s: 30.0, stopped_after_s: 1.0 }
     }
 }
 
@@ -80,6 +84,8 @@ impl RobotStream for RsiRobot {
 #[derive(Debug, Default)]
 struct Sequence {
     last: Option<(u64, f64)>,
+    /// The IPOC's step, ms: configured, or the smallest seen.
+    step: Option<u64>,
     /// IPOCs skipped recently (a late one that still comes is then not lost).
     missing: VecDeque<u64>,
 }
@@ -92,10 +98,11 @@ enum Verdict {
 fn serve(link: &Link<RobotState>, socket: &UdpSocket, o: &RsiOptions) -> Result<(), String> {
     let start = Instant::now();
     let mut buffer = vec![0u8; MAX_TELEGRAM + 1];
-    let mut seq = Sequence::default();
+    let mut seq = Sequence { step: o.cycle_ms, ..Sequence::default() };
     let mut replies = Latencies::default();
-    let cycle_s = o.cycle_ms as f64 * 1e-3;
     let mut last_seen: Option<Instant> = None;
+    let mut last_delivered = Instant::now();
+    let mut controller: Option<SocketAddr> = None;
     loop {
         if link.stopped() {
             return Ok(());
@@ -136,6 +143,17 @@ fn serve(link: &Link<RobotState>, socket: &UdpSocket, o: &RsiOptions) -> Result<
             link.note(format!("a telegram of more than {MAX_TELEGRAM} bytes (not answered)"));
             continue;
         }
+        // One controller: telegrams from elsewhere (a second sender on the port) are counted, not answered.
+        match controller {
+            Some(c) if c != from => {
+                link.count("foreign_telegrams", 1);
+                if link.report().counts.get("foreign_telegrams") == Some(&1) {
+                    link.note(format!("telegrams from {from} besides the controller at {c}: not answered"));
+                }
+                continue;
+            }
+            _ => {}
+        }
         let telegram = match parse_rob(&buffer[..n], &o.tags) {
             Ok(t) => t,
             Err(e) => {
@@ -144,6 +162,7 @@ fn serve(link: &Link<RobotState>, socket: &UdpSocket, o: &RsiOptions) -> Result<
                 continue;
             }
         };
+        controller = Some(from);
         let reply = format_sen(&o.tags.sensor_type, telegram.ipoc);
         if let Err(e) = socket.send_to(reply.as_bytes(), from) {
             link.count("reply_errors", 1);
@@ -151,7 +170,7 @@ fn serve(link: &Link<RobotState>, socket: &UdpSocket, o: &RsiOptions) -> Result<
         }
         let reply_s = host_now_s() - t_in;
         replies.add(reply_s);
-        if reply_s > cycle_s {
+        if reply_s > seq.step.unwrap_or(4) as f64 * 1e-3 {
             link.count("late_replies", 1);
         }
         let verdict = judge(&mut seq, telegram.ipoc, t_in, o, link);
@@ -167,6 +186,13 @@ fn serve(link: &Link<RobotState>, socket: &UdpSocket, o: &RsiOptions) -> Result<
         }
         let Some(torques_nm) = telegram.torques_nm else {
             link.count("without_torques", 1);
+            if last_delivered.elapsed().as_secs_f64() > o.first_timeout_s {
+                return Err(format!(
+                    "{} s of telegrams without a <{}> element: set the torques' tag (rsi:ADDR?torque=NAME) to \
+                     the element the cell's RSI configuration sends",
+                    o.first_timeout_s, o.tags.torque
+                ));
+            }
             if link.report().counts.get("without_torques") == Some(&1) {
                 link.note(format!(
                     "telegrams carry no <{}> element: set the torques' tag (rsi:ADDR?torque=NAME) to the \
@@ -183,6 +209,7 @@ fn serve(link: &Link<RobotState>, socket: &UdpSocket, o: &RsiOptions) -> Result<
             torques_nm,
             joints_rad: telegram.axes_deg.map(|a| a.map(f64::to_radians)),
         };
+        last_delivered = Instant::now();
         if !link.deliver(state) {
             return Ok(());
         }
@@ -190,7 +217,6 @@ fn serve(link: &Link<RobotState>, socket: &UdpSocket, o: &RsiOptions) -> Result<
 }
 
 fn judge(seq: &mut Sequence, ipoc: u64, t_in: f64, o: &RsiOptions, link: &Link<RobotState>) -> Verdict {
-    let step = o.cycle_ms.max(1);
     let Some((last, last_t)) = seq.last else {
         seq.last = Some((ipoc, t_in));
         return Verdict::New;
@@ -198,6 +224,20 @@ fn judge(seq: &mut Sequence, ipoc: u64, t_in: f64, o: &RsiOptions, link: &Link<R
     if ipoc == last {
         link.count("duplicates", 1);
         return Verdict::Old;
+    }
+    let step = match (o.cycle_ms, seq.step) {
+        (Some(c), _) => c.max(1),
+        (None, Some(s)) if ipoc > last => s.min(ipoc - last),
+        (None, Some(s)) => s,
+        (None, None) => ipoc.saturating_sub(last).max(1),
+    };
+    seq.step = Some(step);
+    // An IPOC far behind the last one: the controller started again.
+    if ipoc + 1000 * step < last {
+        link.count("restarts", 1);
+        link.note(format!("the IPOC went from {last} back to {ipoc}: the controller's RSI started again"));
+        *seq = Sequence { last: Some((ipoc, t_in)), step: o.cycle_ms, missing: VecDeque::new() };
+        return Verdict::New;
     }
     if ipoc < last {
         if let Some(i) = seq.missing.iter().position(|&m| m == ipoc) {
@@ -283,6 +323,36 @@ mod tests {
         );
         assert!(report.times_ms["reply_p50_ms"] < 4.0, "{report:?}");
         assert!(report.notes.iter().any(|n| n.contains("RSI stopped")), "{report:?}");
+    }
+
+    #[test]
+    fn the_cycle_is_learned_from_the_ipocs_and_a_second_sender_is_not_answered() {
+        let options = RsiOptions { stopped_after_s: 0.3, ..RsiOptions::default() };
+        let mut robot = RsiRobot::bind("127.0.0.1:0".parse().unwrap(), "rsi:learn", options).unwrap();
+        let (controller, stray) =
+            (UdpSocket::bind("127.0.0.1:0").unwrap(), UdpSocket::bind("127.0.0.1:0").unwrap());
+        controller.set_read_timeout(Some(std::time::Duration::from_secs(2))).unwrap();
+        let mut reply = [0u8; 1024];
+        // A 12 ms controller: 1036 after 1012 is one lost; 1060 after it none; the stray sender's IPOC is not
+        // taken.
+        for ipoc in [1000, 1012, 1036, 1048] {
+            controller.send_to(&telegram(ipoc), robot.local_addr()).unwrap();
+            controller.recv(&mut reply).unwrap();
+            if ipoc == 1012 {
+                stray.send_to(&telegram(99_999), robot.local_addr()).unwrap();
+            }
+        }
+        let mut seen = Vec::new();
+        while let Some(state) = robot.next_state().unwrap() {
+            seen.push(state.seq);
+        }
+        assert_eq!(seen, [1000, 1012, 1036, 1048]);
+        let report = robot.link_report().unwrap();
+        assert_eq!(
+            (report.counts.get("lost"), report.counts.get("foreign_telegrams")),
+            (Some(&1), Some(&1)),
+            "{report:?}"
+        );
     }
 
     #[test]

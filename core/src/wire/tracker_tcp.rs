@@ -33,11 +33,13 @@ pub struct TrackerTcpOptions {
     pub reconnect_s: f64,
     /// A silence between rows longer than this is counted stale, s (five periods of a 10 Hz tracker).
     pub stale_after_s: f64,
+    /// A silence longer than this ends the stream, s (the tracker stopped measuring).
+    pub silence_s: f64,
 }
 
 impl Default for TrackerTcpOptions {
     fn default() -> Self {
-        Self { connect_timeout_s: 10.0, reconnect_s: 5.0, stale_after_s: 0.5 }
+        Self { connect_timeout_s: 10.0, reconnect_s: 5.0, stale_after_s: 0.5, silence_s: 10.0 }
     }
 }
 
@@ -75,32 +77,44 @@ fn connect(addr: SocketAddr, within_s: f64, link: &Link<TrackerMeasurement>) -> 
     None
 }
 
-/// Reads one line into `line` (without its newline): `Ok(true)` a line, `Ok(false)` the peer closed,
-/// `Err` a broken link. A read timeout keeps what came so far and asks again.
+/// What reading a line gave.
+enum Got {
+    Line,
+    Closed,
+    Silent,
+}
+
+/// Reads one line into `line` (without its newline); `Err` a broken link. A read timeout keeps what came so
+/// far and asks again, up to `silence_s`.
 fn read_line(
     reader: &mut BufReader<TcpStream>,
     line: &mut Vec<u8>,
     link: &Link<TrackerMeasurement>,
-) -> Result<bool, String> {
+    silence_s: f64,
+) -> Result<Got, String> {
+    let start = Instant::now();
     loop {
         if link.stopped() {
-            return Ok(false);
+            return Ok(Got::Closed);
+        }
+        if start.elapsed().as_secs_f64() > silence_s {
+            return Ok(Got::Silent);
         }
         let room = (MAX_LINE + 1).saturating_sub(line.len()) as u64;
         match reader.by_ref().take(room).read_until(b'\n', line) {
-            Ok(0) if line.is_empty() => return Ok(false),
+            Ok(0) if line.is_empty() => return Ok(Got::Closed),
             Ok(_) if line.ends_with(b"\n") => {
                 line.pop();
                 if line.ends_with(b"\r") {
                     line.pop();
                 }
-                return Ok(true);
+                return Ok(Got::Line);
             }
             Ok(_) if line.len() > MAX_LINE => {
                 link.count("oversize", 1);
                 return Err(format!("a line longer than {MAX_LINE} bytes"));
             }
-            Ok(0) => return Ok(false),
+            Ok(0) => return Ok(Got::Closed),
             Ok(_) => {}
             Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => {}
             Err(e) => return Err(e.to_string()),
@@ -125,10 +139,18 @@ fn run(link: &Link<TrackerMeasurement>, addr: SocketAddr, o: &TrackerTcpOptions)
         let mut line = Vec::new();
         let why = loop {
             line.clear();
-            match read_line(&mut reader, &mut line, link) {
-                Ok(true) => {}
-                Ok(false) if link.stopped() => return Ok(()),
-                Ok(false) => break "the bridge closed the connection".to_string(),
+            match read_line(&mut reader, &mut line, link, o.silence_s) {
+                Ok(Got::Line) => {}
+                Ok(Got::Closed) if link.stopped() => return Ok(()),
+                Ok(Got::Closed) => break "the bridge closed the connection".to_string(),
+                Ok(Got::Silent) => {
+                    link.note(format!(
+                        "no row for {} s though the bridge is connected: the stream ended (has the tracker \
+                         stopped measuring?)",
+                        o.silence_s
+                    ));
+                    return Ok(());
+                }
                 Err(e) => break e,
             }
             let t_in = host_now_s();

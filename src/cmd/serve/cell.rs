@@ -37,6 +37,11 @@ impl Cell {
         let _ = self.t0.set(Instant::now());
     }
 
+    /// Whether the clock started.
+    pub fn started(&self) -> bool {
+        self.t0.get().is_some()
+    }
+
     /// The wall time of the twin's zero, once started (waits for it; `None` if the cell stopped first).
     pub fn t0(&self) -> Option<Instant> {
         loop {

@@ -75,6 +75,8 @@ fn connection(mut stream: TcpStream, cell: &Cell, counters: &Counters, closed: &
     let _ = stream.set_nonblocking(false);
     let _ = stream.set_nodelay(true);
     let _ = stream.set_read_timeout(Some(Duration::from_millis(50)));
+    // A client that stops reading does not hold the proxy up.
+    let _ = stream.set_write_timeout(Some(Duration::from_secs(1)));
     let mut framer = Framer::default();
     let mut buffer = [0u8; 4096];
     while !closed.load(Ordering::SeqCst) {

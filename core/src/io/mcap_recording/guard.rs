@@ -1,8 +1,8 @@
 //! A check of a recording's records outside its chunks before the mcap crate parses them: the crate
 //! allocates what a string's or a map's length field says, so a broken length in a header, schema or
 //! channel record would take the process down instead of being an error. Each record's length fields must
-//! fit inside the record. (Records inside chunks are protected by the chunk's CRC, checked before any of
-//! them is parsed.)
+//! fit inside the record. Records inside chunks are protected by the chunk's CRC, checked before any of
+//! them is parsed: a chunk without one is refused.
 
 use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
@@ -28,8 +28,21 @@ pub fn check_records(path: &Path) -> Result<(), String> {
         let length =
             u64::from_le_bytes([head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8]]);
         let body_at = at + 9;
-        // Chunks (their CRC is checked), messages and message indexes (no strings) are skipped over.
-        if matches!(opcode, 0x05..=0x07) || length > crate::limits::MAX_MCAP_RECORD_BYTES as u64 {
+        // A chunk must carry its CRC (the reader checks it before parsing the chunk's records; a chunk with
+        // none would reach the parser unchecked). millpose writes one for every chunk.
+        if opcode == 0x06 && length >= 28 {
+            let mut start = [0u8; 28];
+            if file.read_exact(&mut start).is_err() {
+                return Ok(());
+            }
+            if start[24..28] == [0, 0, 0, 0] {
+                return Err(format!("the chunk at byte {at} has no CRC: its records cannot be checked"));
+            }
+            if file.seek(SeekFrom::Current(i64::try_from(length - 28).unwrap_or(i64::MAX))).is_err() {
+                return Ok(());
+            }
+        } else if matches!(opcode, 0x05..=0x07) || length > crate::limits::MAX_MCAP_RECORD_BYTES as u64 {
+            // Messages and message indexes (no strings) are skipped over, as is what is too long to parse.
             if file.seek(SeekFrom::Current(i64::try_from(length).unwrap_or(i64::MAX))).is_err() {
                 return Ok(());
             }
