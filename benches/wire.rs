@@ -111,6 +111,7 @@ fn phase(
                 let t = RobTelegram {
                     ipoc: u64::from(k) * CYCLE_MS,
                     axes_deg: Some([10.0, -80.0, 100.0, 0.0, 50.0, f64::from(k % 360)]),
+                    setpoint_axes_deg: Some([10.0, -80.0, 100.0, 0.0, 50.0, f64::from(k % 360)]),
                     torques_nm: Some([100.0, 2000.0, -400.0, 20.0, 40.0, 5.0]),
                     cartesian: Some([1500.0, 0.0, 1200.0, 0.0, 90.0, 0.0]),
                     delay: Some(late),

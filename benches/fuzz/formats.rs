@@ -14,7 +14,7 @@ use super::Verdict;
 use super::mutate::Rng;
 use files::{detections, mat, recording, scenario, sweep, target};
 use images::{camera, image};
-use models::{ekf_model, lstm_model, lstm_weights, snfir_model};
+use models::{ekf_model, lstm_model, lstm_weights, model_manifest, snfir_model};
 use wire::{calibration_toml, frames_csv, krl_value, kvp_stream, mcap_recording, rsi_telegram, tracker_row};
 
 /// How a format's inputs are mutated.
@@ -34,7 +34,7 @@ pub type Mutation = fn(&mut Vec<u8>, &mut Rng);
 type Maker = fn(&Path) -> Format;
 
 /// Every format by name.
-const MAKERS: [(&str, Maker); 19] = [
+const MAKERS: [(&str, Maker); 20] = [
     ("mat", mat),
     ("image", image),
     ("camera", camera),
@@ -54,6 +54,7 @@ const MAKERS: [(&str, Maker); 19] = [
     ("mcap-recording", mcap_recording),
     ("ekf-model", ekf_model),
     ("sweep-toml", sweep),
+    ("model-manifest", model_manifest),
 ];
 
 /// The names of all formats.

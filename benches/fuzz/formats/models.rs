@@ -121,3 +121,33 @@ pub(super) fn ekf_model(dir: &Path) -> Format {
         structural: None,
     }
 }
+
+pub(super) fn model_manifest(dir: &Path) -> Format {
+    use millpose_core::correct::MethodName;
+    use millpose_core::correct::ekf::filter::EkfCorrector;
+    use millpose_core::correct::ekf::fit::EkfModel;
+    use millpose_core::correct::model_file::{self, TrainedOn};
+    let path = dir.join("m.model.toml");
+    let model = EkfModel::fit(&samples(600), &millpose_core::correct::ekf::EkfConfig::default())
+        .unwrap_or_else(|e| panic!("{e}"));
+    let trained_on =
+        TrainedOn { dataset: "fuzz".to_string(), process: "milling-1".to_string(), rows: 600, first_row: 0 };
+    model_file::save(&path, MethodName::Ekf, &EkfCorrector::new(model), 0.1, trained_on)
+        .unwrap_or_else(|e| panic!("{e}"));
+    let seed = std::fs::read(&path).unwrap_or_default();
+    Format {
+        name: "model-manifest",
+        kind: Kind::Text,
+        seeds: vec![seed],
+        check: Box::new(move |bytes| {
+            write(&path, bytes);
+            let (manifest, _, mut corrector) = model_file::load(&path).map_err(err)?;
+            assert!(manifest.sample_period_s.is_finite() && manifest.sample_period_s > 0.0);
+            stream(corrector.as_mut());
+            Ok(())
+        }),
+        generate: None,
+        generated_share: 0.0,
+        structural: None,
+    }
+}

@@ -125,7 +125,7 @@ pub fn load(path: &Path) -> Result<(ModelManifest, MethodName, Box<dyn Corrector
     if manifest.inputs != INPUT_NAMES || manifest.units != INPUT_UNITS {
         return Err(bad(format!(
             "trained for the input layout [{}] in {}; this millpose feeds [{}] in {INPUT_UNITS}: train it again",
-            manifest.inputs.join(", "),
+            crate::limits::shown(&manifest.inputs.join(", ")),
             crate::limits::shown(&manifest.units),
             INPUT_NAMES.join(", ")
         )));

@@ -104,13 +104,16 @@ pub const AXES: [&str; 6] = ["A1", "A2", "A3", "A4", "A5", "A6"];
 /// The Cartesian attributes.
 pub const CARTESIAN: [&str; 6] = ["X", "Y", "Z", "A", "B", "C"];
 
-/// What the PC takes from a controller's telegram.
+/// What the PC takes from a controller's telegram (`RIst`, `ASPos` and `Delay` are checked and kept for
+/// the link's report and a user's use; the robot's message carries the actual axes and the torques).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RobTelegram {
     /// The interpolation clock, ms.
     pub ipoc: u64,
     /// The actual axis angles, deg.
     pub axes_deg: Option<[f64; 6]>,
+    /// The set-point axis angles (`ASPos`), deg.
+    pub setpoint_axes_deg: Option<[f64; 6]>,
     /// The torques, N m.
     pub torques_nm: Option<[f64; 6]>,
     /// The actual Cartesian pose (`RIst`: mm, deg).
@@ -136,6 +139,7 @@ pub fn parse_rob(bytes: &[u8], tags: &RsiTags) -> Result<RobTelegram, String> {
     Ok(RobTelegram {
         ipoc: t.ipoc()?,
         axes_deg: t.six(&tags.axes, AXES)?,
+        setpoint_axes_deg: t.six("ASPos", AXES)?,
         torques_nm: t.six(&tags.torque, AXES)?,
         cartesian: t.six("RIst", CARTESIAN)?,
         delay,
@@ -154,6 +158,8 @@ pub fn format_rob(t: &RobTelegram, tags: &RsiTags) -> String {
     }
     if let Some(a) = &t.axes_deg {
         out.push_str(&six(&tags.axes, AXES, a));
+    }
+    if let Some(a) = &t.setpoint_axes_deg {
         out.push_str(&six("ASPos", AXES, a));
     }
     if let Some(q) = &t.torques_nm {
@@ -391,6 +397,7 @@ mod tests {
         let t = parse_rob(KRC4.as_bytes(), &tags).unwrap();
         assert_eq!(t.ipoc, 4_208_209);
         assert_eq!(t.axes_deg.unwrap(), [7.45, -72.66, 95.1, 0.0, 60.0, 0.0]);
+        assert_eq!(t.setpoint_axes_deg, t.axes_deg);
         assert_eq!(t.torques_nm.unwrap(), [-210.4, 1893.0, -512.0, 12.5, 40.25, -3.0]);
         assert_eq!(t.cartesian.unwrap()[0], 1200.5);
         assert_eq!(t.delay, Some(2));

@@ -275,6 +275,7 @@ mod tests {
         let t = RobTelegram {
             ipoc,
             axes_deg: Some([1.0, -90.0, 90.0, 0.0, 45.0, ipoc as f64]),
+            setpoint_axes_deg: None,
             torques_nm: Some([10.0, 2000.0, -300.0, 5.0, 20.0, 1.0]),
             cartesian: None,
             delay: Some(0),

@@ -84,6 +84,7 @@ impl RsiController {
             let telegram = RobTelegram {
                 ipoc,
                 axes_deg: state.joints_rad.map(|j| j.map(f64::to_degrees)),
+                setpoint_axes_deg: state.joints_rad.map(|j| j.map(f64::to_degrees)),
                 torques_nm: Some(state.torques_nm),
                 cartesian: None,
                 delay: Some(c.late_replies),
