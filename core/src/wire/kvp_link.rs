@@ -19,7 +19,7 @@ use std::net::{SocketAddr, TcpStream};
 use std::time::{Duration, Instant};
 
 use super::kvp::{Answer, Framer, PING, Request};
-use super::pump::{Link, POLL, Pump};
+use super::pump::{Link, Pump};
 use super::{Latencies, krl};
 use crate::clock::host_now_s;
 use crate::recording::JOINTS;
@@ -84,16 +84,8 @@ struct Session {
 }
 
 fn connect(addr: SocketAddr, within_s: f64, link: &Link<RobotState>) -> Option<Session> {
-    let start = Instant::now();
-    while !link.stopped() && start.elapsed().as_secs_f64() < within_s {
-        if let Ok(stream) = TcpStream::connect_timeout(&addr, Duration::from_millis(500)) {
-            let _ = stream.set_nodelay(true);
-            let _ = stream.set_read_timeout(Some(POLL));
-            return Some(Session { stream, framer: Framer::default(), next_id: 1 });
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    None
+    let stream = link.connect_tcp(addr, within_s)?;
+    Some(Session { stream, framer: Framer::default(), next_id: 1 })
 }
 
 fn run(link: &Link<RobotState>, addr: SocketAddr, options: &KvpOptions) -> Result<(), String> {

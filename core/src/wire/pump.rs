@@ -48,6 +48,21 @@ impl<T> Link<T> {
         self.shared.stop.load(Ordering::Relaxed)
     }
 
+    /// Connects to `addr`, trying again every 0.1 s for `within_s` (or until asked to stop); the stream
+    /// reads with [`POLL`] as its timeout.
+    pub fn connect_tcp(&self, addr: std::net::SocketAddr, within_s: f64) -> Option<std::net::TcpStream> {
+        let start = std::time::Instant::now();
+        while !self.stopped() && start.elapsed().as_secs_f64() < within_s {
+            if let Ok(stream) = std::net::TcpStream::connect_timeout(&addr, Duration::from_millis(500)) {
+                let _ = stream.set_nodelay(true);
+                let _ = stream.set_read_timeout(Some(POLL));
+                return Some(stream);
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        None
+    }
+
     /// Adds `n` to the counter `name`.
     pub fn count(&self, name: &str, n: u64) {
         *self.report().counts.entry(name.to_string()).or_default() += n;

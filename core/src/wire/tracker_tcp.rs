@@ -14,9 +14,9 @@
 
 use std::io::{BufRead, BufReader, Read};
 use std::net::{SocketAddr, TcpStream};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
-use super::pump::{Link, POLL, Pump};
+use super::pump::{Link, Pump};
 use crate::clock::host_now_s;
 use crate::sources::tracker_csv::{HEADER, parse_row};
 use crate::sources::{LinkReport, TrackerMeasurement, TrackerStatus, TrackerStream};
@@ -65,17 +65,6 @@ impl TrackerStream for TcpTracker {
     }
 }
 
-fn connect(addr: SocketAddr, within_s: f64, link: &Link<TrackerMeasurement>) -> Option<TcpStream> {
-    let start = Instant::now();
-    while !link.stopped() && start.elapsed().as_secs_f64() < within_s {
-        if let Ok(stream) = TcpStream::connect_timeout(&addr, Duration::from_millis(500)) {
-            let _ = stream.set_read_timeout(Some(POLL));
-            return Some(stream);
-        }
-        std::thread::sleep(Duration::from_millis(100));
-    }
-    None
-}
 
 /// What reading a line gave.
 enum Got {
@@ -123,7 +112,7 @@ fn read_line(
 }
 
 fn run(link: &Link<TrackerMeasurement>, addr: SocketAddr, o: &TrackerTcpOptions) -> Result<(), String> {
-    let Some(mut stream) = connect(addr, o.connect_timeout_s, link) else {
+    let Some(mut stream) = link.connect_tcp(addr, o.connect_timeout_s) else {
         if link.stopped() {
             return Ok(());
         }
@@ -187,7 +176,7 @@ fn run(link: &Link<TrackerMeasurement>, addr: SocketAddr, o: &TrackerTcpOptions)
         };
         link.count("disconnects", 1);
         link.note(format!("at {:.3} s (host): {why}", host_now_s()));
-        match connect(addr, o.reconnect_s, link) {
+        match link.connect_tcp(addr, o.reconnect_s) {
             Some(s) => {
                 stream = s;
                 link.count("reconnects", 1);
@@ -223,7 +212,7 @@ mod tests {
             s.write_all(text.as_bytes()).unwrap();
             drop(s);
             let (mut s, _) = listener.accept().unwrap();
-            std::thread::sleep(Duration::from_millis(600));
+            std::thread::sleep(std::time::Duration::from_millis(600));
             s.write_all(format!("{}{}", row(3), "9".repeat(MAX_LINE + 10)).as_bytes()).unwrap();
         });
         let options = TrackerTcpOptions { reconnect_s: 0.5, ..TrackerTcpOptions::default() };
