@@ -26,7 +26,8 @@ use crate::rerun_log::track::TrackLog;
 /// (`fb_from_tool` as x_mm, y_mm, z_mm, roll_deg, pitch_deg, yaw_deg), `model_step`, `covariance_mm_deg`
 /// (the LM pose's: position mm and rotation vector deg, fixed base frame), `reprojection_rms_px`, `stale`
 /// (`robot_s`: how old the torques were) and `latency_ms` (detect, pose, correct, total from the frame's
-/// arrival). The model steps on its training period (0.1 s); frames between steps are corrected on a copy
+/// arrival). The model steps on its training period (0.1 s; a frame up to half a frame interval early
+/// counts); frames between steps are corrected on a copy
 /// of its state. When processing falls behind a `--realtime` camera the oldest frames are dropped and
 /// counted (at most 2 wait); an unpaced replay loses nothing. The summary at the end (frames, drops, stale
 /// inputs, latency p50/p99/max per stage, and what each device link counted) goes to stderr, or stdout

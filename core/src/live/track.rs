@@ -21,6 +21,9 @@ pub struct LiveCorrector {
     corrector: Box<dyn Corrector>,
     period_s: f64,
     next_step_s: Option<f64>,
+    /// The last frame's time and the intervals between the last few frames, s.
+    last_s: Option<f64>,
+    intervals: std::collections::VecDeque<f64>,
 }
 
 impl std::fmt::Debug for LiveCorrector {
@@ -35,7 +38,22 @@ impl std::fmt::Debug for LiveCorrector {
 impl LiveCorrector {
     /// `corrector` stepping every `period_s`.
     pub fn new(corrector: Box<dyn Corrector>, period_s: f64) -> Self {
-        Self { corrector, period_s, next_step_s: None }
+        Self {
+            corrector,
+            period_s,
+            next_step_s: None,
+            last_s: None,
+            intervals: std::collections::VecDeque::new(),
+        }
+    }
+
+    /// How early a frame may come and still be the step's: half the camera's frame interval (the shortest of
+    /// the last eight, so a gap does not widen it), at least [`ARRIVAL_TOLERANCE_S`], at most half the
+    /// period. A frame jittered by a millisecond or two on a slow camera still steps the model on time.
+    fn tolerance_s(&self) -> f64 {
+        let frame = self.intervals.iter().copied().fold(f64::INFINITY, f64::min);
+        let half = if frame.is_finite() { 0.5 * frame } else { 0.0 };
+        half.clamp(ARRIVAL_TOLERANCE_S, (0.5 * self.period_s).max(ARRIVAL_TOLERANCE_S))
     }
 
     /// The model's period, s.
@@ -45,8 +63,18 @@ impl LiveCorrector {
 
     /// The corrected pose of a measurement at `time_s`, and whether it was a step.
     pub fn correct(&mut self, time_s: f64, measurement: &Measurement) -> (XyzRpy, bool) {
+        if let Some(last) = self.last_s
+            && time_s > last
+        {
+            self.intervals.push_back(time_s - last);
+            if self.intervals.len() > 8 {
+                self.intervals.pop_front();
+            }
+        }
+        self.last_s = Some(time_s);
+        let tolerance = self.tolerance_s();
         match self.next_step_s {
-            Some(next) if time_s + ARRIVAL_TOLERANCE_S < next => {
+            Some(next) if time_s + tolerance < next => {
                 (self.corrector.clone_box().correct(measurement), false)
             }
             _ => {
@@ -302,5 +330,11 @@ mod tests {
         assert!(live.correct(0.45, &m).1);
         let mut lm = LiveCorrector::new(Box::new(LmOnly), 0.1);
         assert!(lm.correct(0.0, &m).1);
+        // A 10 Hz camera whose frames arrive up to 3 ms early or late: every frame is a step.
+        let mut slow = LiveCorrector::new(Box::new(Counter(0)), 0.1);
+        let jitter = [0.0, -0.003, 0.002, -0.0015, 0.003, -0.002, 0.0, -0.003];
+        for (k, j) in jitter.iter().enumerate() {
+            assert!(slow.correct(k as f64 * 0.1 + j, &m).1, "frame {k}");
+        }
     }
 }

@@ -65,7 +65,6 @@ impl TrackerStream for TcpTracker {
     }
 }
 
-
 /// What reading a line gave.
 enum Got {
     Line,
