@@ -72,6 +72,9 @@ pub struct RobotState {
     pub torques_nm: [f64; JOINTS],
     /// Joint angles a1..a6, rad, where the source has them.
     pub joints_rad: Option<[f64; JOINTS]>,
+    /// The flange's pose as the controller reports it, where the source has it (RSI's `RIst`,
+    /// KukaVarProxy's `$POS_ACT`): X, Y, Z in mm and KUKA's A, B, C in deg, in the robot's base frame.
+    pub flange_mm_deg: Option<[f64; 6]>,
 }
 
 /// The robot controller's messages in time order.

@@ -201,6 +201,7 @@ pub(super) fn mcap_recording(dir: &Path) -> Format {
                 device_time_s: t,
                 torques_nm: [1.0; 6],
                 joints_rad: Some([0.1; 6]),
+                flange_mm_deg: None,
             };
             let m = TrackerMeasurement {
                 meas_id: k,

@@ -238,6 +238,7 @@ mod tests {
                 device_time_s: 0.0,
                 torques_nm: [i as f64; 6],
                 joints_rad: None,
+                flange_mm_deg: Some([1200.0, 0.0, 1500.0, 0.0, 90.0, 0.0]),
             };
             recorder.robot(&state).unwrap();
         }
@@ -252,7 +253,8 @@ mod tests {
         assert_eq!((n, camera.truncated()), (frames, None));
         assert_eq!(read_calibration(&path, "r").unwrap().0.camera, calibration.camera);
         let mut robot = McapRobot::open(&path, "r").unwrap();
-        assert_eq!(robot.next_state().unwrap().map(|s| s.torques_nm[0]), Some(0.0));
+        let first = robot.next_state().unwrap().unwrap();
+        assert_eq!((first.torques_nm[0], first.flange_mm_deg.map(|f| f[4])), (0.0, Some(90.0)));
 
         // Cut in the middle: what was before the cut still reads.
         let bytes = std::fs::read(&path).unwrap();

@@ -70,6 +70,7 @@ impl RobotStream for DatasetTorques {
             device_time_s: t,
             torques_nm: *row,
             joints_rad: None,
+            flange_mm_deg: None,
         };
         self.next += 1;
         Ok(Some(state))

@@ -1,13 +1,15 @@
-//! `kvp:HOST[:PORT]`: the robot's joint angles and torques read through KukaVarProxy ([`super::kvp`]) in a
-//! loop, as fast as the proxy answers.
+//! `kvp:HOST[:PORT]`: the robot's joint angles, flange pose and torques read through KukaVarProxy
+//! ([`super::kvp`]) in a loop, as fast as the proxy answers.
 //!
 //! Rounds start at most every [`KvpOptions::period_s`] (4 ms by default: the controller's interpolation
 //! cycle, faster than which its values do not change; a real proxy takes longer than that to answer, so the
-//! loop runs as fast as it answers). Each round sends its reads at once (pipelined; the answers are matched by id): `$AXIS_ACT` (deg) and
-//! `$TORQUE_AXIS_ACT` (N m; read whole as an axis structure, or, where the controller answers that with an
-//! error or a number, as `$TORQUE_AXIS_ACT[1]` .. `[6]`). A round's message is stamped with the host time of
-//! the torques' answer (`time_s`); the proxy carries no controller time, so `device_time_s` is the middle of
-//! request and answer. A keep-alive read ([`super::kvp::PING`]) goes out with the round once a second.
+//! loop runs as fast as it answers). Each round sends its reads at once (pipelined; the answers are matched
+//! by id): `$AXIS_ACT` (deg), `$POS_ACT` (the flange's pose: X, Y, Z mm, A, B, C deg; left out where the
+//! read fails) and `$TORQUE_AXIS_ACT` (N m; read whole as an axis structure, or, where the controller
+//! answers that with an error or a number, as `$TORQUE_AXIS_ACT[1]` .. `[6]`). A round's message is stamped
+//! with the host time of the torques' answer (`time_s`); the proxy carries no controller time, so
+//! `device_time_s` is the middle of request and answer. A keep-alive read ([`super::kvp::PING`]) goes out
+//! with the round once a second.
 //!
 //! Counters: `rounds`, `failed_reads` (the proxy answered with status 0), `unanswered_rounds` (no torques in the round: none delivered), `timeouts` (no answer within
 //! [`KvpOptions::answer_timeout_s`]), `disconnects`, `reconnects`, `malformed` (an answer that breaks the
@@ -114,7 +116,7 @@ fn run(link: &Link<RobotState>, addr: SocketAddr, options: &KvpOptions) -> Resul
         round_start = Instant::now();
         let ping = last_ping.elapsed() >= Duration::from_secs(1);
         match round(&mut session, mode, ping, options, link) {
-            Ok(Round::State { torques, joints_deg, t_request, t_answer }) => {
+            Ok(Round::State { torques, joints_deg, flange_mm_deg, t_request, t_answer }) => {
                 if ping {
                     last_ping = Instant::now();
                     link.count("pings", 1);
@@ -128,6 +130,7 @@ fn run(link: &Link<RobotState>, addr: SocketAddr, options: &KvpOptions) -> Resul
                     device_time_s: 0.5 * (t_request + t_answer),
                     torques_nm: torques,
                     joints_rad,
+                    flange_mm_deg,
                 };
                 seq += 1;
                 last_state = Instant::now();
@@ -180,6 +183,7 @@ enum Round {
     State {
         torques: [f64; JOINTS],
         joints_deg: Option<[f64; JOINTS]>,
+        flange_mm_deg: Option<[f64; 6]>,
         t_request: f64,
         t_answer: f64,
     },
@@ -202,7 +206,9 @@ fn round(
     options: &KvpOptions,
     link: &Link<RobotState>,
 ) -> Result<Round, Broken> {
-    let mut names = vec!["$AXIS_ACT".to_string()];
+    // $AXIS_ACT, $POS_ACT, then the torques (whole or by axis), then the keep-alive.
+    const TORQUES_AT: usize = 2;
+    let mut names = vec!["$AXIS_ACT".to_string(), "$POS_ACT".to_string()];
     match mode {
         TorqueRead::Whole => names.push("$TORQUE_AXIS_ACT".to_string()),
         TorqueRead::ByAxis => names.extend((1..=JOINTS).map(|i| format!("$TORQUE_AXIS_ACT[{i}]"))),
@@ -266,10 +272,27 @@ fn round(
         .as_ref()
         .map(|v| krl::axes(v).map_err(|e| Broken::Failed(format!("$AXIS_ACT: {e}"))))
         .transpose()?;
+    // $POS_ACT: X, Y, Z, A, B, C of the E6POS structure (a controller that fails the read leaves it out).
+    let flange_mm_deg = match value(1)? {
+        Some(v) => {
+            let mut out = [0.0; 6];
+            for (x, name) in out.iter_mut().zip(["X", "Y", "Z", "A", "B", "C"]) {
+                *x = v.field(name).and_then(krl::KrlValue::number).filter(|x| x.is_finite()).ok_or_else(
+                    || {
+                        Broken::Failed(format!(
+                            "$POS_ACT has no number {name} (expected {{E6POS: X .., C ..}})"
+                        ))
+                    },
+                )?;
+            }
+            Some(out)
+        }
+        None => None,
+    };
     let (torques, t_answer) = match mode {
         TorqueRead::Whole => {
-            let t = answers[1].1;
-            match value(1)? {
+            let t = answers[TORQUES_AT].1;
+            match value(TORQUES_AT)? {
                 Some(v @ krl::KrlValue::Struct { .. }) => {
                     (krl::axes(&v).map_err(|e| Broken::Failed(format!("$TORQUE_AXIS_ACT: {e}")))?, t)
                 }
@@ -282,7 +305,7 @@ fn round(
         TorqueRead::ByAxis => {
             let mut torques = [0.0; JOINTS];
             for (j, t) in torques.iter_mut().enumerate() {
-                match value(1 + j)? {
+                match value(TORQUES_AT + j)? {
                     Some(v) => {
                         *t = v.number().ok_or_else(|| {
                             Broken::Failed(format!("$TORQUE_AXIS_ACT[{}] is not a number", j + 1))
@@ -291,10 +314,10 @@ fn round(
                     None => return Ok(Round::Unanswered),
                 }
             }
-            (torques, answers[JOINTS].1)
+            (torques, answers[TORQUES_AT + JOINTS - 1].1)
         }
     };
-    Ok(Round::State { torques, joints_deg, t_request, t_answer })
+    Ok(Round::State { torques, joints_deg, flange_mm_deg, t_request, t_answer })
 }
 
 #[cfg(test)]
@@ -327,6 +350,11 @@ mod tests {
                                 (krl::format_axes("E6AXIS", &[0.0, -90.0, 90.0, 0.0, 0.0, 0.0], 6), true)
                             }
                             "$TORQUE_AXIS_ACT" => (String::new(), false),
+                            "$POS_ACT" => (
+                                "{E6POS: X 1200.5, Y -3.0, Z 1500.0, A 0.0, B 90.0, C 0.0, S 6, T 27}"
+                                    .to_string(),
+                                true,
+                            ),
                             "PING" => ("PONG".to_string(), true),
                             n => (format!("{}.5", connection * 100 + n.as_bytes()[17] as usize - 48), true),
                         };
@@ -352,6 +380,7 @@ mod tests {
         assert!(states.len() >= 6, "{}", states.len());
         assert_eq!(states[0].torques_nm, [1.5, 2.5, 3.5, 4.5, 5.5, 6.5]);
         assert!((states[0].joints_rad.unwrap()[1] + std::f64::consts::FRAC_PI_2).abs() < 1e-9);
+        assert_eq!(states[0].flange_mm_deg, Some([1200.5, -3.0, 1500.0, 0.0, 90.0, 0.0]));
         assert!(states.iter().any(|s| s.torques_nm[0] == 101.5), "the second connection's values");
         assert!(states.windows(2).all(|w| w[1].time_s >= w[0].time_s && w[1].seq == w[0].seq + 1));
         assert!(states.iter().all(|s| s.device_time_s <= s.time_s));

@@ -208,6 +208,7 @@ fn serve(link: &Link<RobotState>, socket: &UdpSocket, o: &RsiOptions) -> Result<
             device_time_s: telegram.ipoc as f64 * 1e-3,
             torques_nm,
             joints_rad: telegram.axes_deg.map(|a| a.map(f64::to_radians)),
+            flange_mm_deg: telegram.cartesian,
         };
         last_delivered = Instant::now();
         if !link.deliver(state) {

@@ -196,6 +196,7 @@ impl RobotStream for FedRobot<'_> {
             device_time_s: s.time_secs,
             torques_nm: s.torques_nm,
             joints_rad: Some(s.joints_rad),
+            flange_mm_deg: None,
         }))
     }
 }

@@ -1,7 +1,8 @@
 //! The KukaVarProxy emulator: a TCP server that answers reads of the twin's variables with the proxy's
 //! framing ([`millpose_core::wire::kvp`]): `$AXIS_ACT` (deg), `$TORQUE_AXIS_ACT` whole and
-//! `$TORQUE_AXIS_ACT[1]`..`[6]` (N m), `PING`; anything else, and every write, fails (status 0), as an
-//! unknown variable does on the proxy. Each connection is served on its own thread.
+//! `$TORQUE_AXIS_ACT[1]`..`[6]` (N m), `$POS_ACT` where the robot's messages carry the flange's pose (the
+//! twin's do not: it fails), `PING`; anything else, and every write, fails (status 0), as an unknown
+//! variable does on the proxy. Each connection is served on its own thread.
 
 use std::io::{Read, Write};
 use std::net::{TcpListener, TcpStream};
@@ -126,6 +127,12 @@ fn value(name: &str, cell: &Cell) -> Option<String> {
     match name.to_ascii_uppercase().as_str() {
         "$AXIS_ACT" => Some(format_axes("E6AXIS", &state.joints_rad?.map(f64::to_degrees), 6)),
         "$TORQUE_AXIS_ACT" => Some(format_axes("E6AXIS", &state.torques_nm, 6)),
+        "$POS_ACT" => state.flange_mm_deg.map(|f| {
+            format!(
+                "{{E6POS: X {}, Y {}, Z {}, A {}, B {}, C {}, S 6, T 27}}",
+                f[0], f[1], f[2], f[3], f[4], f[5]
+            )
+        }),
         other => {
             let index: usize = other.strip_prefix("$TORQUE_AXIS_ACT[")?.strip_suffix(']')?.parse().ok()?;
             let torque = state.torques_nm.get(index.checked_sub(1)?)?;

@@ -72,6 +72,10 @@ pub struct RobotMessage {
     pub torques_nm: [f64; 6],
     /// Joint angles a1..a6, deg, where the source has them.
     pub joints_deg: Option<[f64; 6]>,
+    /// The flange's pose as the controller reports it (X, Y, Z mm, A, B, C deg), where the source has it
+    /// (absent from recordings made before it existed).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub flange_mm_deg: Option<[f64; 6]>,
 }
 
 /// `/tracker/pose`'s message.
@@ -185,7 +189,7 @@ pub(super) fn schemas() -> [(&'static str, &'static str, String); 5] {
             schema(
                 "millpose.RobotState",
                 &format!(
-                    r#""seq":{INT},{stamps},"torques_nm":{six},"joints_deg":{{"type":["array","null"],"items":{{"type":"number"}}}}"#
+                    r#""seq":{INT},{stamps},"torques_nm":{six},"joints_deg":{{"type":["array","null"],"items":{{"type":"number"}}}},"flange_mm_deg":{{"type":["array","null"],"items":{{"type":"number"}}}}"#
                 ),
             ),
         ),
@@ -220,6 +224,7 @@ pub fn robot_message(state: &RobotState) -> RobotMessage {
         host_ts_ns: nanoseconds(state.time_s),
         torques_nm: state.torques_nm,
         joints_deg: state.joints_rad.map(|j| j.map(f64::to_degrees)),
+        flange_mm_deg: state.flange_mm_deg,
     }
 }
 

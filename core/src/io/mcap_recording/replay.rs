@@ -279,7 +279,9 @@ impl RobotStream for McapRobot {
 /// A `/robot/state` message's state (checked).
 fn robot_state(name: &str, data: &[u8]) -> Result<RobotState> {
     let m: RobotMessage = decode(name, ROBOT_TOPIC, data)?;
-    if let Some(v) = m.torques_nm.iter().chain(m.joints_deg.iter().flatten()).find(|v| !v.is_finite()) {
+    let values =
+        m.torques_nm.iter().chain(m.joints_deg.iter().flatten()).chain(m.flange_mm_deg.iter().flatten());
+    if let Some(v) = values.clone().find(|v| !v.is_finite()) {
         return Err(Error::source(name, format!("robot message {}: value {v}", m.seq)));
     }
     Ok(RobotState {
@@ -288,6 +290,7 @@ fn robot_state(name: &str, data: &[u8]) -> Result<RobotState> {
         device_time_s: seconds(m.device_ts_ns),
         torques_nm: m.torques_nm,
         joints_rad: m.joints_deg.map(|j| j.map(f64::to_radians)),
+        flange_mm_deg: m.flange_mm_deg,
     })
 }
 
