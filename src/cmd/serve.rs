@@ -25,33 +25,43 @@ use millpose_sim::twin::{FedRobot, FedTrackerStream, SampleFeed, Twin};
 use cell::Cell;
 use faults::Faults;
 
-/// Serve the twin as a robot cell on the network, in real time, for the live adapters to read.
-///
-/// The scenario's cell runs on the wall clock (its time 0 when serving starts) and its devices speak
-/// their protocols:
-///
-///   --rsi ADDR       a KRC4's RSI: a <Rob> telegram every cycle to the PC at ADDR (where `record --robot
-///                    rsi:ADDR` listens), with the twin's axis angles (AIPos) and torques (GearTorque); it
-///                    waits each cycle for the reply and stops at --rsi-timeout late replies in a row;
-///   --kvp ADDR       a KukaVarProxy server: $AXIS_ACT, $TORQUE_AXIS_ACT (whole or [1]..[6]), PING;
-///   --tracker ADDR   the tracker bridge: tracker CSV rows over TCP, one per measurement;
-///   --frames DIR     the camera: each frame written as DIR/frame_NNNNNN.png and a row of DIR/frames.csv as
-///                    it is rendered (read it with `--camera folder:DIR?follow`), and DIR/calibration.toml,
-///                    the cell's calibration as `run` writes it.
-///
-/// Listeners bind to 127.0.0.1 unless --bind says otherwise (ADDR may be a bare port). Host times are the
-/// host's monotonic clock, shared by every process on the machine.
-///
-/// Faults (--faults): loss=P, late=P, duplicate=P, reorder=P per RSI telegram; camera_drop=P per frame;
-/// malformed@T (an extra telegram that is no XML), disconnect@T (the KukaVarProxy and tracker connections
-/// are dropped); seed=N. The summary says what was injected; the readers' link reports count it.
-///
-/// Example:
-///   millpose record --camera 'folder:/tmp/cell?follow' --robot rsi:127.0.0.1:49152 --tracker tcp:127.0.0.1:7001 \
-///       --calibration /tmp/cell/calibration.toml --duration 30 --out cell.mcap &
-///   millpose serve scenarios/milling-1.toml --duration 32 --rsi 127.0.0.1:49152 --tracker 7001 --frames /tmp/cell
+/// `serve --help`: the devices, the faults and an example (kept out of the doc comment, which rustdoc would
+/// read as Markdown).
+const LONG_ABOUT: &str = "Serve the twin as a robot cell on the network, in real time, for the live adapters.
+
+The scenario's cell runs on the wall clock (its time 0 when the camera's first frame is
+rendered) and its devices speak their protocols:
+
+  --rsi ADDR      a KRC4's RSI: a Rob telegram every cycle to the PC at ADDR (where
+                  `record --robot rsi:ADDR` listens) with the twin's axis angles (AIPos)
+                  and torques (GearTorque); it waits each cycle for the reply and stops
+                  at --rsi-timeout late replies in a row, as the ETHERNET object does
+  --kvp ADDR      a KukaVarProxy: $AXIS_ACT, $TORQUE_AXIS_ACT (whole or by axis), PING
+  --tracker ADDR  the tracker bridge: tracker CSV rows over TCP, one per measurement
+  --frames DIR    the camera: DIR/frame_NNNNNN.png and a row of DIR/frames.csv as each
+                  frame is rendered (read it with --camera 'folder:DIR?follow'), and
+                  DIR/calibration.toml, the cell's calibration as `run` writes it
+
+Listeners bind to 127.0.0.1 unless --bind says otherwise (ADDR may be a bare port).
+Host times are the host's monotonic clock, shared by every process on the machine.
+Start the reader first: it waits for the devices.
+
+Faults (--faults, comma-separated): loss=P, late=P, duplicate=P, reorder=P per RSI
+telegram; camera_drop=P per frame; malformed@T (an extra telegram that is no XML);
+disconnect@T (the KukaVarProxy and tracker connections are dropped); seed=N. The
+summary says what was injected; the readers' link reports count it (docs/wire.md).
+
+Example:
+  millpose run scenarios/milling-1.toml --duration 32 --method lm --out runs/cal
+  millpose record --camera 'folder:/tmp/cell?follow' --robot rsi:127.0.0.1:49152 \\
+      --tracker tcp:127.0.0.1:7001 --calibration runs/cal/calibration.toml \\
+      --out cell.mcap &
+  millpose serve scenarios/milling-1.toml --duration 32 --rsi 127.0.0.1:49152 \\
+      --tracker 7001 --frames /tmp/cell --faults loss=0.01,disconnect@10";
+
+/// Serve the twin as a robot cell on the network, in real time (`--help` says how: `LONG_ABOUT`).
 #[derive(clap::Args, Debug)]
-#[command(verbatim_doc_comment)]
+#[command(about = "Serve the twin as a robot cell on the network, in real time", long_about = LONG_ABOUT)]
 pub struct ServeArgs {
     /// The scenario whose cell is served.
     pub scenario: PathBuf,
