@@ -167,6 +167,9 @@ fn serve_record_export_train_track_on_the_wire() {
     let doc: serde_json::Value =
         serde_json::from_str(&ok(&["export", s(&rec), "--out", s(&export), "--json"])).unwrap();
     let rows = doc["stats"]["rows"].as_u64().unwrap();
+    // 20 s at 10 Hz is 200 rows (201 with both ends); the export starts once every stream has delivered,
+    // and the injected camera drops hold an LM pose: up to 2 s of the start may go.
+    eprintln!("export: {rows} rows");
     assert!((180..=201).contains(&rows), "{doc}");
     let model = d.join("models/m1.model.toml");
     ok(&["train", "--dataset", s(&export), "--process", "milling-1", "--method", "ekf", "--out", s(&model)]);
@@ -212,6 +215,7 @@ fn serve_record_export_train_track_on_the_wire() {
         count(proxy, "reconnects") >= 1 && serve2["kvp"]["disconnected"].as_u64().unwrap() >= 1,
         "{proxy} {serve2}"
     );
+    // 10 s of rounds at most every 4 ms is 2 500; a tenth of that would be a proxy link that stalls.
     assert!(count(proxy, "rounds") > 1000, "{proxy}");
 
     // The same frames tracked in process: the LM poses bit for bit; the corrections differ by when the
@@ -235,6 +239,7 @@ fn serve_record_export_train_track_on_the_wire() {
     ]);
     let (wire, inproc) = (track_lines(&wire_track), track_lines(&twin_track));
     let common: Vec<u64> = inproc.keys().copied().filter(|k| wire.contains_key(k)).collect();
+    // 100 frames of a 10 Hz camera in 10 s, less the few the followed folder may miss at its end.
     assert!(common.len() >= 90, "{} frames in common", common.len());
     // The frames' arrival on the wire jitters by a millisecond or two, which decides, while the EKF settles
     // (its first second), which frames step it; after that the two agree to what the torques' read time
@@ -261,7 +266,7 @@ fn serve_record_export_train_track_on_the_wire() {
         early.0, early.2, late.0, late.1, late.2
     );
     assert!(late.2 >= 75, "{} corrected frames in common after the first 1.5 s", late.2);
-    // Measured 0.065 / 0.114 and 0.114 / 0.218 mm (RMS / p95) in two runs on the 2-core VM.
+    // Measured RMS 0.06-0.13 mm, p95 0.11-0.26 mm in four runs on the 2-core VM; the bound leaves twice that.
     assert!(late.0 < 0.3 && late.1 < 0.6, "the wire's corrections differ by {late:?} mm (RMS, p95)");
 }
 

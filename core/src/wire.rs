@@ -108,41 +108,39 @@ pub fn open_camera(uri: &SourceUri) -> crate::Result<Box<dyn crate::sources::Cam
     let timeout_s = uri.number_option("timeout_s", 5.0)?;
     let name = uri.path.to_string_lossy().to_string();
     let name = (name != "first").then_some(name);
-    genicam_camera(GenicamSetup { name, size, offset, mono12, fps, exposure_us, timeout_s }, uri)
+    genicam_camera(GenicamOptions { name, size, offset, mono12, fps, exposure_us, timeout_s }, uri)
 }
 
-/// What `genicam:` asks of the camera (the feature's options, checked without it).
-#[allow(dead_code, reason = "read only with the genicam feature")]
-struct GenicamSetup {
-    name: Option<String>,
-    size: Option<(usize, usize)>,
-    offset: Option<(usize, usize)>,
-    mono12: bool,
-    fps: Option<f64>,
-    exposure_us: Option<f64>,
-    timeout_s: f64,
+/// How a GenICam camera is set up (`genicam:`'s options, checked with or without the feature).
+#[derive(Clone, Debug, Default)]
+pub struct GenicamOptions {
+    /// The device id, or `None` for the first camera.
+    pub name: Option<String>,
+    /// The region's size, pixels, where set.
+    pub size: Option<(usize, usize)>,
+    /// The region's corner, pixels (centred on the sensor when absent).
+    pub offset: Option<(usize, usize)>,
+    /// Mono12 instead of Mono8.
+    pub mono12: bool,
+    /// The frame rate, Hz, where set.
+    pub fps: Option<f64>,
+    /// The exposure, us, where set.
+    pub exposure_us: Option<f64>,
+    /// The silence after which the stream ends, s.
+    pub timeout_s: f64,
 }
 
 #[cfg(feature = "genicam")]
 fn genicam_camera(
-    s: GenicamSetup,
+    options: GenicamOptions,
     uri: &SourceUri,
 ) -> crate::Result<Box<dyn crate::sources::CameraSource + Send>> {
-    let options = genicam::GenicamOptions {
-        name: s.name,
-        size: s.size,
-        offset: s.offset,
-        mono12: s.mono12,
-        fps: s.fps,
-        exposure_us: s.exposure_us,
-        timeout_s: s.timeout_s,
-    };
     Ok(Box::new(genicam::GenicamCamera::open(options, &uri.text)?))
 }
 
 #[cfg(not(feature = "genicam"))]
 fn genicam_camera(
-    _: GenicamSetup,
+    _: GenicamOptions,
     uri: &SourceUri,
 ) -> crate::Result<Box<dyn crate::sources::CameraSource + Send>> {
     Err(crate::Error::source(

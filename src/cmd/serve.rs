@@ -16,7 +16,7 @@ use serde::Serialize;
 
 use millpose_core::clock::host_now_ns;
 use millpose_core::progress::NoProgress;
-use millpose_core::sources::folder::FRAMES_CSV;
+use millpose_core::sources::folder::{self, FRAMES_CSV};
 use millpose_core::sources::{CameraSource, RobotStream, TrackerStream, nanoseconds};
 use millpose_core::wire::rsi::RsiTags;
 use millpose_sim::scenario::Scenario;
@@ -339,7 +339,7 @@ fn write_frames(
         .append(true)
         .open(&csv_path)
         .with_context(|| format!("creating {}", csv_path.display()))?;
-    csv.write_all(b"index,device_ts_ns,host_ts_ns,exposure_us,file\n")?;
+    csv.write_all(format!("{}\n", folder::HEADER_WITH_FILE).as_bytes())?;
     csv.flush()?;
     let mut last_index: Option<usize> = None;
     let mut first = true;
@@ -362,16 +362,15 @@ fn write_frames(
             counts.dropped += 1;
             continue;
         }
-        let file = format!("frame_{:06}.png", frame.index);
+        let file = folder::frame_file(frame.index);
         let partial = dir.join(format!(".{file}.partial"));
         frame.image.save_png(&partial).with_context(|| format!("writing {}", partial.display()))?;
         std::fs::rename(&partial, dir.join(&file)).with_context(|| format!("writing {file}"))?;
-        let row = format!(
-            "{},{},{},{},{file}\n",
+        let row = folder::frames_csv_row(
             frame.index,
             nanoseconds(frame.device_time_s),
             host_ts_ns,
-            frame.exposure_us
+            frame.exposure_us,
         );
         csv.write_all(row.as_bytes())?;
         csv.flush()?;

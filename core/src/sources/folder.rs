@@ -206,10 +206,9 @@ impl CameraSource for FollowedFolder {
                 let bad = |reason: String| Error::source(&self.name, format!("{FRAMES_CSV}: {reason}"));
                 let Some(header) = &self.header else {
                     let h: Vec<String> = line.split(',').map(|s| s.trim().to_string()).collect();
-                    if h != ["index", "device_ts_ns", "host_ts_ns", "exposure_us", "file"] {
+                    if !h.iter().map(String::as_str).eq(HEADER_WITH_FILE.split(',')) {
                         return Err(bad(format!(
-                            "header {}: a followed folder's rows must name their file \
-                             (index,device_ts_ns,host_ts_ns,exposure_us,file)",
+                            "header {}: a followed folder's rows must name their file ({HEADER_WITH_FILE})",
                             crate::limits::shown(&line)
                         )));
                     }
@@ -305,12 +304,25 @@ impl CameraSource for FolderCamera {
     }
 }
 
+/// The header of a `frames.csv` whose rows name their files (without its newline).
+pub const HEADER_WITH_FILE: &str = "index,device_ts_ns,host_ts_ns,exposure_us,file";
+
+/// The file name a frame of `index` is saved as by `frames_csv`'s writers (`serve`, tests, converters).
+pub fn frame_file(index: usize) -> String {
+    format!("frame_{index:06}.png")
+}
+
+/// One row of a `frames.csv` with the file column, for the frame saved as [`frame_file`] (with its newline).
+pub fn frames_csv_row(index: usize, device_ts_ns: i64, host_ts_ns: i64, exposure_us: f64) -> String {
+    format!("{index},{device_ts_ns},{host_ts_ns},{exposure_us},{}\n", frame_file(index))
+}
+
 /// Writes `frames.csv` rows for frames saved as `frame_{index:06}.png` (what `record`'s tests and users'
 /// converters write): the header, then one line per frame.
 pub fn frames_csv(frames: &[(usize, i64, i64, f64)]) -> String {
-    let mut out = String::from("index,device_ts_ns,host_ts_ns,exposure_us,file\n");
+    let mut out = format!("{HEADER_WITH_FILE}\n");
     for (index, device, host, exposure) in frames {
-        out.push_str(&format!("{index},{device},{host},{exposure},frame_{index:06}.png\n"));
+        out.push_str(&frames_csv_row(*index, *device, *host, *exposure));
     }
     out
 }

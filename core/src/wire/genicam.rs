@@ -16,29 +16,11 @@
 
 use aravis::prelude::*;
 
+use super::GenicamOptions;
 use super::pump::{Link, Pump};
 use crate::clock::host_now_s;
 use crate::image::GrayImage;
 use crate::sources::{CameraFrame, CameraSource, LinkReport};
-
-/// How the camera is set up.
-#[derive(Clone, Debug, Default)]
-pub struct GenicamOptions {
-    /// The device id, or `None` for the first camera.
-    pub name: Option<String>,
-    /// The region's size, pixels, where set.
-    pub size: Option<(usize, usize)>,
-    /// The region's corner, pixels (centred on the sensor when absent).
-    pub offset: Option<(usize, usize)>,
-    /// Mono12 instead of Mono8.
-    pub mono12: bool,
-    /// The frame rate, Hz, where set.
-    pub fps: Option<f64>,
-    /// The exposure, us, where set.
-    pub exposure_us: Option<f64>,
-    /// The silence after which the stream ends, s.
-    pub timeout_s: f64,
-}
 
 /// A GenICam camera's frames.
 pub struct GenicamCamera {

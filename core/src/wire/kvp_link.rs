@@ -20,9 +20,9 @@ use std::io::{Read, Write};
 use std::net::{SocketAddr, TcpStream};
 use std::time::{Duration, Instant};
 
+use super::krl;
 use super::kvp::{Answer, Framer, PING, Request};
 use super::pump::{Link, Pump};
-use super::{Latencies, krl};
 use crate::clock::host_now_s;
 use crate::recording::JOINTS;
 use crate::sources::{LinkReport, RobotState, RobotStream};
@@ -102,7 +102,6 @@ fn run(link: &Link<RobotState>, addr: SocketAddr, options: &KvpOptions) -> Resul
         ));
     };
     let mut mode = TorqueRead::Whole;
-    let mut times = Latencies::default();
     let mut seq = 0u64;
     let mut last_ping = Instant::now();
     let period = Duration::from_secs_f64(options.period_s);
@@ -121,7 +120,7 @@ fn run(link: &Link<RobotState>, addr: SocketAddr, options: &KvpOptions) -> Resul
                     last_ping = Instant::now();
                     link.count("pings", 1);
                 }
-                times.add(t_answer - t_request);
+                link.time("round_trip", t_answer - t_request);
                 link.count("rounds", 1);
                 let joints_rad = joints_deg.map(|j| j.map(f64::to_radians));
                 let state = RobotState {
@@ -134,7 +133,6 @@ fn run(link: &Link<RobotState>, addr: SocketAddr, options: &KvpOptions) -> Resul
                 };
                 seq += 1;
                 last_state = Instant::now();
-                times.report_into("round_trip", &mut link.report().times_ms);
                 if !link.deliver(state) {
                     return Ok(());
                 }
@@ -208,17 +206,26 @@ fn round(
 ) -> Result<Round, Broken> {
     // $AXIS_ACT, $POS_ACT, then the torques (whole or by axis), then the keep-alive.
     const TORQUES_AT: usize = 2;
-    let mut names = vec!["$AXIS_ACT".to_string(), "$POS_ACT".to_string()];
-    match mode {
-        TorqueRead::Whole => names.push("$TORQUE_AXIS_ACT".to_string()),
-        TorqueRead::ByAxis => names.extend((1..=JOINTS).map(|i| format!("$TORQUE_AXIS_ACT[{i}]"))),
-    }
-    if ping {
-        names.push(PING.to_string());
-    }
+    const WHOLE: [&str; 4] = ["$AXIS_ACT", "$POS_ACT", "$TORQUE_AXIS_ACT", PING];
+    const BY_AXIS: [&str; 9] = [
+        "$AXIS_ACT",
+        "$POS_ACT",
+        "$TORQUE_AXIS_ACT[1]",
+        "$TORQUE_AXIS_ACT[2]",
+        "$TORQUE_AXIS_ACT[3]",
+        "$TORQUE_AXIS_ACT[4]",
+        "$TORQUE_AXIS_ACT[5]",
+        "$TORQUE_AXIS_ACT[6]",
+        PING,
+    ];
+    let all: &[&str] = match mode {
+        TorqueRead::Whole => &WHOLE,
+        TorqueRead::ByAxis => &BY_AXIS,
+    };
+    let names = &all[..all.len() - usize::from(!ping)];
     let mut ids = Vec::with_capacity(names.len());
     let mut bytes = Vec::new();
-    for name in &names {
+    for name in names {
         let request = Request::read(s.next_id, name);
         ids.push(s.next_id);
         s.next_id = s.next_id.wrapping_add(1);
@@ -377,6 +384,7 @@ mod tests {
         while let Some(s) = robot.next_state().unwrap() {
             states.push(s);
         }
+        // The first connection's 30 answers make at least 3 rounds, the second's 40 at least 4.
         assert!(states.len() >= 6, "{}", states.len());
         assert_eq!(states[0].torques_nm, [1.5, 2.5, 3.5, 4.5, 5.5, 6.5]);
         assert!((states[0].joints_rad.unwrap()[1] + std::f64::consts::FRAC_PI_2).abs() < 1e-9);

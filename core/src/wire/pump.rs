@@ -21,6 +21,8 @@ enum Event<T> {
 struct Shared {
     stop: AtomicBool,
     report: Mutex<LinkReport>,
+    /// Times by name, summarised into the report's `times_ms` when it is read (not on every message).
+    times: Mutex<std::collections::BTreeMap<&'static str, super::Latencies>>,
 }
 
 /// The link thread's side: deliver messages, count, note, and look whether to stop.
@@ -61,6 +63,17 @@ impl<T> Link<T> {
             std::thread::sleep(Duration::from_millis(100));
         }
         None
+    }
+
+    /// Adds one time (s) to the times `name` (reported as `name_p50_ms` .. `name_max_ms`).
+    pub fn time(&self, name: &'static str, seconds: f64) {
+        self.shared
+            .times
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .entry(name)
+            .or_default()
+            .add(seconds);
     }
 
     /// Adds `n` to the counter `name`.
@@ -107,7 +120,11 @@ impl<T: Send + 'static> Pump<T> {
     ) -> crate::Result<Self> {
         let (tx, rx) = std::sync::mpsc::sync_channel(capacity.max(1));
         let report = LinkReport { source: name.to_string(), ..LinkReport::default() };
-        let shared = Arc::new(Shared { stop: AtomicBool::new(false), report: Mutex::new(report) });
+        let shared = Arc::new(Shared {
+            stop: AtomicBool::new(false),
+            report: Mutex::new(report),
+            times: Mutex::new(std::collections::BTreeMap::new()),
+        });
         let link = Link { shared: shared.clone(), tx };
         let thread = std::thread::Builder::new()
             .name(format!("link {}", name.chars().take(20).collect::<String>()))
@@ -150,7 +167,13 @@ impl<T: Send + 'static> Pump<T> {
 
     /// What the link counted so far.
     pub fn report(&self) -> LinkReport {
-        self.shared.report.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone()
+        let mut report = self.shared.report.lock().unwrap_or_else(std::sync::PoisonError::into_inner).clone();
+        for (name, times) in
+            self.shared.times.lock().unwrap_or_else(std::sync::PoisonError::into_inner).iter()
+        {
+            times.report_into(name, &mut report.times_ms);
+        }
+        report
     }
 }
 

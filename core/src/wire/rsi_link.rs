@@ -20,7 +20,6 @@ use std::collections::VecDeque;
 use std::net::{SocketAddr, UdpSocket};
 use std::time::Instant;
 
-use super::Latencies;
 use super::pump::{Link, POLL, Pump};
 use super::rsi::{MAX_TELEGRAM, RsiTags, format_sen, parse_rob};
 use crate::clock::host_now_s;
@@ -99,7 +98,6 @@ fn serve(link: &Link<RobotState>, socket: &UdpSocket, o: &RsiOptions) -> Result<
     let start = Instant::now();
     let mut buffer = vec![0u8; MAX_TELEGRAM + 1];
     let mut seq = Sequence { step: o.cycle_ms, ..Sequence::default() };
-    let mut replies = Latencies::default();
     let mut last_seen: Option<Instant> = None;
     let mut last_delivered = Instant::now();
     let mut controller: Option<SocketAddr> = None;
@@ -169,17 +167,13 @@ fn serve(link: &Link<RobotState>, socket: &UdpSocket, o: &RsiOptions) -> Result<
             link.note(format!("the reply to IPOC {} could not be sent: {e}", telegram.ipoc));
         }
         let reply_s = host_now_s() - t_in;
-        replies.add(reply_s);
+        link.time("reply", reply_s);
         if reply_s > seq.step.unwrap_or(4) as f64 * 1e-3 {
             link.count("late_replies", 1);
         }
         let verdict = judge(&mut seq, telegram.ipoc, t_in, o, link);
-        {
-            let mut report = link.report();
-            replies.report_into("reply", &mut report.times_ms);
-            if let Some(d) = telegram.delay {
-                report.counts.insert("controller_delay".to_string(), d);
-            }
+        if let Some(d) = telegram.delay {
+            link.set("controller_delay", d);
         }
         if matches!(verdict, Verdict::Old) {
             continue;
