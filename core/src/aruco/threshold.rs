@@ -8,7 +8,11 @@
 //!   pixel's tile (k chosen so the square is about the requested window), one value per tile: a grid a
 //!   sixteenth the size of the image, built with one pass and an integral image of the grid.
 //!
-//! Every per-pixel loop is a straight pass over contiguous rows, so the compiler vectorises them.
+//! - The limit a dark pixel's 3 x 3 sum must stay below is an integer per tile (the sums are integers, so
+//!   `sum < limit` and `sum < ceil(limit)` agree), so the per-pixel comparison runs on 16-bit lanes.
+//!
+//! Every per-pixel loop is a straight pass over contiguous rows of equal length, so the compiler vectorises
+//! them (compiled for AVX2 too, picked at run time).
 
 use crate::image::GrayView;
 
@@ -22,11 +26,16 @@ pub struct AdaptiveThreshold {
     integral: Vec<u32>,
     /// Per tile column: 9 / (pixel columns of its window).
     inverse_columns: Vec<f32>,
-    /// Per tile: 9 x (local mean - offset), the limit of a dark pixel's 3 x 3 sum.
-    limits: Vec<f32>,
+    /// Per tile: the least integer at or above 9 x (local mean - offset), the limit of a dark pixel's
+    /// 3 x 3 sum, clamped to `0..=MAX_SUM9 + 1`.
+    limits: Vec<i16>,
     /// The limits of the current tile row, one per pixel.
-    row_limits: Vec<f32>,
+    row_limits: Vec<i16>,
     rows3: Vec<u16>,
+    /// Per tile column: the first and one past the last tile column of its window.
+    window_columns: Vec<(u32, u32)>,
+    /// The current tile row's window sums per column prefix (a row of the integral image, differenced).
+    column_sums: Vec<u32>,
 }
 
 impl AdaptiveThreshold {
@@ -47,13 +56,15 @@ impl AdaptiveThreshold {
         self.rows3.clear();
         self.rows3.resize(w, 0);
         for y in 0..h {
-            for (acc, &p) in self.rows3.iter_mut().zip(image.row(y)) {
-                *acc += u16::from(p);
-            }
+            accumulate(&mut self.rows3, image.row(y));
             if y % TILE == TILE - 1 || y == h - 1 {
                 let sums = &mut self.tile_sums[(y / TILE) * tw..(y / TILE + 1) * tw];
-                for (sum, chunk) in sums.iter_mut().zip(self.rows3.chunks(TILE)) {
-                    *sum = chunk.iter().map(|&v| u32::from(v)).sum();
+                let full = w / TILE;
+                for (sum, c) in sums[..full].iter_mut().zip(self.rows3.chunks_exact(TILE)) {
+                    *sum = u32::from(c[0]) + u32::from(c[1]) + u32::from(c[2]) + u32::from(c[3]);
+                }
+                if full < tw {
+                    sums[full] = self.rows3[full * TILE..].iter().map(|&v| u32::from(v)).sum();
                 }
                 self.rows3.fill(0);
             }
@@ -63,11 +74,13 @@ impl AdaptiveThreshold {
         self.integral.clear();
         self.integral.resize(stride * (th + 1), 0);
         for ty in 0..th {
+            let (done, rest) = self.integral.split_at_mut((ty + 1) * stride);
+            let (above, row) = (&done[ty * stride..], &mut rest[..stride]);
+            let sums = &self.tile_sums[ty * tw..(ty + 1) * tw];
             let mut running = 0u32;
-            for tx in 0..tw {
-                running = running.wrapping_add(self.tile_sums[ty * tw + tx]);
-                let above = self.integral[ty * stride + tx + 1];
-                self.integral[(ty + 1) * stride + tx + 1] = above.wrapping_add(running);
+            for ((out, &above), &sum) in row[1..].iter_mut().zip(&above[1..]).zip(sums) {
+                running = running.wrapping_add(sum);
+                *out = above.wrapping_add(running);
             }
         }
         // Per tile: 9 x (the mean over the surrounding (2k+1)^2 tiles, over the pixels they cover) - 9 x
@@ -80,8 +93,14 @@ impl AdaptiveThreshold {
         };
         self.inverse_columns.clear();
         self.inverse_columns.extend((0..tw).map(|tx| 9.0 / extent(tx, tw, w)));
+        // Each tile's window columns: its first and one past its last tile column.
+        self.window_columns.clear();
+        self.window_columns
+            .extend((0..tw).map(|tx| (tx.saturating_sub(k) as u32, (tx + k + 1).min(tw) as u32)));
+        self.column_sums.clear();
+        self.column_sums.resize(stride, 0);
         self.limits.clear();
-        self.limits.resize(tw * th, 0.0);
+        self.limits.resize(tw * th, 0);
         let bias = 9.0 * offset as f32;
         for ty in 0..th {
             let (y0, y1) = (ty.saturating_sub(k), (ty + k + 1).min(th));
@@ -90,39 +109,76 @@ impl AdaptiveThreshold {
                 &self.integral[y0 * stride..(y0 + 1) * stride],
                 &self.integral[y1 * stride..(y1 + 1) * stride],
             );
-            for tx in 0..tw {
-                let (x0, x1) = (tx.saturating_sub(k), (tx + k + 1).min(tw));
-                let sum = bottom[x1].wrapping_sub(top[x1]).wrapping_sub(bottom[x0]).wrapping_add(top[x0]);
-                self.limits[ty * tw + tx] = sum as f32 * inverse_rows * self.inverse_columns[tx] - bias;
+            // The window's rows summed per column prefix, then differenced between its column ends.
+            for ((sum, &b), &t) in self.column_sums.iter_mut().zip(bottom).zip(top) {
+                *sum = b.wrapping_sub(t);
+            }
+            let limits = &mut self.limits[ty * tw..(ty + 1) * tw];
+            for ((limit, &(x0, x1)), &inverse_columns) in
+                limits.iter_mut().zip(&self.window_columns).zip(&self.inverse_columns)
+            {
+                let sum = self.column_sums[x1 as usize].wrapping_sub(self.column_sums[x0 as usize]);
+                *limit = integer_limit(sum as f32 * inverse_rows * inverse_columns - bias);
             }
         }
         // Vertical 3-sums of the current row (the edge row repeated at the image border).
         self.row_limits.clear();
-        self.row_limits.resize(w, 0.0);
+        self.row_limits.resize(w, 0);
         for y in 0..h {
             if y % TILE == 0 {
                 let limits = &self.limits[(y / TILE) * tw..(y / TILE + 1) * tw];
-                for (chunk, &limit) in self.row_limits.chunks_mut(TILE).zip(limits) {
+                let full = w / TILE;
+                for (chunk, &limit) in self.row_limits.chunks_exact_mut(TILE).zip(limits) {
                     chunk.fill(limit);
+                }
+                if full < tw {
+                    self.row_limits[full * TILE..].fill(limits[full]);
                 }
             }
             let (above, below) = (image.row(y.saturating_sub(1)), image.row((y + 1).min(h - 1)));
-            let centre = image.row(y);
-            for (((s, &a), &c), &b) in self.rows3.iter_mut().zip(above).zip(centre).zip(below) {
-                *s = u16::from(a) + u16::from(c) + u16::from(b);
-            }
+            vertical_sums(above, image.row(y), below, &mut self.rows3);
             classify_row(&self.rows3, &self.row_limits, &mut out[y * w..(y + 1) * w]);
         }
     }
 }
 
+/// The largest 3 x 3 sum of 8-bit pixels.
+const MAX_SUM9: i16 = 9 * 255;
+
+/// The least integer at or above `limit`, clamped to `0..=MAX_SUM9 + 1` (no 3 x 3 sum is below 0, every one
+/// is below `MAX_SUM9 + 1`). For the non-negative values left after the clamp, truncation is the floor.
+fn integer_limit(limit: f32) -> i16 {
+    let limit = limit.clamp(0.0, f32::from(MAX_SUM9 + 1));
+    let floor = limit as i16;
+    if f32::from(floor) < limit { floor + 1 } else { floor }
+}
+
+/// Adds a row of pixels into the column sums of the current tile row.
+#[multiversion::multiversion(targets("x86_64+avx2"))]
+fn accumulate(sums: &mut [u16], row: &[u8]) {
+    let row = &row[..sums.len()];
+    for x in 0..sums.len() {
+        sums[x] += u16::from(row[x]);
+    }
+}
+
+/// The vertical 3-sums of a row: `out[x] = above[x] + centre[x] + below[x]`.
+#[multiversion::multiversion(targets("x86_64+avx2"))]
+fn vertical_sums(above: &[u8], centre: &[u8], below: &[u8], out: &mut [u16]) {
+    let n = out.len();
+    let (above, centre, below) = (&above[..n], &centre[..n], &below[..n]);
+    for x in 0..n {
+        out[x] = u16::from(above[x]) + u16::from(centre[x]) + u16::from(below[x]);
+    }
+}
+
 /// One row: 3 x 3 sums from the vertical 3-sums (edge columns repeated) against the per-pixel limits.
 #[multiversion::multiversion(targets("x86_64+avx2"))]
-fn classify_row(rows3: &[u16], limits: &[f32], out: &mut [u8]) {
+fn classify_row(rows3: &[u16], limits: &[i16], out: &mut [u8]) {
     let w = rows3.len();
     let at = |x: usize, left: usize, right: usize| {
-        let sum = u32::from(rows3[left]) + u32::from(rows3[x]) + u32::from(rows3[right]);
-        u8::from((sum as f32) < limits[x])
+        let sum = rows3[left] + rows3[x] + rows3[right];
+        u8::from((sum as i16) < limits[x])
     };
     if w < 3 {
         for x in 0..w {
@@ -132,11 +188,12 @@ fn classify_row(rows3: &[u16], limits: &[f32], out: &mut [u8]) {
     }
     out[0] = at(0, 0, 1);
     out[w - 1] = at(w - 1, w - 2, w - 1);
-    let (left, centre, right) = (&rows3[..w - 2], &rows3[1..w - 1], &rows3[2..]);
-    for ((((o, &a), &b), &c), &limit) in
-        out[1..w - 1].iter_mut().zip(left).zip(centre).zip(right).zip(&limits[1..w - 1])
-    {
-        *o = u8::from(((u32::from(a) + u32::from(b) + u32::from(c)) as f32) < limit);
+    // Sums of at most MAX_SUM9 fit 16 bits, signed or not.
+    let n = w - 2;
+    let (left, centre, right) = (&rows3[..n], &rows3[1..n + 1], &rows3[2..n + 2]);
+    let (limits, out) = (&limits[1..n + 1], &mut out[1..n + 1]);
+    for x in 0..n {
+        out[x] = u8::from(((left[x] + centre[x] + right[x]) as i16) < limits[x]);
     }
 }
 
