@@ -85,15 +85,21 @@ impl Distortion {
     /// The undistorted normalised coordinates whose distortion is `distorted`, by Newton's method from
     /// `distorted` itself; `None` if it does not converge (far outside the calibrated field).
     pub fn remove(&self, distorted: &Vector2<f64>) -> Option<Vector2<f64>> {
+        self.remove_from(distorted, distorted)
+    }
+
+    /// [`remove`](Self::remove) by Newton's method from `start` (a nearby point's undistorted coordinates
+    /// shifted by the same step: one or two iterations fewer).
+    pub fn remove_from(&self, distorted: &Vector2<f64>, start: &Vector2<f64>) -> Option<Vector2<f64>> {
         if self.is_zero() {
             return Some(*distorted);
         }
-        let mut p = *distorted;
+        let mut p = *start;
         for _ in 0..UNDISTORT_ITERATIONS {
             let (d, j) = self.apply_with_jacobian(&p);
             let step = j.try_inverse()? * (distorted - d);
             p += step;
-            if step.norm() < UNDISTORT_TOLERANCE {
+            if step.norm_squared() < UNDISTORT_TOLERANCE * UNDISTORT_TOLERANCE {
                 return Some(p);
             }
         }
@@ -201,6 +207,14 @@ impl Camera {
     /// intrinsics would see. `None` where undistortion does not converge.
     pub fn undistort_pixel(&self, uv: &Point2<f64>) -> Option<Point2<f64>> {
         let n = self.unproject(uv)?;
+        Some(Point2::new(self.fx * n.x + self.skew * n.y + self.cx, self.fy * n.y + self.cy))
+    }
+
+    /// [`undistort_pixel`](Self::undistort_pixel) from a guess of the ideal pixel (e.g. `uv` moved by a
+    /// neighbouring pixel's correction): the same point to within the iteration's tolerance, sooner.
+    pub fn undistort_pixel_from(&self, uv: &Point2<f64>, guess: &Point2<f64>) -> Option<Point2<f64>> {
+        let start = self.distorted_from_pixel(guess);
+        let n = self.distortion.remove_from(&self.distorted_from_pixel(uv), &start)?;
         Some(Point2::new(self.fx * n.x + self.skew * n.y + self.cx, self.fy * n.y + self.cy))
     }
 

@@ -49,6 +49,66 @@ impl<'a> GrayView<'a> {
         if !(x >= 0.0 && y >= 0.0 && x <= w - 1.0 && y <= h - 1.0) {
             return None;
         }
+        Some(self.bilinear(x, y))
+    }
+
+    /// Bilinear samples at `n` points spaced `step` along `direction` about `base`
+    /// (`base + direction * (j * step + offset)`, j = 0..n), appended to `out`, each the value of
+    /// [`sample`](Self::sample) there; `false` (and `out` unchanged) if any point is outside. The points lie on
+    /// a segment, so checking its ends checks them all (each coordinate is monotonic in j, rounding too).
+    pub fn sample_line(
+        &self,
+        base: (f64, f64),
+        direction: (f64, f64),
+        (step, offset): (f64, f64),
+        n: usize,
+        out: &mut Vec<f64>,
+    ) -> bool {
+        let at = |j: usize| {
+            let t = j as f64 * step + offset;
+            (base.0 + direction.0 * t, base.1 + direction.1 * t)
+        };
+        let inside = |(x, y): (f64, f64)| {
+            x >= 0.0 && y >= 0.0 && x <= self.width as f64 - 1.0 && y <= self.height as f64 - 1.0
+        };
+        if n == 0 {
+            return true;
+        }
+        if !inside(at(0)) || !inside(at(n - 1)) {
+            return false;
+        }
+        out.reserve(n);
+        if !self.fast_bilinear() {
+            out.extend((0..n).map(|j| {
+                let (x, y) = at(j);
+                self.bilinear(x, y)
+            }));
+            return true;
+        }
+        // The loop of `bilinear`'s fast path with everything it reads in locals (`out`'s writes could
+        // otherwise alias them) and j counted in f64 (exact), so `at(j)` is the same value.
+        let (bx, by, dx, dy) = (base.0, base.1, direction.0, direction.1);
+        let (xmax, ymax, stride, data) =
+            (self.width as u32 - 2, self.height as u32 - 2, self.stride, self.data);
+        let first = out.len();
+        out.resize(first + n, 0.0);
+        sample_affine(data, stride, (xmax, ymax), [bx, by, dx, dy, step, offset], &mut out[first..]);
+        true
+    }
+
+    /// Whether [`bilinear_at`] applies: at least 2 x 2 pixels, sides that fit 31 bits.
+    fn fast_bilinear(&self) -> bool {
+        const FAST_BELOW: usize = 1 << 31;
+        self.width >= 2 && self.height >= 2 && self.width < FAST_BELOW && self.height < FAST_BELOW
+    }
+
+    /// The bilinear sample at `(x, y)` inside `[0, w-1] x [0, h-1]`.
+    #[inline]
+    fn bilinear(&self, x: f64, y: f64) -> f64 {
+        if self.fast_bilinear() {
+            let (xmax, ymax) = (self.width as u32 - 2, self.height as u32 - 2);
+            return bilinear_at(self.data, self.stride, xmax, ymax, x, y);
+        }
         // Truncation is the floor for the non-negative coordinates checked above (and avoids a libm call
         // on targets without SSE4.1).
         let x0 = (x as usize).min(self.width.saturating_sub(2));
@@ -58,7 +118,36 @@ impl<'a> GrayView<'a> {
         let at = |xx: usize, yy: usize| f64::from(self.data[yy * self.stride + xx]);
         let top = at(x0, y0) * (1.0 - fx) + at(x1, y0) * fx;
         let bottom = at(x0, y1) * (1.0 - fx) + at(x1, y1) * fx;
-        Some(top * (1.0 - fy) + bottom * fy)
+        top * (1.0 - fy) + bottom * fy
+    }
+}
+
+/// The bilinear sample at `(x, y)` inside an image of at least 2 x 2 pixels, `xmax` and `ymax` its width and
+/// height less 2: the value of the general formula, with one bounds check and 32-bit conversions (the four
+/// pixels are one slice; x0, y0 are at most `xmax`, `ymax`).
+#[inline(always)]
+fn bilinear_at(data: &[u8], stride: usize, xmax: u32, ymax: u32, x: f64, y: f64) -> f64 {
+    let x0 = (x as u32).min(xmax);
+    let y0 = (y as u32).min(ymax);
+    let (fx, fy) = (x - f64::from(x0), y - f64::from(y0));
+    let i = y0 as usize * stride + x0 as usize;
+    let block = &data[i..i + stride + 2];
+    let top = f64::from(block[0]) * (1.0 - fx) + f64::from(block[1]) * fx;
+    let bottom = f64::from(block[stride]) * (1.0 - fx) + f64::from(block[stride + 1]) * fx;
+    top * (1.0 - fy) + bottom * fy
+}
+
+/// [`GrayView::sample_line`]'s loop (compiled for AVX2 too: fewer instructions a sample, the same values, as
+/// nothing is fused).
+#[multiversion::multiversion(targets("x86_64+avx2"))]
+fn sample_affine(data: &[u8], stride: usize, (xmax, ymax): (u32, u32), line: [f64; 6], out: &mut [f64]) {
+    let [bx, by, dx, dy, step, offset] = line;
+    let mut j = 0.0f64;
+    for value in out {
+        let t = j * step + offset;
+        let (x, y) = (bx + dx * t, by + dy * t);
+        *value = bilinear_at(data, stride, xmax, ymax, x, y);
+        j += 1.0;
     }
 }
 

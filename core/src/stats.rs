@@ -11,13 +11,13 @@ pub fn quantile_linear(values: &[f64], q: f64) -> f64 {
     values[below] * (1.0 - weight) + values[above] * weight
 }
 
-/// The `q` quantile (nearest rank) of `values`, which it sorts; `None` if empty.
+/// The `q` quantile (nearest rank) of `values`, which it reorders (a selection, not a sort); `None` if empty.
 pub fn quantile_nearest_rank(values: &mut [f64], q: f64) -> Option<f64> {
     if values.is_empty() {
         return None;
     }
-    values.sort_unstable_by(f64::total_cmp);
-    Some(values[((values.len() - 1) as f64 * q + 0.5) as usize])
+    let rank = (((values.len() - 1) as f64 * q + 0.5) as usize).min(values.len() - 1);
+    Some(*values.select_nth_unstable_by(rank, f64::total_cmp).1)
 }
 
 /// The median of `values`, which it sorts: the mean of the two middle values for an even count, NaN for

@@ -49,18 +49,37 @@ pub fn fit_quad(
     let points: &[Vector2<f64>] = scratch;
     let p = |i: usize| points[i];
     let centroid = points.iter().fold(Vector2::zeros(), |acc, q| acc + q) / n as f64;
+    // The last of equally far points, as `Iterator::max_by` would pick.
     let farthest_from = |q: Vector2<f64>| {
-        (0..n).max_by(|&a, &b| (p(a) - q).norm_squared().total_cmp(&(p(b) - q).norm_squared()))
+        let (mut best, mut index) = (f64::NEG_INFINITY, 0);
+        for (i, point) in points.iter().enumerate() {
+            let d = (point - q).norm_squared();
+            if d >= best {
+                (best, index) = (d, i);
+            }
+        }
+        index
     };
-    let i0 = farthest_from(centroid)?;
-    let i2 = farthest_from(p(i0))?;
+    let i0 = farthest_from(centroid);
+    let i2 = farthest_from(p(i0));
     let diagonal = p(i2) - p(i0);
     let side = |i: usize| {
         let d = p(i) - p(i0);
         diagonal.x * d.y - diagonal.y * d.x
     };
-    let i1 = (0..n).max_by(|&a, &b| side(a).total_cmp(&side(b)))?;
-    let i3 = (0..n).min_by(|&a, &b| side(a).total_cmp(&side(b)))?;
+    // The farthest on the positive side (the last of equals) and on the negative side (the first of equals),
+    // as `max_by` and `min_by` pick; where either is zero the contour is rejected below, whichever it is.
+    let (mut i1, mut i3) = (0, 0);
+    let (mut most, mut least) = (f64::NEG_INFINITY, f64::INFINITY);
+    for i in 0..n {
+        let s = side(i);
+        if s >= most {
+            (most, i1) = (s, i);
+        }
+        if s < least {
+            (least, i3) = (s, i);
+        }
+    }
     if side(i1) <= 0.0 || side(i3) >= 0.0 {
         return None; // degenerate: all points on one side of the diagonal
     }

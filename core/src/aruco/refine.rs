@@ -195,6 +195,9 @@ impl Refiner {
         let mut count = 0usize;
         for k in 0..4 {
             self.points.clear();
+            // Ideal minus distorted pixel of the edge's previous point: the next one's undistortion starts
+            // there (neighbouring points are a few pixels apart).
+            let mut correction = Vector2::zeros();
             for i in 0..self.edge_points.len() {
                 let point = self.edge_points[i];
                 if point.edge != k {
@@ -204,7 +207,11 @@ impl Refiner {
                 if let Some(offset) = self.edge_offset(&point, half_widths[k], dark, light, config) {
                     let p = point.base + normals[k] * offset;
                     let p = match camera {
-                        Some(c) => c.undistort_pixel(&p)?,
+                        Some(c) => {
+                            let ideal = c.undistort_pixel_from(&p, &(p + correction))?;
+                            correction = ideal - p;
+                            ideal
+                        }
                         None => p,
                     };
                     self.points.push(p);

@@ -37,8 +37,8 @@ pub fn fit_line(points: &mut Vec<Point2<f64>>, residuals: &mut Vec<f64>) -> Opti
     };
     residuals.clear();
     residuals.extend(points.iter().map(|p| distance(p, &line)));
-    residuals.sort_unstable_by(f64::total_cmp);
-    let sigma = 1.4826 * residuals[residuals.len() / 2];
+    let middle = residuals.len() / 2;
+    let sigma = 1.4826 * *residuals.select_nth_unstable_by(middle, f64::total_cmp).1;
     let limit = (3.0 * sigma).max(0.1);
     points.retain(|p| distance(p, &line) <= limit);
     if points.len() >= 3 {

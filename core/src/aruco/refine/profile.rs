@@ -30,15 +30,10 @@ impl Refiner {
             let t = config.end_margin + (1.0 - 2.0 * config.end_margin) * (i as f64 + 0.5) / n as f64;
             let base = a + (b - a) * t;
             let offset = self.profiles.len();
-            for j in 0..samples {
-                let p = base + normal * (j as f64 * step - half_width);
-                match image.sample(p.x, p.y) {
-                    Some(v) => self.profiles.push(v),
-                    None => {
-                        self.profiles.truncate(offset);
-                        continue 'points;
-                    }
-                }
+            let along = (step, -half_width);
+            if !image.sample_line((base.x, base.y), (normal.x, normal.y), along, samples, &mut self.profiles)
+            {
+                continue 'points;
             }
             let profile = &self.profiles[offset..];
             // The steepest rise, in the inner part of the profile (the coarse quad is within a pixel or so
@@ -163,9 +158,13 @@ impl Refiner {
             return Some(centre);
         }
         let level = |v: f64| ((v - dark) / (light - dark)).clamp(0.0, 1.0);
+        // The trapezoids' sum, each sample's level computed once.
         let mut area = 0.0;
-        for j in a..b {
-            area += 0.5 * (level(profile[j]) + level(profile[j + 1])) * step;
+        let mut left = level(profile[a]);
+        for &v in &profile[a + 1..=b] {
+            let right = level(v);
+            area += 0.5 * (left + right) * step;
+            left = right;
         }
         let estimate = start + b as f64 * step - area;
         Some(if (estimate - centre).abs() <= 0.25 { estimate } else { centre })
