@@ -4,7 +4,7 @@
 Usage:
     pip install numpy opencv-contrib-python-headless
     cargo build --release
-    python3 scripts/compare_opencv.py [CASE_DIR ...]
+    python3 scripts/compare_opencv.py [--rounds N] [CASE_DIR ...]
 
 CASE_DIR holds frame_*.png and truth.json (per image: every marker's exact corners_px, and for pose cases
 camera_from_target) like ../shared/reference/marker_cases/* (the default) or `millpose render` output; with
@@ -12,6 +12,10 @@ camera.toml and target.toml the pose is compared too. Both run on one thread: Op
 cv2.setNumThreads(1), millpose is single-threaded. OpenCV uses DICT_4X4_100 with CORNER_REFINE_SUBPIX and
 solvePnP ITERATIVE over all corners of the detected target markers; millpose `detect --json` and
 `pose --json`. Times are per frame (detection only, images already decoded), medians over the case.
+
+On a shared or busy machine single timings swing by 2x: `--rounds N` (default 5) runs both systems N times,
+alternating, and takes each image's fastest time of each system before the medians (the accuracy figures
+are those of the first round; both systems give the same detections every round).
 """
 import json, os, subprocess, sys, time, tomllib
 
@@ -104,8 +108,17 @@ def millpose_run(case, names, has_pose):
     return found, poses, detect_secs, pose_secs
 
 
+def fastest(runs):
+    """Per image, the least of the rounds' times (a list of equally long lists)."""
+    return [min(times) for times in zip(*runs)]
+
+
 def main():
-    cases = sys.argv[1:] or [os.path.join(HERE, "..", "..", "shared", "reference", "marker_cases", c)
+    args = sys.argv[1:]
+    rounds = 5
+    if args[:1] == ["--rounds"]:
+        rounds, args = max(1, int(args[1])), args[2:]
+    cases = args or [os.path.join(HERE, "..", "..", "shared", "reference", "marker_cases", c)
                              for c in ("flat-sharp", "flat-blurred", "cube")]
     for case in cases:
         truth = {os.path.basename(i["path"]): i for i in json.load(open(os.path.join(case, "truth.json")))["images"]}
@@ -119,9 +132,14 @@ def main():
             t = tomllib.load(open(os.path.join(case, "target.toml"), "rb"))
             target = {m["id"]: m["corners_mm"] for m in t["markers"]}
         # Alternate the two systems so that both see the same machine state.
-        ocv = opencv_run(case, names, camera, target)
-        ours = millpose_run(case, names, has_pose)
-        print(f"== {os.path.basename(os.path.normpath(case))}: {len(names)} images")
+        ocv_rounds, our_rounds = [], []
+        for _ in range(rounds):
+            ocv_rounds.append(opencv_run(case, names, camera, target))
+            our_rounds.append(millpose_run(case, names, has_pose))
+        ocv, ours = ocv_rounds[0], our_rounds[0]
+        ocv = (ocv[0], ocv[1], fastest([r[2] for r in ocv_rounds]), fastest([r[3] for r in ocv_rounds]))
+        ours = (ours[0], ours[1], fastest([r[2] for r in our_rounds]), fastest([r[3] for r in our_rounds]))
+        print(f"== {os.path.basename(os.path.normpath(case))}: {len(names)} images, fastest of {rounds} rounds")
         rows = {}
         for label, (found, poses, detect_secs, pose_secs) in (("opencv", ocv), ("millpose", ours)):
             recall, false, rms, p95 = score(truth, found)
