@@ -4,7 +4,8 @@
 //!
 //! Run: `cargo bench --bench track` (about a minute). It records 45 s of the milling-1 twin, exports and
 //! trains the paper's SNFIR on it, re-stamps the 450 frames at 375 Hz (2.67 ms apart, each with the robot
-//! message of its own frame) into a second recording, and tracks that one unpaced and paced.
+//! message of its own frame) into a second recording, and tracks that one unpaced (searching around the
+//! target's last projection, then `--whole-frames`) and paced.
 
 use std::path::Path;
 use std::process::Command;
@@ -104,12 +105,14 @@ fn main() {
     let fast = format!("mcap:{}", p("fast.mcap"));
     let lines = format!("jsonl:{}", p("lines.jsonl"));
     let model = p("m1.model.toml");
-    for (label, paced) in [("unpaced", false), ("--realtime at 375 Hz", true)] {
+    for (label, extra) in [
+        ("unpaced", None),
+        ("unpaced --whole-frames", Some("--whole-frames")),
+        ("--realtime at 375 Hz", Some("--realtime")),
+    ] {
         let mut args =
             vec!["track", "--camera", &fast, "--robot", &fast, "--model", &model, "--out", &lines, "--json"];
-        if paced {
-            args.push("--realtime");
-        }
+        args.extend(extra);
         let s = summary(&millpose(&args));
         let l = &s["latency_ms"];
         let per_frame = ["detect", "pose", "correct"]
@@ -117,8 +120,9 @@ fn main() {
             .map(|k| l[k]["p50"].as_f64().unwrap_or(f64::NAN))
             .sum::<f64>();
         println!(
-            "{label}: {frames} frames of 640 x 480, {} dropped; pipeline {:.3} ms a frame at the median (detect {:.3}, pose {:.3}, correct {:.4}) = {:.0} frames/s on one core; total latency p50 {:.3} p99 {:.3} max {:.3} ms; {:.0} frames/s wall",
+            "{label}: {frames} frames of 640 x 480, {} dropped, searched {}; pipeline {:.3} ms a frame at the median (detect {:.3}, pose {:.3}, correct {:.4}) = {:.0} frames/s on one core; total latency p50 {:.3} p99 {:.3} max {:.3} ms; {:.0} frames/s wall",
             s["dropped_frames"],
+            s["search"],
             per_frame,
             l["detect"]["p50"].as_f64().unwrap_or(f64::NAN),
             l["pose"]["p50"].as_f64().unwrap_or(f64::NAN),

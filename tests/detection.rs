@@ -7,7 +7,7 @@ mod common;
 
 use std::path::PathBuf;
 
-use millpose_core::aruco::{Detector, DetectorConfig};
+use millpose_core::aruco::{Detector, DetectorConfig, Region};
 use millpose_core::camera::Camera;
 use millpose_core::image::GrayImage;
 use millpose_core::pnp::{PoseConfig, PoseEstimator};
@@ -279,4 +279,71 @@ fn cube_poses_beat_opencv() {
     }
     let (t_mean, r_mean) = (t_sum / n as f64, r_sum / n as f64);
     assert!(t_mean < 4.1 && r_mean < 0.17, "pose error {t_mean:.2} mm {r_mean:.3} deg");
+}
+
+/// A region around some markers finds them exactly as the whole image does; a marker cut by the region's
+/// side is left out, and odd regions (empty, off the image, reversed) give nothing or the clipped part.
+#[test]
+fn a_search_region_finds_its_markers_as_the_whole_image_does() {
+    let Some(dir) = case_dir("cube") else { return };
+    let camera = Camera::load(&dir.join("camera.toml")).unwrap();
+    let mut checked = 0;
+    for k in 0..6 {
+        let image = GrayImage::load(&dir.join(format!("frame_{k:03}.png"))).unwrap();
+        let (w, h) = (image.width, image.height);
+        let mut detector = Detector::new(DetectorConfig::default(), w, h);
+        let mut whole = Vec::new();
+        detector.detect(&image.view(), Some(&camera), &mut whole);
+        assert!(whole.len() >= 2, "frame {k}: {} markers", whole.len());
+        // The region: the first marker's box, widened by the guard.
+        let guard = detector.region_guard_px(w, h) as f64;
+        let first = &whole[0].corners_px;
+        let lo = |f: fn(&Point2<f64>) -> f64| first.iter().map(f).fold(f64::INFINITY, f64::min);
+        let hi = |f: fn(&Point2<f64>) -> f64| first.iter().map(f).fold(f64::NEG_INFINITY, f64::max);
+        let region = Region {
+            x0: (lo(|p| p.x) - guard - 2.0).max(0.0) as usize,
+            y0: (lo(|p| p.y) - guard - 2.0).max(0.0) as usize,
+            x1: ((hi(|p| p.x) + guard + 3.0) as usize).min(w),
+            y1: ((hi(|p| p.y) + guard + 3.0) as usize).min(h),
+        };
+        let mut inside = Vec::new();
+        detector.detect_in(&image.view(), Some(region), Some(&camera), &mut inside);
+        let same = inside.iter().find(|d| d.id == whole[0].id).unwrap();
+        assert_eq!(same.corners_px, whole[0].corners_px, "frame {k}: not bit for bit");
+        // Every marker found in the region lies in the whole image's answers, within a pixel (those reaching
+        // into the guard band may be refined from another coarse quad).
+        for d in &inside {
+            let full = whole.iter().find(|m| m.id == d.id).unwrap();
+            let moved = (0..4).map(|i| (full.corners_px[i] - d.corners_px[i]).norm()).fold(0.0, f64::max);
+            assert!(moved < 1.0, "frame {k}: marker {} moved {moved} px", d.id);
+        }
+        // Cut through the marker's middle: it is left out (its contour touches the region's side).
+        let middle = ((lo(|p| p.x) + hi(|p| p.x)) / 2.0) as usize;
+        let cut = Region { x1: middle, ..region };
+        detector.detect_in(&image.view(), Some(cut), Some(&camera), &mut inside);
+        assert!(inside.iter().all(|d| d.id != whole[0].id), "frame {k}: a cut marker was found");
+        checked += 1;
+    }
+    assert_eq!(checked, 6);
+    let image = GrayImage::load(&dir.join("frame_000.png")).unwrap();
+    let mut detector = Detector::new(DetectorConfig::default(), image.width, image.height);
+    let mut out = Vec::new();
+    for odd in [
+        Region { x0: 0, y0: 0, x1: 0, y1: 0 },
+        Region { x0: 5000, y0: 5000, x1: 9000, y1: 9000 },
+        Region { x0: 300, y0: 200, x1: 100, y1: 50 },
+        Region { x0: usize::MAX - 1, y0: 0, x1: usize::MAX, y1: usize::MAX },
+    ] {
+        detector.detect_in(&image.view(), Some(odd), None, &mut out);
+        assert!(out.is_empty(), "{odd:?}: {out:?}");
+    }
+    let mut whole = Vec::new();
+    detector.detect(&image.view(), None, &mut whole);
+    detector.detect_in(
+        &image.view(),
+        Some(Region { x0: 0, y0: 0, x1: 100_000, y1: 100_000 }),
+        None,
+        &mut out,
+    );
+    assert_eq!(out, whole, "a region past the image is the whole image");
 }

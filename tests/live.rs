@@ -150,6 +150,27 @@ fn record_export_train_track_on_the_twin() {
         &from_track[..3]
     );
 
+    // Searching around the target's last projection (the default) gives the whole frames' poses, bit for
+    // bit; nearly every frame after the first is searched in a region.
+    let regions = summary["search"]["in_region"].as_u64().unwrap();
+    assert!(regions as f64 > 0.9 * track.len() as f64, "{summary}");
+    let whole = d.join("whole.jsonl");
+    ok(&[
+        "track",
+        "--camera",
+        &mcap,
+        "--robot",
+        &mcap,
+        "--model",
+        s(&model),
+        "--out",
+        &format!("jsonl:{}", whole.display()),
+        "--whole-frames",
+    ]);
+    let whole = lines(&whole);
+    assert_eq!(whole.len(), track.len());
+    assert!(track.iter().zip(&whole).all(|(a, b)| a["lm"] == b["lm"]), "whole frames give other LM poses");
+
     // The same frames as files: folder: + mat: + csv:.
     let frames = d.join("frames");
     std::fs::create_dir_all(&frames).unwrap();

@@ -8,4 +8,4 @@ pub mod refine;
 pub mod sample;
 pub mod threshold;
 
-pub use detector::{DetectStats, Detection, Detector, DetectorConfig};
+pub use detector::{DetectStats, Detection, Detector, DetectorConfig, Region};

@@ -38,6 +38,15 @@ impl<'a> GrayView<'a> {
         &self.data[y * self.stride..y * self.stride + self.width]
     }
 
+    /// The `width x height` part starting at column `x0`, row `y0` (no copy); `None` if it does not fit.
+    pub fn sub(&self, x0: usize, y0: usize, width: usize, height: usize) -> Option<GrayView<'a>> {
+        if x0.checked_add(width)? > self.width || y0.checked_add(height)? > self.height {
+            return None;
+        }
+        let start = y0 * self.stride + x0;
+        GrayView::new(width, height, self.stride, self.data.get(start..)?)
+    }
+
     /// Pixel at integer coordinates (caller keeps them inside).
     pub fn get(&self, x: usize, y: usize) -> u8 {
         self.data[y * self.stride + x]

@@ -9,7 +9,8 @@
 use nalgebra::Isometry3;
 use serde::Serialize;
 
-use crate::aruco::{Detection, Detector, DetectorConfig};
+use crate::aruco::threshold::TILE;
+use crate::aruco::{Detection, Detector, DetectorConfig, Region};
 use crate::camera::Camera;
 use crate::pnp::{PoseConfig, PoseEstimator, PoseResult};
 use crate::pose::XyzRpy;
@@ -26,6 +27,64 @@ pub struct PipelineConfig {
     pub detector: DetectorConfig,
     /// The pose estimator.
     pub pose: PoseConfig,
+    /// Where each frame is searched for markers.
+    pub search: SearchConfig,
+}
+
+/// Where each frame is searched for markers.
+///
+/// With `track_region`, a frame after one with a pose is searched only around the target's projection at
+/// that pose, widened for the target's motion (a quarter of the frame or less where the target is small in
+/// it: detection's threshold, labelling and contours cost in proportion to the area). The result stands
+/// only if the whole target, projected at the pose it gives, lies inside the region by the detector's guard
+/// ([`Detector::region_guard_px`]): then every target marker the whole frame would show was searched for
+/// exactly as in the whole frame, and detections and pose are the same bit for bit. Otherwise (the target
+/// moved farther than the margin, or no pose) the frame is searched again whole and solved from the same
+/// start. Markers of other targets are only seen in the region.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SearchConfig {
+    /// Search around the target's last projection.
+    pub track_region: bool,
+    /// The region's margin for the target's motion between frames, pixels beyond the guard...
+    pub motion_margin_px: f64,
+    /// ... plus this fraction of the projection's larger side.
+    pub motion_margin_fraction: f64,
+}
+
+impl PipelineConfig {
+    /// The default settings, searching every frame whole where `whole_frames` says so.
+    pub fn searching(whole_frames: bool) -> Self {
+        let search = SearchConfig { track_region: !whole_frames, ..SearchConfig::default() };
+        Self { search, ..Self::default() }
+    }
+}
+
+impl Default for SearchConfig {
+    fn default() -> Self {
+        Self { track_region: true, motion_margin_px: 24.0, motion_margin_fraction: 0.15 }
+    }
+}
+
+/// How the frames were searched.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, serde::Deserialize)]
+pub struct SearchStats {
+    /// Frames whose pose came from the region around the target's last projection.
+    pub in_region: usize,
+    /// Frames searched whole from the start (no pose before, or `track_region` off).
+    pub whole: usize,
+    /// Frames searched in a region first, then whole (the target reached beyond it, or no pose).
+    pub widened: usize,
+}
+
+/// The bounding box of the target's corners projected at `camera_from_target`: `[min x, min y, max x,
+/// max y]` pixels; `None` if a corner is behind the camera.
+fn projected_box(camera: &Camera, target: &Target, camera_from_target: &Isometry3<f64>) -> Option<[f64; 4]> {
+    let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+    for p in target.markers.iter().flat_map(|m| &m.corners_m) {
+        let uv = camera.project(&(camera_from_target * p))?;
+        b = [b[0].min(uv.x), b[1].min(uv.y), b[2].max(uv.x), b[3].max(uv.y)];
+    }
+    b.iter().all(|v| v.is_finite()).then_some(b)
 }
 
 /// The calibrated cell as the pipeline knows it (the calibration, not the truth).
@@ -48,7 +107,8 @@ pub struct FrameEstimate {
     pub index: usize,
     /// The frame's timestamp, s.
     pub time_s: f64,
-    /// Ids of the markers detected (target or not).
+    /// Ids of the markers detected (target or not; other targets only where they lie in the region searched:
+    /// [`SearchConfig`]).
     pub detected_ids: Vec<u32>,
     /// The LM pose and its diagnostics, `None` if no pose was found.
     pub pose: Option<PoseResult>,
@@ -60,9 +120,13 @@ pub struct FrameEstimate {
 #[derive(Debug)]
 pub struct PosePipeline {
     calibration: Calibration,
+    search: SearchConfig,
     detector: Detector,
     estimator: PoseEstimator,
     detections: Vec<Detection>,
+    /// The target's projection at the last pose (`None` after a frame without one).
+    last_box: Option<[f64; 4]>,
+    search_stats: SearchStats,
 }
 
 impl PosePipeline {
@@ -73,8 +137,43 @@ impl PosePipeline {
             detector: Detector::new(config.detector, w, h),
             estimator: PoseEstimator::new(config.pose),
             calibration,
+            search: config.search,
             detections: Vec::new(),
+            last_box: None,
+            search_stats: SearchStats::default(),
         }
+    }
+
+    /// How the frames processed so far were searched.
+    pub fn search_stats(&self) -> SearchStats {
+        self.search_stats
+    }
+
+    /// The region to search next: the target's last projection widened by the guard and the motion
+    /// margin, within the image.
+    fn next_region(&self, w: usize, h: usize) -> Option<Region> {
+        let b = self.last_box.filter(|_| self.search.track_region)?;
+        let guard = self.detector.region_guard_px(w, h) as f64;
+        let side = (b[2] - b[0]).max(b[3] - b[1]);
+        let margin = guard + self.search.motion_margin_px + self.search.motion_margin_fraction * side;
+        let clamp = |v: f64, limit: usize| v.clamp(0.0, limit as f64);
+        let region = Region {
+            x0: clamp((b[0] - margin).floor(), w) as usize,
+            y0: clamp((b[1] - margin).floor(), h) as usize,
+            x1: clamp((b[2] + margin).ceil() + 1.0, w) as usize,
+            y1: clamp((b[3] + margin).ceil() + 1.0, h) as usize,
+        };
+        Some(region.aligned(TILE, w, h))
+    }
+
+    /// Whether the projection `b` lies inside `region` by the detector's guard on every side that is not
+    /// the image's border.
+    fn covers(&self, region: &Region, b: &[f64; 4], w: usize, h: usize) -> bool {
+        let guard = self.detector.region_guard_px(w, h) as f64;
+        (region.x0 == 0 || b[0] >= (region.x0 as f64) + guard)
+            && (region.y0 == 0 || b[1] >= (region.y0 as f64) + guard)
+            && (region.x1 == w || b[2] + guard < region.x1 as f64)
+            && (region.y1 == h || b[3] + guard < region.y1 as f64)
     }
 
     /// The calibration used.
@@ -108,13 +207,31 @@ impl PosePipeline {
 
     /// [`process`](Self::process), with the seconds spent detecting and solving.
     pub fn process_timed(&mut self, frame: &CameraFrame) -> (FrameEstimate, [f64; 2]) {
+        let view = frame.image.view();
+        let (w, h) = (view.width(), view.height());
+        let mut times = [0.0; 2];
+        let region = self.next_region(w, h).filter(|r| !r.is_whole(w, h));
+        let start = self.estimator.previous();
+        let mut pose = self.detect_and_solve(&view, region, &mut times);
         let c = &self.calibration;
-        let clock = std::time::Instant::now();
-        self.detector.detect(&frame.image.view(), Some(&c.camera), &mut self.detections);
-        let detect_s = clock.elapsed().as_secs_f64();
-        let pose = self.estimator.estimate(&c.camera, &c.target, &self.detections);
+        let mut projection = pose.and_then(|p| projected_box(&c.camera, &c.target, &p.camera_from_target));
+        match region {
+            Some(r) if projection.is_some_and(|b| self.covers(&r, &b, w, h)) => {
+                self.search_stats.in_region += 1
+            }
+            Some(_) => {
+                self.search_stats.widened += 1;
+                self.estimator.set_previous(start);
+                pose = self.detect_and_solve(&view, None, &mut times);
+                let c = &self.calibration;
+                projection = pose.and_then(|p| projected_box(&c.camera, &c.target, &p.camera_from_target));
+            }
+            None => self.search_stats.whole += 1,
+        }
+        self.last_box = projection;
+        let [detect_s, pose_s] = times;
+        let c = &self.calibration;
         let fb_from_tool = pose.map(|p| c.fb_from_camera * p.camera_from_target * c.target_from_tool);
-        let pose_s = clock.elapsed().as_secs_f64() - detect_s;
         let estimate = FrameEstimate {
             index: frame.index,
             time_s: frame.time_s,
@@ -123,6 +240,24 @@ impl PosePipeline {
             fb_from_tool,
         };
         (estimate, [detect_s, pose_s])
+    }
+
+    /// Detects the markers of `region` (the whole frame for `None`) and solves the pose, adding the seconds
+    /// of each to `times`.
+    fn detect_and_solve(
+        &mut self,
+        view: &crate::image::GrayView<'_>,
+        region: Option<Region>,
+        times: &mut [f64; 2],
+    ) -> Option<PoseResult> {
+        let c = &self.calibration;
+        let clock = std::time::Instant::now();
+        self.detector.detect_in(view, region, Some(&c.camera), &mut self.detections);
+        let detect_s = clock.elapsed().as_secs_f64();
+        let pose = self.estimator.estimate(&c.camera, &c.target, &self.detections);
+        times[0] += detect_s;
+        times[1] += clock.elapsed().as_secs_f64() - detect_s;
+        pose
     }
 }
 
@@ -167,6 +302,8 @@ pub struct StreamStats {
     pub samples: usize,
     /// Samples that held an earlier pose (no fresh frame with a pose in their window).
     pub held_samples: usize,
+    /// How the frames were searched.
+    pub search: SearchStats,
 }
 
 /// The synchronised recording and what the stream gave.
@@ -266,6 +403,7 @@ pub fn synchronise(
         ));
     };
     stats.samples = rows.len();
+    stats.search = pipeline.search_stats();
     stats.held_samples = rows.iter().filter(|r| !r.fresh).count();
     if stats.frames > 0 {
         stats.markers_per_frame_mean = marker_sum as f64 / stats.frames as f64;

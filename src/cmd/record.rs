@@ -51,6 +51,11 @@ pub struct RecordArgs {
     /// Pace a replay by its timestamps (as the devices would deliver); otherwise as fast as possible.
     #[arg(long)]
     pub realtime: bool,
+
+    /// Search every camera frame whole for markers, not around the target's last projection first (the
+    /// same poses, bit for bit, while the target stays in view; slower: for comparison and diagnosis).
+    #[arg(long)]
+    pub whole_frames: bool,
     /// Threads that render a twin camera's frames.
     #[arg(long, value_name = "N", default_value_t = 2, value_parser = clap::value_parser!(u16).range(1..=16))]
     pub render_threads: u16,
@@ -109,7 +114,7 @@ fn record(args: &RecordArgs, uris: &Uris, inputs: Inputs<'_>) -> Result<RecordSu
     let (calibration, text) = calibration_for(args.calibration.as_deref(), uris, twin_calibration.as_ref())?;
     let mut recorder =
         McapRecorder::create(&args.out, &text).with_context(|| format!("creating {}", args.out.display()))?;
-    let mut pipeline = PosePipeline::new(calibration.clone(), &PipelineConfig::default());
+    let mut pipeline = PosePipeline::new(calibration.clone(), &PipelineConfig::searching(args.whole_frames));
     let mut pacer = Pacer::new(args.realtime);
     let mut next_robot = robot.next_state()?;
     let mut next_tracker = match tracker.as_mut() {

@@ -87,6 +87,11 @@ pub struct RunArgs {
     #[arg(long)]
     pub no_recording: bool,
 
+    /// Search every camera frame whole for markers, not around the target's last projection first (the
+    /// same poses, bit for bit, while the target stays in view; slower: for comparison and diagnosis).
+    #[arg(long)]
+    pub whole_frames: bool,
+
     /// Also stream the recording, dashboard included, to a running rerun viewer (start `rerun` first):
     /// `--rerun-connect` for a local viewer, `--rerun-connect=rerun+http://HOST:9876/proxy` for another.
     /// The .rrd file is written all the same.
@@ -167,7 +172,7 @@ pub fn machine(args: &RunArgs, scenario: Scenario) -> Result<(ReportDocument, Op
     let calibration_path = out.join("calibration.toml");
     std::fs::write(&calibration_path, calibration_text)
         .with_context(|| format!("writing {}", calibration_path.display()))?;
-    let mut pipeline = PosePipeline::new(calibration, &PipelineConfig::default());
+    let mut pipeline = PosePipeline::new(calibration, &PipelineConfig::searching(args.whole_frames));
     let schedule = twin.schedule();
     // The splits' validation parts, checked before anything is simulated (a short run gives few rows).
     CrossValidationConfig { train_fractions: fractions.clone() }

@@ -70,6 +70,11 @@ pub struct TrackArgs {
     /// Pace a replay by its timestamps, as a live camera delivers.
     #[arg(long)]
     pub realtime: bool,
+
+    /// Search every camera frame whole for markers, not around the target's last projection first (the
+    /// same poses, bit for bit, while the target stays in view; slower: for comparison and diagnosis).
+    #[arg(long)]
+    pub whole_frames: bool,
     /// Track only this many seconds (host time from the first frame).
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub duration: Option<f64>,
@@ -196,7 +201,7 @@ fn track(
 ) -> Result<TrackSummary> {
     let Inputs { camera, robot, twin_calibration, .. } = inputs;
     let (calibration, text) = calibration_for(args.calibration.as_deref(), uris, twin_calibration.as_ref())?;
-    let mut pipeline = PosePipeline::new(calibration.clone(), &PipelineConfig::default());
+    let mut pipeline = PosePipeline::new(calibration.clone(), &PipelineConfig::searching(args.whole_frames));
     let mut recorder = match &args.record {
         Some(path) => {
             Some(McapRecorder::create(path, &text).with_context(|| format!("creating {}", path.display()))?)
@@ -320,5 +325,6 @@ fn track(
     }
     summary.dropped_frames = queue.dropped();
     summary.latency_ms = latencies.summary();
+    summary.search = pipeline.search_stats();
     Ok(summary)
 }

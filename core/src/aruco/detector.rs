@@ -1,6 +1,6 @@
 //! The marker detector: adaptive threshold, dark components, their outer contours, quadrilateral fit,
 //! bit sampling and decoding, subpixel corners. All buffers live in the [`Detector`] and are reused: after
-//! the first frame of a size, detecting allocates nothing (beyond growing `out` once).
+//! the largest image or region seen, detecting allocates nothing (beyond growing `out` once).
 
 use nalgebra::Point2;
 
@@ -9,7 +9,7 @@ use super::dictionary::{BITS, Dictionary, MAX_CORRECTION_BITS};
 use super::quad::{QuadConfig, fit_quad};
 use super::refine::{RefineConfig, Refiner};
 use super::sample::{CELLS, cell_means, two_level_threshold};
-use super::threshold::AdaptiveThreshold;
+use super::threshold::{AdaptiveThreshold, TILE};
 use crate::camera::Camera;
 use crate::image::GrayView;
 
@@ -49,6 +49,50 @@ impl Default for DetectorConfig {
     }
 }
 
+/// A rectangle of an image, pixels: columns `x0..x1`, rows `y0..y1`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Region {
+    /// First column.
+    pub x0: usize,
+    /// First row.
+    pub y0: usize,
+    /// One past the last column.
+    pub x1: usize,
+    /// One past the last row.
+    pub y1: usize,
+}
+
+impl Region {
+    /// The whole of a `w x h` image.
+    pub fn whole(w: usize, h: usize) -> Self {
+        Self { x0: 0, y0: 0, x1: w, y1: h }
+    }
+
+    /// Columns.
+    pub fn width(&self) -> usize {
+        self.x1.saturating_sub(self.x0)
+    }
+
+    /// Rows.
+    pub fn height(&self) -> usize {
+        self.y1.saturating_sub(self.y0)
+    }
+
+    /// Whether it is the whole of a `w x h` image.
+    pub fn is_whole(&self, w: usize, h: usize) -> bool {
+        *self == Self::whole(w, h)
+    }
+
+    /// The region within a `w x h` image, its start moved out to a multiple of `tile` and its end to a
+    /// multiple of `tile` or the image's end.
+    pub fn aligned(&self, tile: usize, w: usize, h: usize) -> Self {
+        let down = |v: usize| v / tile * tile;
+        let up = |v: usize, limit: usize| v.div_ceil(tile).saturating_mul(tile).min(limit);
+        let (x1, y1) = (up(self.x1.min(w), w), up(self.y1.min(h), h));
+        Self { x0: down(self.x0.min(x1)), y0: down(self.y0.min(y1)), x1, y1 }
+    }
+}
+
 /// A detected marker.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Detection {
@@ -84,7 +128,6 @@ pub struct DetectStats {
 pub struct Detector {
     config: DetectorConfig,
     dictionary: Dictionary,
-    size: (usize, usize),
     mask: Vec<u8>,
     threshold: AdaptiveThreshold,
     labeller: Labeller,
@@ -100,7 +143,6 @@ impl Detector {
         let mut detector = Self {
             config,
             dictionary: Dictionary::default(),
-            size: (0, 0),
             mask: Vec::new(),
             threshold: AdaptiveThreshold::default(),
             labeller: Labeller::default(),
@@ -123,29 +165,58 @@ impl Detector {
         &self.stats
     }
 
+    /// Grows the buffers for a `width x height` search (never shrinks them: regions change size from frame
+    /// to frame, and nothing is allocated once the largest has been seen).
     fn resize(&mut self, width: usize, height: usize) {
-        if self.size != (width, height) {
-            self.size = (width, height);
-            self.mask = vec![0; width * height];
-            self.contour = Vec::with_capacity(4 * (width + height));
+        if self.mask.len() < width * height {
+            self.mask.resize(width * height, 0);
+        }
+        let contour = 4 * (width + height);
+        if self.contour.capacity() < contour {
+            self.contour.reserve(contour - self.contour.len());
         }
     }
 
     /// Detects the markers of `image` into `out` (cleared first). With `camera`, corners are refined on
     /// straight edges in undistorted coordinates. Images smaller than a marker give no detections.
     pub fn detect(&mut self, image: &GrayView<'_>, camera: Option<&Camera>, out: &mut Vec<Detection>) {
+        self.detect_in(image, None, camera, out);
+    }
+
+    /// [`detect`](Self::detect) with the search for candidates kept to `region` of the image (the whole image
+    /// for `None`); their bits and corners are read from the whole image.
+    ///
+    /// The region is widened to the threshold's tiles, and the threshold's window is the whole image's, so
+    /// a marker farther than [`Detector::region_guard_px`] inside the region's sides (those not on the
+    /// image's border) is found exactly as in the whole image, bit for bit. Candidates touching the
+    /// region's sides are left out, as those touching the image's border are.
+    pub fn detect_in(
+        &mut self,
+        image: &GrayView<'_>,
+        region: Option<Region>,
+        camera: Option<&Camera>,
+        out: &mut Vec<Detection>,
+    ) {
         out.clear();
         self.stats = DetectStats::default();
-        let (w, h) = (image.width(), image.height());
+        let (full_w, full_h) = (image.width(), image.height());
         let min_side = self.config.quad.min_side_px.max(4.0) as usize;
+        if full_w < min_side + 4 || full_h < min_side + 4 {
+            return;
+        }
+        let window = self.window(full_w, full_h);
+        let region = region.map_or(Region::whole(full_w, full_h), |r| r.aligned(TILE, full_w, full_h));
+        let Some(view) = image.sub(region.x0, region.y0, region.width(), region.height()) else { return };
+        let (w, h) = (view.width(), view.height());
         if w < min_side + 4 || h < min_side + 4 {
             return;
         }
         self.resize(w, h);
-        let window =
-            if self.config.window_px > 0 { self.config.window_px } else { (w.min(h) / 24).max(3) | 1 };
-        self.threshold.apply(image, window, self.config.threshold_offset, &mut self.mask);
-        self.labeller.label(&self.mask, w, h);
+        self.threshold.apply(&view, window, self.config.threshold_offset, &mut self.mask[..w * h]);
+        self.labeller.label(&self.mask[..w * h], w, h);
+        // The contours are moved to the image's coordinates before the quad fit: the same integers, so the
+        // same quads as in the whole image, bit for bit.
+        let origin = (region.x0 as u32, region.y0 as u32);
         let margin = self.config.border_margin_px;
         for index in 0..self.labeller.components.len() {
             let c = self.labeller.components[index];
@@ -163,9 +234,12 @@ impl Detector {
             }
             self.stats.components += 1;
             let max_points = 4 * (cw + ch) as usize + 16;
-            if !trace_outer(&self.mask, w, h, c.start, max_points, &mut self.contour) {
+            if !trace_outer(&self.mask[..w * h], w, h, c.start, max_points, &mut self.contour) {
                 self.stats.not_quad += 1;
                 continue;
+            }
+            for point in &mut self.contour {
+                *point = (point.0 + origin.0, point.1 + origin.1);
             }
             let Some(quad) = fit_quad(&self.contour, &self.config.quad, &mut self.quad_scratch) else {
                 self.stats.not_quad += 1;
@@ -174,6 +248,19 @@ impl Detector {
             let Some(detection) = self.decode(image, &quad, camera) else { continue };
             merge(out, detection);
         }
+    }
+
+    /// The side of the adaptive threshold's window for an image of `w x h`, pixels.
+    fn window(&self, w: usize, h: usize) -> usize {
+        if self.config.window_px > 0 { self.config.window_px } else { (w.min(h) / 24).max(3) | 1 }
+    }
+
+    /// How far inside a region's side a marker must lie to be found by [`detect_in`](Self::detect_in) as in
+    /// the whole image, for an image of `w x h`, pixels: the threshold window's reach beyond its tile,
+    /// the 3 x 3 mean, and the border margin.
+    pub fn region_guard_px(&self, w: usize, h: usize) -> usize {
+        let k = (self.window(w, h) / TILE / 2).max(1);
+        (k + 1) * TILE + 1 + self.config.border_margin_px as usize
     }
 
     /// Decodes a candidate and refines its corners. A candidate that does not decode from its pixel-level

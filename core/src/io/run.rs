@@ -84,6 +84,9 @@ pub struct DetectionReport {
     pub detection_rate: f64,
     /// Share of the clearly visible markers detected.
     pub clear_detection_rate: f64,
+    /// How the frames were searched (absent from reports before the search regions).
+    #[serde(default)]
+    pub search: crate::pipeline::SearchStats,
 }
 
 /// Target markers detected per frame.

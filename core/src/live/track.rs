@@ -241,6 +241,8 @@ pub struct TrackSummary {
     pub frames_per_s: f64,
     /// What each source's link to its device counted (network and followed sources).
     pub links: Vec<crate::sources::LinkReport>,
+    /// How the frames were searched for markers (around the target's last projection, or whole).
+    pub search: crate::pipeline::SearchStats,
 }
 
 /// Latency summaries per stage.

@@ -45,6 +45,16 @@ impl PoseEstimator {
         self.previous = None;
     }
 
+    /// The previous pose (the next solve's tracked start).
+    pub fn previous(&self) -> Option<Isometry3<f64>> {
+        self.previous
+    }
+
+    /// Sets the previous pose, e.g. back to what it was before a solve that is being redone.
+    pub fn set_previous(&mut self, previous: Option<Isometry3<f64>>) {
+        self.previous = previous;
+    }
+
     /// The pose of `target` from `detections` (markers not in the target are ignored); `None` when no
     /// marker of the target was detected or no start converges to a pose in front of the camera.
     pub fn estimate(

@@ -91,6 +91,7 @@ pub fn detection_report(stats: &StreamStats, truth: DetectionTruth) -> Detection
         detection_rate: ratio(truth.detected, truth.visible),
         clear_detection_rate: ratio(truth.clear_detected, truth.clear),
         truth,
+        search: stats.search,
     }
 }
 

@@ -133,6 +133,7 @@ fn machine_job(job: &SweepJob, dir: &Path, recording: bool, render_threads: Opti
         noise_free: false,
         method: job.methods.clone(),
         no_recording: !recording,
+        whole_frames: false,
         rerun_connect: None,
         print_config: false,
         render_threads,
