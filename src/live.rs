@@ -276,6 +276,52 @@ pub fn links_text(links: &[millpose_core::sources::LinkReport]) -> String {
     out
 }
 
+/// Frames a paced replay reads ahead at most (16 frames of 640 x 480: 5 MB).
+const READ_AHEAD_FRAMES: usize = 16;
+
+/// Reads `camera`'s frames and hands each to `deliver` (which returns false to stop), paced by their
+/// timestamps with `realtime`, as they come otherwise.
+///
+/// Paced, the frames are read on a second thread up to [`READ_AHEAD_FRAMES`] ahead. A replay decodes a whole
+/// compressed chunk of frames at once: read in turn, the frames of a chunk would wait behind its decoding
+/// and then arrive together, late; read ahead, each is delivered when it is due, as from a camera.
+pub fn deliver_frames(
+    camera: &mut (dyn CameraSource + Send),
+    realtime: bool,
+    mut deliver: impl FnMut(millpose_core::sources::CameraFrame) -> bool,
+) -> millpose_core::Result<()> {
+    if !realtime {
+        while let Some(frame) = camera.next_frame()? {
+            if !deliver(frame) {
+                break;
+            }
+        }
+        return Ok(());
+    }
+    let mut pacer = Pacer::new(true);
+    let (send, receive) = std::sync::mpsc::sync_channel(READ_AHEAD_FRAMES);
+    std::thread::scope(|scope| {
+        let reader = scope.spawn(move || -> millpose_core::Result<()> {
+            while let Some(frame) = camera.next_frame()? {
+                if send.send(frame).is_err() {
+                    break; // the consumer stopped
+                }
+            }
+            Ok(())
+        });
+        while let Ok(frame) = receive.recv() {
+            pacer.wait(frame.time_s);
+            if !deliver(frame) {
+                break;
+            }
+        }
+        drop(receive);
+        reader
+            .join()
+            .unwrap_or_else(|_| Err(millpose_core::Error::source("camera", "its reading thread panicked")))
+    })
+}
+
 /// Paces a replay by its timestamps: [`Pacer::wait`] sleeps until a message's host time, counted from the
 /// first, has come on the wall clock.
 #[derive(Debug)]

@@ -16,7 +16,7 @@ use millpose_core::pose::XyzRpy;
 use millpose_core::recording::{DATASET_SAMPLE_PERIOD_SECS, Measurement};
 use millpose_core::sources::{CameraFrame, RobotState};
 
-use crate::live::{Inputs, Pacer, Uris, calibration_for, with_inputs};
+use crate::live::{Inputs, Uris, calibration_for, deliver_frames, with_inputs};
 use crate::rerun_log::track::TrackLog;
 
 /// Track the tool: per camera frame, detection, LM pose, the calibrated chain and the correction with the
@@ -228,16 +228,8 @@ fn track(
         let queue = &queue;
         let producer =
             scope.spawn(move || -> millpose_core::Result<Option<millpose_core::sources::LinkReport>> {
-                let mut pacer = Pacer::new(realtime);
-                let result = (|| {
-                    while let Some(frame) = camera.next_frame()? {
-                        pacer.wait(frame.time_s);
-                        if !queue.push((frame, Instant::now())) {
-                            break;
-                        }
-                    }
-                    Ok(())
-                })();
+                let result =
+                    deliver_frames(&mut *camera, realtime, |frame| queue.push((frame, Instant::now())));
                 queue.close();
                 result.map(|()| camera.link_report())
             });

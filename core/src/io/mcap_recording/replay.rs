@@ -108,13 +108,25 @@ pub fn read_calibration(path: &Path, name: &str) -> Result<(Calibration, String)
 /// the streams are interleaved in time).
 pub struct SharedRecording {
     name: String,
-    state: std::sync::Mutex<Demux>,
+    /// The file: held while a stream reads on (decompressing a chunk takes a millisecond or more)...
+    reader: std::sync::Mutex<McapReader>,
+    /// ... and the messages read for the other streams, held only to push or pop one: a stream whose
+    /// message is already read does not wait for another's decompression.
+    queues: std::sync::Mutex<Demux>,
 }
 
 struct Demux {
-    reader: McapReader,
     queues: BTreeMap<&'static str, std::collections::VecDeque<Vec<u8>>>,
     buffered_bytes: usize,
+}
+
+impl Demux {
+    /// The next message queued for `topic`.
+    fn pop(&mut self, topic: &str) -> Option<Vec<u8>> {
+        let data = self.queues.get_mut(topic).and_then(std::collections::VecDeque::pop_front)?;
+        self.buffered_bytes -= data.len();
+        Some(data)
+    }
 }
 
 /// The most a shared recording holds for the streams that have not read it yet.
@@ -137,7 +149,8 @@ impl SharedRecording {
         let reader = McapReader::open(path, name, STREAM_TOPICS)?;
         Ok(Arc::new(Self {
             name: name.to_string(),
-            state: std::sync::Mutex::new(Demux { reader, queues, buffered_bytes: 0 }),
+            reader: std::sync::Mutex::new(reader),
+            queues: std::sync::Mutex::new(Demux { queues, buffered_bytes: 0 }),
         }))
     }
 
@@ -148,25 +161,34 @@ impl SharedRecording {
 
     /// Why the file ended early, if it did (known once the reader got there).
     pub fn truncated(&self) -> Option<String> {
-        self.lock().reader.truncated().map(str::to_string)
+        self.reader().truncated().map(str::to_string)
     }
 
-    fn lock(&self) -> std::sync::MutexGuard<'_, Demux> {
-        self.state.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    fn reader(&self) -> std::sync::MutexGuard<'_, McapReader> {
+        self.reader.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+    }
+
+    fn queues(&self) -> std::sync::MutexGuard<'_, Demux> {
+        self.queues.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
     }
 
     /// The next message on `topic`.
     pub fn next(&self, topic: &'static str) -> Result<Option<Vec<u8>>> {
-        let mut guard = self.lock();
-        let state = &mut *guard;
-        if let Some(data) = state.queues.get_mut(topic).and_then(std::collections::VecDeque::pop_front) {
-            state.buffered_bytes -= data.len();
+        if let Some(data) = self.queues().pop(topic) {
             return Ok(Some(data));
         }
-        while let Some((found, data)) = state.reader.next_message()? {
+        // Locks are taken reader first, then queues, never the other way round.
+        let mut reader = self.reader();
+        // Another stream may have read this one's message while it waited for the reader.
+        if let Some(data) = self.queues().pop(topic) {
+            return Ok(Some(data));
+        }
+        while let Some((found, data)) = reader.next_message()? {
             if &*found == topic {
                 return Ok(Some(data));
             }
+            let mut guard = self.queues();
+            let state = &mut *guard;
             if let Some(queue) = state.queues.get_mut(&*found) {
                 state.buffered_bytes += data.len();
                 queue.push_back(data);
