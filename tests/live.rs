@@ -114,21 +114,16 @@ fn record_export_train_track_on_the_twin() {
     ]);
     assert!(d.join("models/m1.snfir.toml").is_file());
     let mcap = format!("mcap:{}", rec.display());
-    let jsonl = d.join("track.jsonl");
-    let summary = ok(&[
-        "track",
-        "--camera",
-        &mcap,
-        "--robot",
-        &mcap,
-        "--model",
-        s(&model),
-        "--out",
-        &format!("jsonl:{}", jsonl.display()),
-        "--json",
-    ]);
+    // `track` on the recording, one JSON line a frame into `name`.
+    let track_into = |name: &str, flag: &str| {
+        let jsonl = d.join(name);
+        let out = format!("jsonl:{}", jsonl.display());
+        let summary =
+            ok(&["track", "--camera", &mcap, "--robot", &mcap, "--model", s(&model), "--out", &out, flag]);
+        (lines(&jsonl), summary)
+    };
+    let (track, summary) = track_into("track.jsonl", "--json");
     let summary: serde_json::Value = serde_json::from_str(&summary).unwrap();
-    let track = lines(&jsonl);
     assert_eq!(track.len() as u64, summary["frames"].as_u64().unwrap());
     assert_eq!(summary["dropped_frames"], 0);
     let corrected = track.iter().filter(|l| !l["corrected"].is_null()).count();
@@ -154,20 +149,7 @@ fn record_export_train_track_on_the_twin() {
     // bit; nearly every frame after the first is searched in a region.
     let regions = summary["search"]["in_region"].as_u64().unwrap();
     assert!(regions as f64 > 0.9 * track.len() as f64, "{summary}");
-    let whole = d.join("whole.jsonl");
-    ok(&[
-        "track",
-        "--camera",
-        &mcap,
-        "--robot",
-        &mcap,
-        "--model",
-        s(&model),
-        "--out",
-        &format!("jsonl:{}", whole.display()),
-        "--whole-frames",
-    ]);
-    let whole = lines(&whole);
+    let (whole, _) = track_into("whole.jsonl", "--whole-frames");
     assert_eq!(whole.len(), track.len());
     assert!(track.iter().zip(&whole).all(|(a, b)| a["lm"] == b["lm"]), "whole frames give other LM poses");
 
