@@ -347,3 +347,37 @@ fn a_search_region_finds_its_markers_as_the_whole_image_does() {
     );
     assert_eq!(out, whole, "a region past the image is the whole image");
 }
+
+/// Random regions of every shared case, any size and place (empty, on the border, past it): no panic, and
+/// every marker a region finds is one the whole image finds, within a pixel.
+#[test]
+fn random_regions_find_only_what_the_whole_image_finds() {
+    let mut rng = common::TestRng::new(17);
+    let mut found = 0;
+    for case in ["flat-sharp", "flat-blurred", "cube"] {
+        let Some(dir) = case_dir(case) else { return };
+        for k in [0, 7, 19] {
+            let image = GrayImage::load(&dir.join(format!("frame_{k:03}.png"))).unwrap();
+            let (w, h) = (image.width, image.height);
+            let mut detector = Detector::new(DetectorConfig::default(), w, h);
+            let mut whole = Vec::new();
+            detector.detect(&image.view(), None, &mut whole);
+            let mut inside = Vec::new();
+            for _ in 0..40 {
+                let span = |n: usize, r: f64| ((r + 0.5) * 1.2 * n as f64) as usize;
+                let (x0, y0) = (span(w, rng.next()), span(h, rng.next()));
+                let region = Region { x0, y0, x1: x0 + span(w, rng.next()), y1: y0 + span(h, rng.next()) };
+                detector.detect_in(&image.view(), Some(region), None, &mut inside);
+                for d in &inside {
+                    let near = whole.iter().any(|m| {
+                        m.id == d.id && (0..4).all(|i| (m.corners_px[i] - d.corners_px[i]).norm() < 1.0)
+                    });
+                    assert!(near, "{case} frame {k} {region:?}: marker {} is not the whole image's", d.id);
+                    found += 1;
+                }
+            }
+        }
+    }
+    // The regions are large enough, often enough, to hold markers.
+    assert!(found > 100, "{found} markers found in all the regions");
+}
