@@ -5,7 +5,8 @@
 //! `python3 scripts/compare_pysindy.py` (see docs/correction.md).
 //!
 //! - `train/paper/milling-roll-70`: the paper's SNFIR trained on the first 70 % of milling-roll (32 160 rows,
-//!   325 columns): Gram matrix, 10 thresholding rounds. Goal: under 0.25 s on one core.
+//!   325 columns): Gram matrix, 10 thresholding rounds, on every core (`.../1-thread`: on one).
+//!   Goal: 1/70 of pysindy's STLSQ on the same rows (`scripts/compare_pysindy.py`).
 //! - `correct/paper`: one sample through a trained model (lag update, library terms, sparse sums). Goal: under
 //!   2 us (the paper: 330 us).
 
@@ -37,6 +38,10 @@ fn benches(c: &mut Criterion) {
         group.sample_size(10);
         group.bench_function(format!("{label}/milling-roll-70"), |b| {
             b.iter(|| method.train_model(black_box(training)).unwrap())
+        });
+        let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+        group.bench_function(format!("{label}/milling-roll-70/1-thread"), |b| {
+            b.iter(|| one.install(|| method.train_model(black_box(training)).unwrap()))
         });
         group.finish();
         let mut corrector = method.train_model(training).unwrap().corrector();

@@ -49,6 +49,13 @@ pub trait Method: Sync {
 
     /// Trains on `training` (oldest first), reporting progress on long work.
     fn train(&self, training: &[Sample], progress: &dyn Progress) -> Result<Box<dyn Corrector>>;
+
+    /// Whether training gains from more threads in the current rayon pool (its results do not depend on
+    /// their number). Callers give such a method a pool of several threads ([`crate::eval::kernel_pool`]);
+    /// the others train on one.
+    fn parallel_kernels(&self) -> bool {
+        false
+    }
 }
 
 /// The uncorrected camera pose: the paper's "LM" rows.

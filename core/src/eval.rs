@@ -135,9 +135,9 @@ pub fn evaluate(
 /// split by split in the order of `config.train_fractions`.
 ///
 /// The splits are independent, so they train and validate at the same time, one thread each; every split
-/// runs its numerical kernels on a pool of one thread (on a small machine, three trainings side by side
-/// finish sooner than three in turn that share the cores, and the results do not depend on the thread
-/// count: the LSTM's kernels give the same bits whatever it is).
+/// runs its numerical kernels on a pool of its own ([`kernel_pool`]: one thread, or its share of the cores
+/// for a method with [`Method::parallel_kernels`]). On a small machine three trainings side by side finish
+/// sooner than three in turn that share the cores, and the results do not depend on the thread count.
 pub fn evaluate_with(
     recording: &Recording,
     method: &dyn Method,
@@ -180,11 +180,7 @@ pub fn evaluate_with(
         Ok((split, corrector))
     };
     let in_own_pool = |train_fraction: f64, train_rows: usize| {
-        let pool = rayon::ThreadPoolBuilder::new()
-            .num_threads(1)
-            .build()
-            .map_err(|e| Error::config("evaluation threads", format!("cannot start a thread pool: {e}")))?;
-        pool.install(|| run_split(train_fraction, train_rows))
+        kernel_pool(method, split_rows.len())?.install(|| run_split(train_fraction, train_rows))
     };
     let in_own_pool = &in_own_pool;
     let outcomes: Vec<Result<(SplitResult, Box<dyn Corrector>)>> = std::thread::scope(|scope| {
@@ -215,6 +211,29 @@ pub fn evaluate_with(
         per_sample: mean_per_sample(&splits),
         splits,
     })
+}
+
+/// The threads a machine gives numerical kernels: `MILLPOSE_THREADS` where set (a positive integer), else
+/// every core.
+pub fn kernel_threads() -> Result<usize> {
+    match std::env::var("MILLPOSE_THREADS") {
+        Ok(value) => match value.trim().parse::<usize>() {
+            Ok(n) if n > 0 => Ok(n),
+            _ => Err(Error::config("MILLPOSE_THREADS", format!("{value:?} is not a positive integer"))),
+        },
+        Err(_) => Ok(std::thread::available_parallelism().map_or(1, std::num::NonZero::get)),
+    }
+}
+
+/// A pool for training `method` beside `side_by_side - 1` other trainings: one thread, or for a method
+/// with [`Method::parallel_kernels`] its share of [`kernel_threads`] (at least one).
+pub fn kernel_pool(method: &dyn Method, side_by_side: usize) -> Result<rayon::ThreadPool> {
+    let threads =
+        if method.parallel_kernels() { (kernel_threads()? / side_by_side.max(1)).max(1) } else { 1 };
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| Error::config("training threads", format!("cannot start a thread pool: {e}")))
 }
 
 fn mean_metric(splits: &[SplitResult]) -> PaperMetric {

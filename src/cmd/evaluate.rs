@@ -22,6 +22,9 @@ use crate::report::{self, evaluate_recording};
 /// (deg) errors; "std" the norm of the per-axis standard deviations. p95 and max are per-sample Euclidean
 /// position errors, which the paper's metric hides.
 ///
+/// The splits train side by side; SNFIR's splits share the cores for its normal equations
+/// (MILLPOSE_THREADS=N caps the threads; results are the same bits on any number of them).
+///
 /// Example: millpose evaluate --dataset ../shared/dataset --process all --method lm,ekf,snfir --json
 #[derive(clap::Args, Debug)]
 pub struct EvaluateArgs {

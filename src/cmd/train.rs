@@ -20,6 +20,9 @@ use crate::progress::TerminalProgress;
 /// coefficients per output as the paper's Tables 13-18 list them (`<stem>.snfir.toml`), the LSTM's
 /// description and weights (`<stem>.lstm.toml`, `<stem>.safetensors`), the EKF's matrices (`<stem>.ekf.toml`).
 ///
+/// SNFIR sums its normal equations on every core (MILLPOSE_THREADS=N caps the threads; the model is the
+/// same bits on any number of them).
+///
 /// Example: millpose train --dataset runs/m1-export --process milling-1 --method snfir-paper --out models/m1.model.toml
 #[derive(clap::Args, Debug)]
 pub struct TrainArgs {
@@ -101,7 +104,8 @@ pub fn run(args: &TrainArgs) -> Result<()> {
     let progress = TerminalProgress::new(1);
     progress.job(format!("training {} on {rows} rows", args.method.name()));
     let clock = std::time::Instant::now();
-    let corrector = method.train(&recording.samples[..rows], &progress)?;
+    let pool = millpose_core::eval::kernel_pool(method.as_ref(), 1)?;
+    let corrector = pool.install(|| method.train(&recording.samples[..rows], &progress))?;
     let train_s = clock.elapsed().as_secs_f64();
     progress.job_done();
     progress.finish();

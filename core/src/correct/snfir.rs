@@ -204,15 +204,15 @@ impl Snfir {
 
         let lag = library.max_lag();
         let design_rows = training.len() - lag;
-        let fill = |r: usize, phi: &mut [f64], y: &mut [f64]| {
+        let fill = |r: usize, v: &mut [f64], y: &mut [f64]| {
             let t = r + lag;
-            library.fill_row(&values[t * nv..(t + 1) * nv], phi);
+            v.copy_from_slice(&values[t * nv..(t + 1) * nv]);
             y.copy_from_slice(&targets[t]);
         };
         let coefficients = match &config.fit {
             Fit::Stlsq(stlsq_config) => {
-                let plan = GramPlan::new(&library.terms);
-                let ne = GramSystem::build(&plan, OUTPUTS, design_rows, fill);
+                let plan = GramPlan::new(&library, OUTPUTS);
+                let ne = GramSystem::build(&plan, design_rows, &fill);
                 stlsq(&ne, stlsq_config, None)
             }
             Fit::RidgeCv(cv) => ridge_cv::fit(&library, design_rows, cv, &fill)?.coefficients,
@@ -274,6 +274,10 @@ fn fit_variable_statistics(library: &mut Library, values: &mut [f64]) {
             }
         }
         let variable = *variable;
+        // Scale 1 and no bounds leave every (finite) value as it is.
+        if variable.scale == 1.0 && variable.min == f64::NEG_INFINITY && variable.max == f64::INFINITY {
+            continue;
+        }
         for x in values.iter_mut().skip(v).step_by(nv) {
             *x = variable.finish(*x);
         }
@@ -298,5 +302,10 @@ impl Method for Snfir {
 
     fn train(&self, training: &[Sample], _progress: &dyn Progress) -> Result<Box<dyn Corrector>> {
         Ok(Box::new(self.train_model(training)?.corrector()))
+    }
+
+    /// The normal equations are summed over fixed row segments on the pool's threads.
+    fn parallel_kernels(&self) -> bool {
+        true
     }
 }

@@ -1,77 +1,133 @@
 //! The normal equations `G = Phi^T Phi`, `B = Phi^T Y` of a polynomial library, built once.
 //!
-//! Every entry of `G` is a moment of the lagged variables of degree at most four (`z_i z_j * z_k z_l`), and
-//! the 52 975 upper-triangle entries of the paper's 325-column library are only 20 475 distinct moments.
-//! [`GramPlan`] finds one representative column pair per distinct moment; [`GramSystem::build`]
-//! computes just those dot products, a block of rows at a time (the block's columns stay in L1/L2), and
-//! assembles `G` from them. Sums run in a fixed order, so results do not depend on threads or machines.
+//! Every column of the library is a product of two factors from the extended variables `w = [1, v_0, v_1,
+//! ...]` (the constant is `w_0 w_0`, a linear term `w_0 w_i`), so every entry of `G` is a moment
+//! `w_i w_j w_k w_l`, and the 52 975 upper-triangle entries of the paper's 325-column library are only
+//! 20 475 distinct moments. [`GramPlan`] finds one representative column pair per distinct moment and packs
+//! them into tiles of 3 x 4 dot products: for the paper's library the representatives of the moments
+//! `(i <= j <= k <= l)` are the pairs `((i, j), (k, l))`, 25 dense blocks (one per `j`) that tile with about
+//! 12 % padding. [`GramSystem::build`] computes those tiles over blocks of rows held column by column (the
+//! 12 running sums of a tile stay in registers, each column is loaded once for 3 or 4 dot products), with
+//! `Phi^T Y` and `Y^T Y` as further tiles of the same kernel.
+//!
+//! Rows are cut into segments of a fixed length; segments are summed independently (on the threads of the
+//! current rayon pool) and their sums added in segment order, so results do not depend on the number of
+//! threads. Within a segment every sum runs in a fixed order.
 
 use std::collections::HashMap;
 
-use super::library::Term;
+use rayon::prelude::*;
 
-/// Rows per block: 325 columns x 64 rows of f64 is 166 kB, which stays in L2 while the dots run.
-const BLOCK_ROWS: usize = 64;
-/// Independent accumulators per dot product (lets the compiler use vector lanes without reassociating).
-const LANES: usize = 8;
+use super::library::Library;
 
-/// Which dot products to compute for the Gram matrix of a library.
+/// Rows per block: each column of a block is 1 kB, the paper library's 332 columns 340 kB (in L2).
+const BLOCK_ROWS: usize = 128;
+/// Rows per segment, the unit of parallel work (a multiple of [`BLOCK_ROWS`]).
+const SEGMENT_ROWS: usize = 16 * BLOCK_ROWS;
+/// Partial sums per dot product (one vector of f64).
+const LANES: usize = 4;
+/// Dot products per tile: `TILE_A` first columns times `TILE_B` second columns. 3 x 4 running sums plus 3
+/// loaded columns and one broadcast fill the 16 AVX2 registers.
+const TILE_A: usize = 3;
+const TILE_B: usize = 4;
+
+/// Which dot products to compute for the normal equations of a library.
 #[derive(Clone, Debug)]
 pub struct GramPlan {
     columns: usize,
+    outputs: usize,
+    /// Extended variables (`1` and the library's variables) that the columns are products of.
+    factors_len: usize,
+    /// The two factors of each column in the extended variables.
+    factors: Vec<(u16, u16)>,
     /// Number of distinct moments.
     moments: usize,
-    /// The dot products to compute, four at a time with a shared first column: `(a, [b; 4], [moment; 4])`.
-    /// Each distinct moment appears once; groups are padded with the zero column `columns` and the
-    /// discarded moment slot `moments`.
-    groups: Vec<Group>,
+    /// The tiles; their destinations index the sums: moments, then `Phi^T Y` row-major, then `Y^T Y`'s
+    /// diagonal, then one discarded slot for padding.
+    tiles: Vec<Tile>,
     /// For each upper-triangle entry `(a, b)`, `a <= b`, row-major: the index of its moment.
     moment_of_entry: Vec<u32>,
 }
 
+/// `TILE_A x TILE_B` dot products of block columns, with where each one is added.
+#[derive(Clone, Copy, Debug)]
+struct Tile {
+    a: [u32; TILE_A],
+    b: [u32; TILE_B],
+    dest: [[u32; TILE_B]; TILE_A],
+}
+
 impl GramPlan {
-    /// The plan for a library with these columns.
-    pub fn new(terms: &[Term]) -> Self {
-        let columns = terms.len();
-        let mut index_of: HashMap<[u16; 4], u32> = HashMap::with_capacity(columns * 8);
-        let mut representatives = Vec::new();
+    /// The plan for `library`'s columns and `outputs` right-hand sides.
+    pub fn new(library: &Library, outputs: usize) -> Self {
+        let columns = library.terms.len();
+        let factors: Vec<(u16, u16)> = library.terms.iter().map(|t| t.factors()).collect();
+        let used = factors.iter().map(|&(f, g)| usize::from(f.max(g)) + 1).max().unwrap_or(1);
+        let factors_len = used.max(library.variables.len() + 1);
+        // Distinct moments by their sorted factors, each with the first (row-major) entry that has it.
+        let mut index_of: HashMap<u64, u32, KeyHasher> =
+            HashMap::with_capacity_and_hasher(columns * 8, KeyHasher);
+        let mut second_columns: Vec<Vec<u32>> = vec![Vec::new(); columns];
         let mut moment_of_entry = Vec::with_capacity(columns * (columns + 1) / 2);
+        let mut moments = 0u32;
         for a in 0..columns {
-            let fa = terms[a].factors();
-            for b in a..columns {
-                let fb = terms[b].factors();
+            let fa = factors[a];
+            for (b, &fb) in factors.iter().enumerate().skip(a) {
                 let mut key = [fa.0, fa.1, fb.0, fb.1];
                 key.sort_unstable();
-                let next = representatives.len() as u32;
-                let moment = *index_of.entry(key).or_insert_with(|| {
-                    representatives.push((a as u32, b as u32));
-                    next
+                let packed = key.iter().fold(0u64, |acc, &f| (acc << 16) | u64::from(f));
+                let moment = *index_of.entry(packed).or_insert_with(|| {
+                    second_columns[a].push(b as u32);
+                    moments += 1;
+                    moments - 1
                 });
                 moment_of_entry.push(moment);
             }
         }
-        let moments = representatives.len();
-        let mut groups: Vec<Group> = Vec::with_capacity(moments / 4 + columns);
-        let (zero, discard) = (columns as u32, moments as u32);
-        for (moment, &(a, b)) in representatives.iter().enumerate() {
-            match groups.last_mut() {
-                Some(group) if group.a == a && group.filled < 4 => {
-                    group.b[group.filled] = b;
-                    group.moment[group.filled] = moment as u32;
-                    group.filled += 1;
-                }
-                _ => groups.push(Group {
-                    a,
-                    b: [b, zero, zero, zero],
-                    moment: [moment as u32, discard, discard, discard],
-                    filled: 1,
-                }),
+        let moments = moments as usize;
+        // The moment of each representative pair, to address the tiles' results.
+        let entry_index = |a: usize, b: usize| a * columns - a * (a.saturating_sub(1)) / 2 + (b - a);
+        let moment_of = |a: u32, b: u32| moment_of_entry[entry_index(a as usize, b as usize)];
+
+        // Columns of a block: the library's, the targets, then one zero column for padding.
+        let zero = (columns + outputs) as u32;
+        let rhs_base = moments as u32;
+        let sum_sq_base = rhs_base + (columns * outputs) as u32;
+        let discard = sum_sq_base + outputs as u32;
+        let mut tiles = Vec::new();
+        // First columns that share the same second columns form a dense block.
+        let mut blocks: HashMap<&[u32], Vec<u32>> = HashMap::new();
+        let mut order: Vec<&[u32]> = Vec::new();
+        for (a, seconds) in second_columns.iter().enumerate() {
+            if seconds.is_empty() {
+                continue;
             }
+            blocks
+                .entry(seconds.as_slice())
+                .or_insert_with(|| {
+                    order.push(seconds.as_slice());
+                    Vec::new()
+                })
+                .push(a as u32);
         }
-        Self { columns, moments, groups, moment_of_entry }
+        for seconds in order {
+            let firsts = &blocks[seconds];
+            tile_block(firsts, seconds, (zero, discard), &mut tiles, moment_of);
+        }
+        // Phi^T Y: every column against every target.
+        let all: Vec<u32> = (0..columns as u32).collect();
+        let targets: Vec<u32> = (columns as u32..(columns + outputs) as u32).collect();
+        tile_block(&all, &targets, (zero, discard), &mut tiles, |a, t| {
+            rhs_base + a * outputs as u32 + (t - columns as u32)
+        });
+        // Y^T Y: only the diagonal is kept.
+        tile_block(&targets, &targets, (zero, discard), &mut tiles, |s, t| {
+            if s == t { sum_sq_base + (t - columns as u32) } else { discard }
+        });
+        Self { columns, outputs, factors_len, factors, moments, tiles, moment_of_entry }
     }
 
-    /// Distinct moments (dot products per row block).
+    /// Distinct moments of the Gram matrix.
     pub fn moments(&self) -> usize {
         self.moments
     }
@@ -80,15 +136,91 @@ impl GramPlan {
     pub fn columns(&self) -> usize {
         self.columns
     }
+
+    /// Library variables a row is given as (the extended variables less the constant).
+    pub fn variables(&self) -> usize {
+        self.factors_len - 1
+    }
+
+    /// Dot products the tiles compute per row, padding included (for the benchmarks' accounting).
+    pub fn products_per_row(&self) -> usize {
+        self.tiles.len() * TILE_A * TILE_B
+    }
+
+    fn sums_len(&self) -> usize {
+        self.moments + self.columns * self.outputs + self.outputs + 1
+    }
 }
 
-/// Four dot products sharing their first column.
+/// Appends the tiles of the dense block `firsts x seconds`, in whichever orientation needs less padding;
+/// `dest(first, second)` is where a product is added. Tiles are padded with the zero column, whose
+/// products go to the discarded slot: `(zero, discard)`.
+fn tile_block(
+    firsts: &[u32],
+    seconds: &[u32],
+    (zero, discard): (u32, u32),
+    tiles: &mut Vec<Tile>,
+    dest: impl Fn(u32, u32) -> u32,
+) {
+    let padded = |n: usize, m: usize| n.div_ceil(TILE_A) * TILE_A * m.div_ceil(TILE_B) * TILE_B;
+    let swap = padded(seconds.len(), firsts.len()) < padded(firsts.len(), seconds.len());
+    let (xs, ys) = if swap { (seconds, firsts) } else { (firsts, seconds) };
+    let pick = |list: &[u32], i: usize| list.get(i).copied().unwrap_or(zero);
+    // The long side in the outer loop: the short side's columns stay in L1 while the long side's pass once.
+    let starts = |n: usize, step: usize| (0..n).step_by(step).collect::<Vec<_>>();
+    let (x_starts, y_starts) = (starts(xs.len(), TILE_A), starts(ys.len(), TILE_B));
+    let pairs: Vec<(usize, usize)> = if xs.len() >= ys.len() {
+        x_starts.iter().flat_map(|&x0| y_starts.iter().map(move |&y0| (x0, y0))).collect()
+    } else {
+        y_starts.iter().flat_map(|&y0| x_starts.iter().map(move |&x0| (x0, y0))).collect()
+    };
+    for (x0, y0) in pairs {
+        {
+            let a: [u32; TILE_A] = std::array::from_fn(|i| pick(xs, x0 + i));
+            let b: [u32; TILE_B] = std::array::from_fn(|k| pick(ys, y0 + k));
+            let dest = std::array::from_fn(|i| {
+                std::array::from_fn(|k| {
+                    if a[i] == zero || b[k] == zero {
+                        discard
+                    } else if swap {
+                        dest(b[k], a[i])
+                    } else {
+                        dest(a[i], b[k])
+                    }
+                })
+            });
+            tiles.push(Tile { a, b, dest });
+        }
+    }
+}
+
+/// A multiplicative hash for the packed moment keys (std's SipHash costs more than the rest of the plan).
+#[derive(Clone, Copy, Debug, Default)]
+struct KeyHasher;
+
+impl std::hash::BuildHasher for KeyHasher {
+    type Hasher = KeyHash;
+    fn build_hasher(&self) -> KeyHash {
+        KeyHash(0)
+    }
+}
+
+/// The hasher of [`KeyHasher`].
 #[derive(Clone, Copy, Debug)]
-struct Group {
-    a: u32,
-    b: [u32; 4],
-    moment: [u32; 4],
-    filled: usize,
+struct KeyHash(u64);
+
+impl std::hash::Hasher for KeyHash {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+    fn write(&mut self, bytes: &[u8]) {
+        for &byte in bytes {
+            self.0 = (self.0.rotate_left(8) ^ u64::from(byte)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        }
+    }
+    fn write_u64(&mut self, value: u64) {
+        self.0 = (self.0 ^ value).wrapping_mul(0x9E37_79B9_7F4A_7C15).rotate_left(29);
+    }
 }
 
 /// The normal equations of a linear least-squares problem with several outputs (its Gram matrix and right-hand
@@ -110,55 +242,38 @@ pub struct GramSystem {
 }
 
 impl GramSystem {
-    /// Builds the normal equations over `rows` rows; `fill(row, phi, y)` writes the library row and the
-    /// targets of row `row` (`phi` has `plan.columns()` entries, `y` has `outputs`).
+    /// Builds the normal equations over `rows` rows; `fill(row, v, y)` writes the library variables of row
+    /// `row` (`v` has `plan.variables()` entries; the library's columns are formed from them) and its
+    /// targets (`y` has the plan's outputs).
     pub fn build(
         plan: &GramPlan,
-        outputs: usize,
         rows: usize,
-        mut fill: impl FnMut(usize, &mut [f64], &mut [f64]),
+        fill: &(impl Fn(usize, &mut [f64], &mut [f64]) + Sync),
     ) -> Self {
-        let p = plan.columns;
-        // One more moment slot for the padding of the groups, one more (zero) column in the block.
-        let mut moments = vec![0.0; plan.moments + 1];
-        let mut rhs = vec![0.0; p * outputs];
-        let mut output_sum_sq = vec![0.0; outputs];
-        // Column-major blocks: block[c * BLOCK_ROWS + r] is column c of row r of the block.
-        let mut block = vec![0.0; (p + 1) * BLOCK_ROWS];
-        let mut targets = vec![0.0; outputs * BLOCK_ROWS];
-        let mut phi = vec![0.0; p];
-        let mut y = vec![0.0; outputs];
-        let mut start = 0;
-        while start < rows {
-            let count = BLOCK_ROWS.min(rows - start);
-            if count < BLOCK_ROWS {
-                // Zero rows add nothing to any sum (the zero column stays zero throughout).
-                block.fill(0.0);
-                targets.fill(0.0);
+        let segments: Vec<usize> = (0..rows).step_by(SEGMENT_ROWS).collect();
+        let partial: Vec<Vec<f64>> = segments
+            .par_iter()
+            .map(|&start| segment_sums(plan, start, SEGMENT_ROWS.min(rows - start), fill))
+            .collect();
+        let mut sums = vec![0.0; plan.sums_len()];
+        for segment in &partial {
+            for (sum, value) in sums.iter_mut().zip(segment) {
+                *sum += value;
             }
-            for r in 0..count {
-                fill(start + r, &mut phi, &mut y);
-                for (c, &value) in phi.iter().enumerate() {
-                    block[c * BLOCK_ROWS + r] = value;
-                }
-                for (o, &value) in y.iter().enumerate() {
-                    targets[o * BLOCK_ROWS + r] = value;
-                }
-            }
-            accumulate_moments(&block, &plan.groups, &mut moments);
-            accumulate_rhs(&block[..p * BLOCK_ROWS], &targets, &mut rhs, &mut output_sum_sq);
-            start += count;
         }
+        let (p, m) = (plan.columns, plan.outputs);
         let mut gram = vec![0.0; p * p];
         let mut entry = plan.moment_of_entry.iter();
         for a in 0..p {
             for b in a..p {
-                let value = entry.next().map_or(0.0, |&m| moments[m as usize]);
+                let value = entry.next().map_or(0.0, |&m| sums[m as usize]);
                 gram[a * p + b] = value;
                 gram[b * p + a] = value;
             }
         }
-        Self { columns: p, outputs, rows, gram, rhs, output_sum_sq }
+        let rhs = sums[plan.moments..plan.moments + p * m].to_vec();
+        let output_sum_sq = sums[plan.moments + p * m..plan.moments + p * m + m].to_vec();
+        Self { columns: p, outputs: m, rows, gram, rhs, output_sum_sq }
     }
 
     /// The normal equations of the rows of `self` and `other` together (both from the same library).
@@ -175,80 +290,234 @@ impl GramSystem {
     }
 }
 
+/// The sums of one segment of rows `start..start + count`.
+fn segment_sums(
+    plan: &GramPlan,
+    start: usize,
+    count: usize,
+    fill: &(impl Fn(usize, &mut [f64], &mut [f64]) + Sync),
+) -> Vec<f64> {
+    let (p, m, nw) = (plan.columns, plan.outputs, plan.factors_len);
+    let mut sums = vec![0.0; plan.sums_len()];
+    // Column-major: block[c * BLOCK_ROWS + r] is column c of row r; columns are the library's, the targets
+    // and one zero column; w likewise holds the extended variables.
+    let mut block = vec![0.0; (p + m + 1) * BLOCK_ROWS];
+    let mut w = vec![0.0; nw * BLOCK_ROWS];
+    let mut v = vec![0.0; nw - 1];
+    let mut y = vec![0.0; m];
+    let mut done = 0;
+    while done < count {
+        let n = BLOCK_ROWS.min(count - done);
+        if n < BLOCK_ROWS {
+            // Zero rows add nothing to any sum: every variable (the constant too) and target is 0 there.
+            w.fill(0.0);
+            block[p * BLOCK_ROWS..].fill(0.0);
+        }
+        for r in 0..n {
+            fill(start + done + r, &mut v, &mut y);
+            w[r] = 1.0;
+            for (i, &value) in v.iter().enumerate() {
+                w[(i + 1) * BLOCK_ROWS + r] = value;
+            }
+            for (o, &value) in y.iter().enumerate() {
+                block[(p + o) * BLOCK_ROWS + r] = value;
+            }
+        }
+        form_columns(&w, &plan.factors, &mut block[..p * BLOCK_ROWS]);
+        accumulate_tiles(&block, &plan.tiles, &mut sums);
+        done += n;
+    }
+    sums
+}
+
 fn column(block: &[f64], c: usize) -> &[f64; BLOCK_ROWS] {
     let start = c * BLOCK_ROWS;
     // The slice is exactly BLOCK_ROWS long by construction of the blocks.
     <&[f64; BLOCK_ROWS]>::try_from(&block[start..start + BLOCK_ROWS]).unwrap_or(&[0.0; BLOCK_ROWS])
 }
 
-/// Dot product with [`LANES`] independent partial sums, summed in a fixed order; inlined into the
-/// multiversioned kernels so that it is compiled for their targets (`fma` as the kernel detected it).
-#[inline(always)]
-fn dot(a: &[f64; BLOCK_ROWS], b: &[f64; BLOCK_ROWS], fma: bool) -> f64 {
-    let mut acc = [0.0f64; LANES];
-    for r in (0..BLOCK_ROWS).step_by(LANES) {
-        for l in 0..LANES {
-            acc[l] = if fma { a[r + l].mul_add(b[r + l], acc[l]) } else { acc[l] + a[r + l] * b[r + l] };
+/// Each library column of the block as the product of its two factor columns.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
+fn form_columns(w: &[f64], factors: &[(u16, u16)], out: &mut [f64]) {
+    for (column_out, &(f, g)) in out.chunks_exact_mut(BLOCK_ROWS).zip(factors) {
+        let (wf, wg) = (column(w, usize::from(f)), column(w, usize::from(g)));
+        for r in 0..BLOCK_ROWS {
+            column_out[r] = wf[r] * wg[r];
         }
     }
-    acc.iter().sum()
 }
 
-/// Adds this block's dot product of each group's pairs to their moments.
-///
-/// Each group computes four dots sharing column `a`, with [`LANES`] partial sums each: 4 x 8 independent
-/// chains keep the FMA units busy, and `a` is loaded once per four dots. Compiled for AVX2+FMA and AVX-512
-/// besides the baseline and chosen at run time; with FMA each product is rounded once, so the last bits of
-/// the sums differ between machines with and without it (results are the same on every run of a machine).
-#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
-fn accumulate_moments(block: &[f64], groups: &[Group], moments: &mut [f64]) {
-    let fma = multiversion::target::target_cfg_f!(target_feature = "fma");
-    for group in groups {
-        let ca = column(block, group.a as usize);
-        let cb: [&[f64; BLOCK_ROWS]; 4] = std::array::from_fn(|k| column(block, group.b[k] as usize));
-        let mut acc = [[0.0f64; LANES]; 4];
-        for r in (0..BLOCK_ROWS).step_by(LANES) {
-            for k in 0..4 {
-                for l in 0..LANES {
-                    acc[k][l] = if fma {
-                        ca[r + l].mul_add(cb[k][r + l], acc[k][l])
-                    } else {
-                        acc[k][l] + ca[r + l] * cb[k][r + l]
-                    };
+/// Adds this block's dot products of every tile's pairs to their sums: with AVX2 and FMA where the CPU has
+/// them ([`x86::accumulate_tiles`]), else in portable code with the same partial sums. With FMA each product
+/// is rounded once, so the last bits of the sums differ between machines with and without it (results are
+/// the same on every run of a machine, whatever the number of threads).
+fn accumulate_tiles(block: &[f64], tiles: &[Tile], sums: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        #[allow(unsafe_code, reason = "calling a function compiled for AVX2 and FMA after detecting them")]
+        // SAFETY: the function's only requirement is that the CPU has AVX2 and FMA, checked just above.
+        unsafe {
+            x86::accumulate_tiles(block, tiles, sums);
+        }
+        return;
+    }
+    accumulate_tiles_portable(block, tiles, sums);
+}
+
+/// [`accumulate_tiles`] without SIMD intrinsics: partial sum `l` of a dot product takes the rows
+/// `r = l mod LANES`, and the partial sums are added as `(s0 + s1) + (s2 + s3)`, as in the AVX2 kernel.
+fn accumulate_tiles_portable(block: &[f64], tiles: &[Tile], sums: &mut [f64]) {
+    for tile in tiles {
+        let ca: [&[f64; BLOCK_ROWS]; TILE_A] = std::array::from_fn(|i| column(block, tile.a[i] as usize));
+        let cb: [&[f64; BLOCK_ROWS]; TILE_B] = std::array::from_fn(|k| column(block, tile.b[k] as usize));
+        for i in 0..TILE_A {
+            for k in 0..TILE_B {
+                let mut s = [0.0f64; LANES];
+                for r in (0..BLOCK_ROWS).step_by(LANES) {
+                    for l in 0..LANES {
+                        s[l] += ca[i][r + l] * cb[k][r + l];
+                    }
+                }
+                sums[tile.dest[i][k] as usize] += (s[0] + s[1]) + (s[2] + s[3]);
+            }
+        }
+    }
+}
+
+/// The AVX2 + FMA kernel.
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::{
+        __m256d, _mm_cvtsd_f64, _mm_hadd_pd, _mm256_castpd256_pd128, _mm256_extractf128_pd, _mm256_fmadd_pd,
+        _mm256_set_pd, _mm256_setzero_pd,
+    };
+
+    use super::{BLOCK_ROWS, LANES, TILE_A, TILE_B, Tile};
+
+    const QUADS: usize = BLOCK_ROWS / LANES;
+
+    /// Column `c` of a block in groups of four rows.
+    #[inline]
+    fn quads(block: &[f64], c: usize) -> &[[f64; LANES]; QUADS] {
+        let start = c * BLOCK_ROWS;
+        let (groups, _) = block[start..start + BLOCK_ROWS].as_chunks::<LANES>();
+        // Exactly QUADS groups by construction of the blocks.
+        <&[[f64; LANES]; QUADS]>::try_from(groups).unwrap_or(&[[0.0; LANES]; QUADS])
+    }
+
+    /// Four consecutive rows of a column (the compiler makes one unaligned vector load of it).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn load(x: &[f64; LANES]) -> __m256d {
+        _mm256_set_pd(x[3], x[2], x[1], x[0])
+    }
+
+    /// `(s0 + s1) + (s2 + s3)` of a vector of partial sums.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn sum(v: __m256d) -> f64 {
+        let pairs = _mm_hadd_pd(_mm256_castpd256_pd128(v), _mm256_extractf128_pd::<1>(v));
+        _mm_cvtsd_f64(_mm_hadd_pd(pairs, pairs))
+    }
+
+    /// Each tile's 12 dot products as 12 vector accumulators (partial sum `l` over the rows `r = l mod
+    /// 4`): per four rows its 3 + 4 columns are loaded once each for 12 fused multiply-adds.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn accumulate_tiles(block: &[f64], tiles: &[Tile], sums: &mut [f64]) {
+        for tile in tiles {
+            let (a0, a1, a2) = (
+                quads(block, tile.a[0] as usize),
+                quads(block, tile.a[1] as usize),
+                quads(block, tile.a[2] as usize),
+            );
+            let cb = [
+                quads(block, tile.b[0] as usize),
+                quads(block, tile.b[1] as usize),
+                quads(block, tile.b[2] as usize),
+                quads(block, tile.b[3] as usize),
+            ];
+            let mut acc = [[_mm256_setzero_pd(); TILE_B]; TILE_A];
+            for q in 0..QUADS {
+                let a = [load(&a0[q]), load(&a1[q]), load(&a2[q])];
+                for k in 0..TILE_B {
+                    let b = load(&cb[k][q]);
+                    for i in 0..TILE_A {
+                        acc[i][k] = _mm256_fmadd_pd(a[i], b, acc[i][k]);
+                    }
+                }
+            }
+            for i in 0..TILE_A {
+                for k in 0..TILE_B {
+                    sums[tile.dest[i][k] as usize] += sum(acc[i][k]);
                 }
             }
         }
-        for k in 0..4 {
-            moments[group.moment[k] as usize] += acc[k].iter().sum::<f64>();
-        }
-    }
-}
-
-/// Adds this block's `Phi^T Y` and `Y^T Y` contributions.
-#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
-fn accumulate_rhs(block: &[f64], targets: &[f64], rhs: &mut [f64], output_sum_sq: &mut [f64]) {
-    let fma = multiversion::target::target_cfg_f!(target_feature = "fma");
-    let outputs = output_sum_sq.len();
-    let columns = block.len() / BLOCK_ROWS;
-    for a in 0..columns {
-        for o in 0..outputs {
-            rhs[a * outputs + o] += dot(column(block, a), column(targets, o), fma);
-        }
-    }
-    for (o, sum) in output_sum_sq.iter_mut().enumerate() {
-        *sum += dot(column(targets, o), column(targets, o), fma);
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::super::library::Library;
+    use super::super::library::{Library, Term};
     use super::*;
 
     #[test]
     fn paper_library_needs_20475_moments() {
         // Moments of degree <= 4 of 24 variables: C(28, 4).
-        assert_eq!(GramPlan::new(&Library::paper(1).terms).moments(), 20475);
+        let plan = GramPlan::new(&Library::paper(1), 6);
+        assert_eq!(plan.moments(), 20475);
+        // The tiles cover them with little padding (and Phi^T Y, Y^T Y besides).
+        let useful = 20475 + 325 * 6 + 6;
+        assert!(plan.products_per_row() < useful * 115 / 100, "{}", plan.products_per_row());
+    }
+
+    /// The normal equations of `rows` rows of `library`, summed directly in the obvious order.
+    fn direct(
+        library: &Library,
+        rows: usize,
+        v: &dyn Fn(usize) -> Vec<f64>,
+        y: &dyn Fn(usize) -> Vec<f64>,
+    ) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let p = library.columns();
+        let m = y(0).len();
+        let mut gram = vec![0.0; p * p];
+        let mut rhs = vec![0.0; p * m];
+        let mut sum_sq = vec![0.0; m];
+        let mut phi = vec![0.0; p];
+        for r in 0..rows {
+            library.fill_row(&v(r), &mut phi);
+            let yr = y(r);
+            for a in 0..p {
+                for b in 0..p {
+                    gram[a * p + b] += phi[a] * phi[b];
+                }
+                for o in 0..m {
+                    rhs[a * m + o] += phi[a] * yr[o];
+                }
+            }
+            for o in 0..m {
+                sum_sq[o] += yr[o] * yr[o];
+            }
+        }
+        (gram, rhs, sum_sq)
+    }
+
+    /// Entry `i` of `got` and `want` agree to a few ulps of `scale[i]`, a bound on the sum of |terms| (by
+    /// Cauchy-Schwarz, `sqrt(G_aa G_bb)` for a Gram entry): summation orders (and FMA) differ.
+    fn assert_close(got: &[f64], want: &[f64], scale: &[f64]) {
+        assert_eq!(got.len(), want.len());
+        for ((g, w), s) in got.iter().zip(want).zip(scale) {
+            assert!((g - w).abs() <= 1e-12 * s.max(1.0), "{g} vs {w} (scale {s})");
+        }
+    }
+
+    /// The scales of [`assert_close`] for the Gram matrix, `Phi^T Y` and `Y^T Y`.
+    fn scales(gram: &[f64], sum_sq: &[f64]) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+        let p = (gram.len() as f64).sqrt() as usize;
+        let g: Vec<f64> =
+            (0..p * p).map(|e| (gram[(e / p) * (p + 1)] * gram[(e % p) * (p + 1)]).sqrt()).collect();
+        let m = sum_sq.len();
+        let r: Vec<f64> = (0..p * m).map(|e| (gram[(e / m) * (p + 1)] * sum_sq[e % m]).sqrt()).collect();
+        (g, r, sum_sq.to_vec())
     }
 
     #[test]
@@ -259,36 +528,48 @@ mod tests {
             .chain((0..3).flat_map(|i| (i..3).map(move |j| Term::Quadratic(i, j))))
             .collect();
         let library = Library { variables: Vec::new(), terms };
-        let plan = GramPlan::new(&library.terms);
-        let p = library.columns();
-        let rows = 150; // not a multiple of the block size
+        let plan = GramPlan::new(&library, 2);
         let v =
             |r: usize| -> Vec<f64> { (0..3).map(|i| ((r * 31 + i * 17) % 13) as f64 * 0.3 - 1.7).collect() };
-        let y = |r: usize| -> [f64; 2] { [r as f64 * 0.01, ((r * 7) % 5) as f64] };
-        let ne = GramSystem::build(&plan, 2, rows, |r, phi, out| {
-            library.fill_row(&v(r), phi);
-            out.copy_from_slice(&y(r));
-        });
-        let mut gram = vec![0.0; p * p];
-        let mut rhs = vec![0.0; p * 2];
-        let mut phi = vec![0.0; p];
-        for r in 0..rows {
-            library.fill_row(&v(r), &mut phi);
-            for a in 0..p {
-                for b in 0..p {
-                    gram[a * p + b] += phi[a] * phi[b];
-                }
-                for o in 0..2 {
-                    rhs[a * 2 + o] += phi[a] * y(r)[o];
-                }
-            }
+        let y = |r: usize| -> Vec<f64> { vec![r as f64 * 0.01, ((r * 7) % 5) as f64] };
+        // Not a multiple of the block size; more than one segment.
+        for rows in [1, 150, SEGMENT_ROWS + 77] {
+            let ne = GramSystem::build(&plan, rows, &|r, vr: &mut [f64], yr: &mut [f64]| {
+                vr.copy_from_slice(&v(r));
+                yr.copy_from_slice(&y(r));
+            });
+            let (gram, rhs, sum_sq) = direct(&library, rows, &v, &y);
+            let (sg, sr, ss) = scales(&gram, &sum_sq);
+            assert_close(&ne.gram, &gram, &sg);
+            assert_close(&ne.rhs, &rhs, &sr);
+            assert_close(&ne.output_sum_sq, &sum_sq, &ss);
         }
-        for (got, want) in ne.gram.iter().zip(&gram) {
-            // Different summation orders (and FMA): a few ulps of the sum of |terms|.
-            assert!((got - want).abs() <= 1e-12 * want.abs().max(1.0), "{got} vs {want}");
-        }
-        for (got, want) in ne.rhs.iter().zip(&rhs) {
-            assert!((got - want).abs() <= 1e-12 * want.abs().max(1.0), "{got} vs {want}");
-        }
+    }
+
+    #[test]
+    fn paper_library_gram_equals_the_direct_product_whatever_the_threads() {
+        let library = Library::paper(1);
+        let plan = GramPlan::new(&library, 6);
+        let v = |r: usize| -> Vec<f64> {
+            (0..24).map(|i| (((r * 37 + i * 101) % 89) as f64 / 44.0 - 1.0) * (1.0 + i as f64)).collect()
+        };
+        let y = |r: usize| -> Vec<f64> { (0..6).map(|o| ((r * 13 + o * 7) % 17) as f64 - 8.0).collect() };
+        let fill = |r: usize, vr: &mut [f64], yr: &mut [f64]| {
+            vr.copy_from_slice(&v(r));
+            yr.copy_from_slice(&y(r));
+        };
+        let rows = 2 * SEGMENT_ROWS + 300;
+        let build_with = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().expect("a pool");
+            pool.install(|| GramSystem::build(&plan, rows, &fill))
+        };
+        let one = build_with(1);
+        let (gram, rhs, sum_sq) = direct(&library, rows, &v, &y);
+        let (sg, sr, ss) = scales(&gram, &sum_sq);
+        assert_close(&one.gram, &gram, &sg);
+        assert_close(&one.rhs, &rhs, &sr);
+        assert_close(&one.output_sum_sq, &sum_sq, &ss);
+        // Bit for bit the same on any number of threads.
+        assert_eq!(build_with(3), one);
     }
 }

@@ -34,7 +34,14 @@ impl InputScaling {
 
     /// The scaled inputs.
     pub fn apply(&self, x: &[f64; INPUTS]) -> [f64; INPUTS] {
-        std::array::from_fn(|i| (x[i] - self.offset[i]) / self.scale[i])
+        // An input with offset 0 and scale 1 is passed as it is (the same value, without the division).
+        std::array::from_fn(|i| {
+            if self.offset[i] == 0.0 && self.scale[i] == 1.0 {
+                x[i]
+            } else {
+                (x[i] - self.offset[i]) / self.scale[i]
+            }
+        })
     }
 }
 
@@ -80,20 +87,25 @@ impl InputHistory {
 
     /// The scaled inputs `lag` samples ago within the current segment (clamped to its first sample).
     pub fn past(&self, lag: usize) -> [f64; INPUTS] {
-        self.scaled.get(lag).or(self.scaled.back()).copied().unwrap_or([0.0; INPUTS])
+        *self.past_ref(lag)
+    }
+
+    /// [`Self::past`] without the copy.
+    fn past_ref(&self, lag: usize) -> &[f64; INPUTS] {
+        self.scaled.get(lag).or(self.scaled.back()).unwrap_or(&[0.0; INPUTS])
     }
 
     /// The raw values of `variables` (before each one's scale and clip) into `out`.
     pub fn raw_variables(&self, variables: &[Variable], out: &mut [f64]) {
         for (value, variable) in out.iter_mut().zip(variables) {
-            *value = variable.raw(|lag| self.past(lag));
+            *value = variable.raw(|lag| self.past_ref(lag));
         }
     }
 
     /// The values of `variables` into `out`.
     pub fn variables(&self, variables: &[Variable], out: &mut [f64]) {
         for (value, variable) in out.iter_mut().zip(variables) {
-            *value = variable.finish(variable.raw(|lag| self.past(lag)));
+            *value = variable.finish(variable.raw(|lag| self.past_ref(lag)));
         }
     }
 

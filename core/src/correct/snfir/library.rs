@@ -66,7 +66,7 @@ impl Variable {
     }
 
     /// The raw value (before scale and clip) from history `past(lag)`.
-    pub fn raw(&self, past: impl Fn(usize) -> [f64; INPUTS]) -> f64 {
+    pub fn raw<'a>(&self, past: impl Fn(usize) -> &'a [f64; INPUTS]) -> f64 {
         match self.kind {
             VariableKind::Lagged { input, lag } => past(usize::from(lag))[usize::from(input)],
             VariableKind::Clipped { input } => past(0)[usize::from(input)],
@@ -265,7 +265,7 @@ mod tests {
         v.min = -1.0;
         v.max = 1.0;
         let history = [[3.0; INPUTS], [0.5; INPUTS]];
-        let raw = v.raw(|lag| history[lag]);
+        let raw = v.raw(|lag| &history[lag]);
         assert_eq!(raw, 2.5);
         assert_eq!(v.finish(raw), 1.0); // 1.25 clipped
         assert_eq!(v.finish(-1.0), -0.5);

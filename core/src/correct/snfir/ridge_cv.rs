@@ -13,6 +13,7 @@
 
 use crate::stats::median_midpoint;
 use nalgebra::DMatrix;
+use rayon::prelude::*;
 
 use super::gram::{GramPlan, GramSystem};
 use super::library::{Library, Term};
@@ -47,8 +48,8 @@ impl Default for RidgeCvConfig {
     }
 }
 
-/// Writes the library row and the targets of a design row: `fill(row, phi, y)`.
-pub type RowFiller<'a> = dyn Fn(usize, &mut [f64], &mut [f64]) + 'a;
+/// Writes the library variables and the targets of a design row: `fill(row, v, y)`.
+pub type RowFiller<'a> = dyn Fn(usize, &mut [f64], &mut [f64]) + Sync + 'a;
 
 /// Output groups that share a penalty: position, orientation.
 pub const GROUPS: [[usize; 3]; 2] = [[0, 1, 2], [3, 4, 5]];
@@ -62,7 +63,7 @@ pub struct RidgeCvFit {
     pub chosen_penalties: [f64; 2],
 }
 
-/// Fits `rows` design rows; `fill(row, phi, y)` writes the library row and the targets of a row.
+/// Fits `rows` design rows; `fill(row, v, y)` writes the library variables and the targets of a row.
 pub fn fit(
     library: &Library,
     rows: usize,
@@ -98,12 +99,16 @@ pub fn fit(
             actual: rows,
         });
     }
-    let plan = GramPlan::new(&library.terms);
+    let plan = GramPlan::new(library, OUTPUTS);
     let bounds: Vec<usize> =
         (0..=config.blocks).map(|i| ((i * rows) as f64 / config.blocks as f64).round() as usize).collect();
+    // The blocks' systems on the threads of the current pool (each sums in a fixed order).
     let block_systems: Vec<GramSystem> = bounds
-        .windows(2)
-        .map(|w| GramSystem::build(&plan, OUTPUTS, w[1] - w[0], |r, phi, y| fill(w[0] + r, phi, y)))
+        .par_windows(2)
+        .map(|w| {
+            let block_fill = |r: usize, v: &mut [f64], y: &mut [f64]| fill(w[0] + r, v, y);
+            GramSystem::build(&plan, w[1] - w[0], &block_fill)
+        })
         .collect();
     let penalties: Vec<Vec<f64>> =
         candidates.iter().map(|&q| penalty_vector(library, config.linear_penalty, q)).collect();
@@ -122,7 +127,7 @@ pub fn fit(
                 .iter()
                 .map(|pen| solver.solve(&training, &active, &all_outputs, Some(pen)))
                 .collect();
-            let block_scores = score_block(p, &active, &solutions, bounds[j]..bounds[j + 1], fill);
+            let block_scores = score_block(library, &active, &solutions, bounds[j]..bounds[j + 1], fill);
             for (candidate, axis_scores) in block_scores.into_iter().enumerate() {
                 scores[candidate][fold] = axis_scores;
             }
@@ -166,19 +171,21 @@ fn usable_columns(system: &GramSystem) -> Vec<usize> {
 
 /// Per candidate, each axis's mean absolute error on `rows` divided by the mean |target|.
 fn score_block(
-    p: usize,
+    library: &Library,
     active: &[usize],
     solutions: &[Vec<Vec<f64>>],
     rows: std::ops::Range<usize>,
     fill: &RowFiller<'_>,
 ) -> Vec<[f64; OUTPUTS]> {
-    let n = rows.len();
+    let (n, p) = (rows.len(), library.columns());
     let mut phi = DMatrix::<f64>::zeros(n, p);
     let mut targets = DMatrix::<f64>::zeros(n, OUTPUTS);
     let mut row_phi = vec![0.0; p];
+    let mut row_v = vec![0.0; library.variables.len()];
     let mut row_y = vec![0.0; OUTPUTS];
     for (r, row) in rows.enumerate() {
-        fill(row, &mut row_phi, &mut row_y);
+        fill(row, &mut row_v, &mut row_y);
+        library.fill_row(&row_v, &mut row_phi);
         for (c, &v) in row_phi.iter().enumerate() {
             phi[(r, c)] = v;
         }

@@ -104,82 +104,159 @@ impl SubsetSolver {
     }
 }
 
-/// Cholesky of the row-major lower triangle of the `n x n` matrix `l`, in place, row by row. Entries of
-/// a row are computed four at a time: the four dot products over the common prefix share the loads of the
-/// row (the kernel is bound by loads otherwise), then the few terms inside the group of four follow in
-/// order. A column whose pivot falls below [`DEPENDENT_PIVOT`] is (to rounding) a combination of earlier
-/// ones: it is marked in `dependent` and zeroed, and its entries below the diagonal (which still hold the
-/// original matrix) are zeroed too so that later rows do not read them. Compiled for AVX2+FMA and AVX-512
-/// besides the baseline and chosen at run time.
-#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
+/// Rows and columns of the tiles [`cholesky_lower`] computes at a time.
+const TILE_ROWS: usize = 3;
+const TILE_COLUMNS: usize = 4;
+
+/// Cholesky of the row-major lower triangle of the `n x n` matrix `l`, in place, three rows at a time.
+///
+/// Each row block is computed in tiles of 3 x 4 entries: first the 12 dot products over the columns left of
+/// the tile ([`prefix_tile`]: each row loaded once for 3 or 4 products, 12 running sums in registers), then
+/// the few terms inside the tile in order, column by column (a diagonal entry before the entries below
+/// it). A column whose pivot falls below [`DEPENDENT_PIVOT`] is (to rounding) a combination of earlier
+/// ones: it is marked in `dependent` and its row zeroed, and its entries below the diagonal (which still
+/// hold the original matrix) are set to 0 so that later rows do not read them.
 fn cholesky_lower(l: &mut [f64], n: usize, dependent: &mut [bool]) {
-    let fma = multiversion::target::target_cfg_f!(target_feature = "fma");
-    for i in 0..n {
-        let (upper, lower) = l.split_at_mut(i * n);
-        let row_i = &mut lower[..n];
-        let mut j = 0;
-        while j < i {
-            let width = (i - j).min(4);
-            let prefix: [f64; 4] = if width == 4 {
-                let rows: [&[f64]; 4] = std::array::from_fn(|q| &upper[(j + q) * n..(j + q) * n + j]);
-                dot4(&row_i[..j], rows, fma)
-            } else {
-                std::array::from_fn(|q| {
-                    if q < width { dot(&row_i[..j], &upper[(j + q) * n..(j + q) * n + j], fma) } else { 0.0 }
-                })
-            };
-            for q in 0..width {
-                let jj = j + q;
-                if dependent[jj] {
-                    row_i[jj] = 0.0;
-                    continue;
+    for i0 in (0..n).step_by(TILE_ROWS) {
+        let rows = TILE_ROWS.min(n - i0);
+        let last = i0 + rows - 1;
+        let mut j0 = 0;
+        while j0 <= last {
+            let columns = TILE_COLUMNS.min(last + 1 - j0);
+            // Rows or columns past the tile's edge repeat its first (their products are not used).
+            let a_rows: [usize; TILE_ROWS] = std::array::from_fn(|r| if r < rows { i0 + r } else { i0 });
+            let b_rows: [usize; TILE_COLUMNS] =
+                std::array::from_fn(|c| if c < columns { j0 + c } else { j0 });
+            let prefix = prefix_tile(l, n, a_rows, b_rows, j0);
+            for (c, &j) in b_rows.iter().enumerate().take(columns) {
+                for (r, &i) in a_rows.iter().enumerate().take(rows) {
+                    if i < j {
+                        continue;
+                    }
+                    if i > j && dependent[j] {
+                        l[i * n + j] = 0.0;
+                        continue;
+                    }
+                    let mut sum = l[i * n + j] - prefix[r][c];
+                    for k in j0..j {
+                        sum -= l[i * n + k] * l[j * n + k];
+                    }
+                    if i > j {
+                        l[i * n + j] = sum / l[j * n + j];
+                    } else if sum.is_nan() || sum <= DEPENDENT_PIVOT {
+                        dependent[i] = true;
+                        l[i * n..=i * n + i].fill(0.0);
+                    } else {
+                        l[i * n + i] = sum.sqrt();
+                    }
                 }
-                let row_jj = &upper[jj * n..jj * n + jj + 1];
-                let mut sum = row_i[jj] - prefix[q];
-                for r in j..jj {
-                    sum -= row_i[r] * row_jj[r];
-                }
-                row_i[jj] = sum / row_jj[jj];
             }
-            j += width;
-        }
-        let pivot = row_i[i] - dot(&row_i[..i], &row_i[..i], fma);
-        if pivot.is_nan() || pivot <= DEPENDENT_PIVOT {
-            dependent[i] = true;
-            row_i[..=i].fill(0.0);
-        } else {
-            row_i[i] = pivot.sqrt();
+            j0 += columns;
         }
     }
 }
 
-/// Four dot products of `a` with each of `rows` (all as long as `a`), eight partial sums each.
-#[inline(always)]
-fn dot4(a: &[f64], rows: [&[f64]; 4], fma: bool) -> [f64; 4] {
-    const LANES: usize = 8;
-    let mut acc = [[0.0f64; LANES]; 4];
-    let chunks = a
-        .chunks_exact(LANES)
-        .zip(rows[0].chunks_exact(LANES))
-        .zip(rows[1].chunks_exact(LANES))
-        .zip(rows[2].chunks_exact(LANES))
-        .zip(rows[3].chunks_exact(LANES));
-    for ((((ca, b0), b1), b2), b3) in chunks {
-        for (q, cb) in [b0, b1, b2, b3].into_iter().enumerate() {
-            for l in 0..LANES {
-                acc[q][l] = if fma { ca[l].mul_add(cb[l], acc[q][l]) } else { acc[q][l] + ca[l] * cb[l] };
+/// The dot products of rows `a_rows` with rows `b_rows` of `l` (row length `n`) over their first `len`
+/// entries: AVX2 and FMA where the CPU has them, else portable code with the same order of sums.
+fn prefix_tile(
+    l: &[f64],
+    n: usize,
+    a_rows: [usize; TILE_ROWS],
+    b_rows: [usize; TILE_COLUMNS],
+    len: usize,
+) -> [[f64; TILE_COLUMNS]; TILE_ROWS] {
+    let a = a_rows.map(|i| &l[i * n..i * n + len]);
+    let b = b_rows.map(|j| &l[j * n..j * n + len]);
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma") {
+        #[allow(unsafe_code, reason = "calling a function compiled for AVX2 and FMA after detecting them")]
+        // SAFETY: the function's only requirement is that the CPU has AVX2 and FMA, checked just above.
+        return unsafe { x86::prefix_tile(a, b, len) };
+    }
+    std::array::from_fn(|r| {
+        std::array::from_fn(|c| {
+            let (x, y) = (a[r], b[c]);
+            let mut s = [0.0f64; 4];
+            let full = x.len() / 4 * 4;
+            for q in (0..full).step_by(4) {
+                for lane in 0..4 {
+                    s[lane] += x[q + lane] * y[q + lane];
+                }
+            }
+            let mut sum = (s[0] + s[1]) + (s[2] + s[3]);
+            for k in full..x.len() {
+                sum += x[k] * y[k];
+            }
+            sum
+        })
+    })
+}
+
+/// The AVX2 + FMA kernel of [`prefix_tile`].
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use std::arch::x86_64::{
+        __m256d, _mm_cvtsd_f64, _mm_hadd_pd, _mm256_castpd256_pd128, _mm256_extractf128_pd, _mm256_fmadd_pd,
+        _mm256_set_pd, _mm256_setzero_pd,
+    };
+
+    use super::{TILE_COLUMNS, TILE_ROWS};
+
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn load(x: &[f64; 4]) -> __m256d {
+        _mm256_set_pd(x[3], x[2], x[1], x[0])
+    }
+
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn sum(v: __m256d) -> f64 {
+        let pairs = _mm_hadd_pd(_mm256_castpd256_pd128(v), _mm256_extractf128_pd::<1>(v));
+        _mm_cvtsd_f64(_mm_hadd_pd(pairs, pairs))
+    }
+
+    /// 12 dot products of equally long rows, four partial sums each (`(s0 + s1) + (s2 + s3)`), then the
+    /// last `len mod 4` terms in order.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) fn prefix_tile(
+        a: [&[f64]; TILE_ROWS],
+        b: [&[f64]; TILE_COLUMNS],
+        len: usize,
+    ) -> [[f64; TILE_COLUMNS]; TILE_ROWS] {
+        let quads = len / 4;
+        let (a0, a1, a2) = (
+            &a[0].as_chunks::<4>().0[..quads],
+            &a[1].as_chunks::<4>().0[..quads],
+            &a[2].as_chunks::<4>().0[..quads],
+        );
+        let cb = [
+            &b[0].as_chunks::<4>().0[..quads],
+            &b[1].as_chunks::<4>().0[..quads],
+            &b[2].as_chunks::<4>().0[..quads],
+            &b[3].as_chunks::<4>().0[..quads],
+        ];
+        let mut acc = [[_mm256_setzero_pd(); TILE_COLUMNS]; TILE_ROWS];
+        for q in 0..quads {
+            let x = [load(&a0[q]), load(&a1[q]), load(&a2[q])];
+            for c in 0..TILE_COLUMNS {
+                let y = load(&cb[c][q]);
+                for r in 0..TILE_ROWS {
+                    acc[r][c] = _mm256_fmadd_pd(x[r], y, acc[r][c]);
+                }
             }
         }
-    }
-    let full = a.len() / LANES * LANES;
-    std::array::from_fn(|q| {
-        let s = &acc[q];
-        let mut sum = ((s[0] + s[1]) + (s[2] + s[3])) + ((s[4] + s[5]) + (s[6] + s[7]));
-        for (x, y) in a[full..].iter().zip(&rows[q][full..]) {
-            sum += x * y;
+        let mut out = [[0.0; TILE_COLUMNS]; TILE_ROWS];
+        for r in 0..TILE_ROWS {
+            for c in 0..TILE_COLUMNS {
+                let mut total = sum(acc[r][c]);
+                for k in quads * 4..len {
+                    total += a[r][k] * b[c][k];
+                }
+                out[r][c] = total;
+            }
         }
-        sum
-    })
+        out
+    }
 }
 
 /// Dot product with eight partial sums in a fixed order (inlined into the multiversioned callers).
@@ -248,6 +325,87 @@ mod tests {
         let system = two_by_two([2.0, 2.0, 2.0, 2.0], [4.0, 4.0]);
         let c = SubsetSolver::default().solve(&system, &[0, 1], &[0], None);
         assert!((c[0][0] - 2.0).abs() < 1e-12 && c[0][1] == 0.0, "{c:?}");
+    }
+
+    /// `X^T X` and `X^T y` of a deterministic `rows x n` matrix (column 7, where it exists, is the sum of
+    /// columns 2 and 3 when `dependent`).
+    fn system(n: usize, rows: usize, dependent: bool) -> (GramSystem, Vec<Vec<f64>>, Vec<f64>) {
+        let x: Vec<Vec<f64>> = (0..rows)
+            .map(|r| {
+                let mut row: Vec<f64> = (0..n)
+                    .map(|c| (((r * 7919 + c * 104_729) % 1009) as f64 / 504.5 - 1.0) * (1.0 + c as f64))
+                    .collect();
+                if dependent && n > 7 {
+                    row[7] = row[2] + row[3];
+                }
+                row
+            })
+            .collect();
+        let y: Vec<f64> = (0..rows).map(|r| ((r * 31) % 17) as f64 - 8.0).collect();
+        let mut gram = vec![0.0; n * n];
+        let mut rhs = vec![0.0; n];
+        for (row, &yv) in x.iter().zip(&y) {
+            for a in 0..n {
+                rhs[a] += row[a] * yv;
+                for b in 0..n {
+                    gram[a * n + b] += row[a] * row[b];
+                }
+            }
+        }
+        (GramSystem { columns: n, outputs: 1, rows, gram, rhs, output_sum_sq: vec![0.0] }, x, y)
+    }
+
+    #[test]
+    fn tiled_cholesky_solves_every_size_like_the_textbook() {
+        // Sizes around the 3 x 4 tiles and the 4-wide dot products.
+        for n in 1..=30 {
+            let (system, _, _) = system(n, 3 * n + 5, false);
+            let got = SubsetSolver::default().solve(&system, &(0..n).collect::<Vec<_>>(), &[0], None);
+            // Textbook Cholesky on the same equilibrated system.
+            let d: Vec<f64> = (0..n).map(|a| system.gram[a * n + a].sqrt()).collect();
+            let mut l = vec![0.0; n * n];
+            for i in 0..n {
+                for j in 0..=i {
+                    let mut s = system.gram[i * n + j] / (d[i] * d[j]);
+                    for k in 0..j {
+                        s -= l[i * n + k] * l[j * n + k];
+                    }
+                    l[i * n + j] = if i == j { s.sqrt() } else { s / l[j * n + j] };
+                }
+            }
+            let mut z: Vec<f64> = (0..n).map(|a| system.rhs[a] / d[a]).collect();
+            for i in 0..n {
+                z[i] = (z[i] - (0..i).map(|k| l[i * n + k] * z[k]).sum::<f64>()) / l[i * n + i];
+            }
+            for i in (0..n).rev() {
+                z[i] = (z[i] - (i + 1..n).map(|k| l[k * n + i] * z[k]).sum::<f64>()) / l[i * n + i];
+            }
+            for a in 0..n {
+                let want = z[a] / d[a];
+                assert!(
+                    (got[0][a] - want).abs() <= 1e-9 * want.abs().max(1e-3),
+                    "n {n} column {a}: {} vs {want}",
+                    got[0][a]
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_dependent_column_inside_a_tile_gets_zero_and_the_rest_still_fit() {
+        let n = 20;
+        let (system, x, y) = system(n, 200, true);
+        let c = SubsetSolver::default().solve(&system, &(0..n).collect::<Vec<_>>(), &[0], None);
+        assert_eq!(c[0][7], 0.0, "{:?}", c[0]);
+        // The residual is orthogonal to every column: a least-squares solution on the remaining columns.
+        for col in 0..n {
+            let g: f64 = x
+                .iter()
+                .zip(&y)
+                .map(|(row, &yv)| row[col] * (yv - row.iter().zip(&c[0]).map(|(a, b)| a * b).sum::<f64>()))
+                .sum();
+            assert!(g.abs() < 1e-7 * system.rhs[col].abs().max(1.0), "column {col}: {g}");
+        }
     }
 
     #[test]

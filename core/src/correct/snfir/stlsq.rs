@@ -4,7 +4,10 @@
 //! weight) is below the threshold and re-solve each output on the columns it keeps. The normal equations are
 //! built once; each solve works on the active sub-block. An output whose active set did not change is not
 //! solved again (the result would be identical), and outputs that share an active set share one
-//! factorisation.
+//! factorisation. A round's factorisations are independent and run on the threads of the current rayon
+//! pool (each gives the same bits on any of them).
+
+use rayon::prelude::*;
 
 use super::gram::GramSystem;
 use super::solve::SubsetSolver;
@@ -29,7 +32,6 @@ impl Default for StlsqConfig {
 pub fn stlsq(ne: &GramSystem, config: &StlsqConfig, weights: Option<&[f64]>) -> Vec<Vec<f64>> {
     let p = ne.columns;
     let m = ne.outputs;
-    let mut solver = SubsetSolver::default();
     let mut coefficients: Vec<Vec<f64>> = vec![vec![0.0; p]; m];
     // Columns that are identically zero in the training data can never be used.
     let usable: Vec<usize> = (0..p).filter(|&a| ne.gram[a * p + a] > 0.0).collect();
@@ -48,20 +50,28 @@ pub fn stlsq(ne: &GramSystem, config: &StlsqConfig, weights: Option<&[f64]>) -> 
             }
         }
         // Solve the stale outputs, grouped by identical active sets.
-        let mut done = vec![false; m];
+        let mut grouped = vec![false; m];
+        let mut groups: Vec<Vec<usize>> = Vec::new();
         for o in 0..m {
-            if !stale[o] || done[o] {
-                continue;
+            if stale[o] && !grouped[o] {
+                let group: Vec<usize> =
+                    (o..m).filter(|&q| stale[q] && !grouped[q] && active[q] == active[o]).collect();
+                for &q in &group {
+                    grouped[q] = true;
+                }
+                groups.push(group);
             }
-            let group: Vec<usize> =
-                (o..m).filter(|&q| stale[q] && !done[q] && active[q] == active[o]).collect();
-            let solutions = solver.solve(ne, &active[o], &group, None);
+        }
+        let solved: Vec<Vec<Vec<f64>>> = groups
+            .par_iter()
+            .map(|group| SubsetSolver::default().solve(ne, &active[group[0]], group, None))
+            .collect();
+        for (group, solutions) in groups.iter().zip(solved) {
             for (&q, solution) in group.iter().zip(solutions) {
                 coefficients[q].fill(0.0);
                 for (&a, value) in active[q].iter().zip(solution) {
                     coefficients[q][a] = value;
                 }
-                done[q] = true;
             }
         }
         if stale.iter().all(|s| !s) {
@@ -91,11 +101,11 @@ mod tests {
             Term::Quadratic(1, 1),
         ];
         let library = Library { variables: Vec::new(), terms };
-        let plan = GramPlan::new(&library.terms);
+        let plan = GramPlan::new(&library, 2);
         let z = |r: usize| [((r * 37) % 101) as f64 / 50.0 - 1.0, ((r * 53) % 97) as f64 / 48.0 - 1.0];
-        let ne = GramSystem::build(&plan, 2, 500, |r, phi, y| {
+        let ne = GramSystem::build(&plan, 500, &|r, v: &mut [f64], y: &mut [f64]| {
             let zr = z(r);
-            library.fill_row(&zr, phi);
+            v.copy_from_slice(&zr);
             y[0] = 1.0 + 2.0 * zr[0] - 0.5 * zr[0] * zr[1];
             y[1] = 3.0 * zr[1] * zr[1];
         });
