@@ -211,7 +211,13 @@ impl Snfir {
         };
         let coefficients = match &config.fit {
             Fit::Stlsq(stlsq_config) => {
-                let plan = GramPlan::new(&library, OUTPUTS);
+                // Without the jump guard the design rows are consecutive samples: the lag-1 moments follow
+                // from the lag-0 ones (the build checks it).
+                let plan = if config.jump_guard.is_none() {
+                    GramPlan::consecutive(&library, OUTPUTS)
+                } else {
+                    GramPlan::new(&library, OUTPUTS)
+                };
                 let ne = GramSystem::build(&plan, design_rows, &fill);
                 stlsq(&ne, stlsq_config, None)
             }

@@ -5,10 +5,13 @@
 //! `w_i w_j w_k w_l`, and the 52 975 upper-triangle entries of the paper's 325-column library are only
 //! 20 475 distinct moments. [`GramPlan`] finds one representative column pair per distinct moment and packs
 //! them into tiles of 3 x 4 dot products: for the paper's library the representatives of the moments
-//! `(i <= j <= k <= l)` are the pairs `((i, j), (k, l))`, 25 dense blocks (one per `j`) that tile with about
-//! 12 % padding. [`GramSystem::build`] computes those tiles over blocks of rows held column by column (the
+//! `(i <= j <= k <= l)` are the pairs `((i, j), (k, l))`, so column `(i, j)` meets every column from
+//! `(j, j)` on, and those runs, sorted by where they start, tile as a staircase with 3.7 % padding
+//! ([`staircase`]). [`GramSystem::build`] computes the tiles over blocks of rows held column by column (the
 //! 12 running sums of a tile stay in registers, each column is loaded once for 3 or 4 dot products), with
-//! `Phi^T Y` and `Y^T Y` as further tiles of the same kernel.
+//! `Phi^T Y` and `Y^T Y` as further tiles of the same kernel. Where the rows are consecutive samples
+//! ([`GramPlan::consecutive`]), the moments of the lag-1 inputs alone are derived from those of the lag-0
+//! inputs (one row earlier) instead of summed.
 //!
 //! Rows are cut into segments of a fixed length; segments are summed independently (on the threads of the
 //! current rayon pool) and their sums added in segment order, so results do not depend on the number of
@@ -18,12 +21,12 @@ use std::collections::HashMap;
 
 use rayon::prelude::*;
 
-use super::library::Library;
+use super::library::{Library, VariableKind};
 
 /// Rows per block: each column of a block is 1 kB, the paper library's 332 columns 340 kB (in L2).
 const BLOCK_ROWS: usize = 128;
 /// Rows per segment, the unit of parallel work (a multiple of [`BLOCK_ROWS`]).
-const SEGMENT_ROWS: usize = 16 * BLOCK_ROWS;
+const SEGMENT_ROWS: usize = 32 * BLOCK_ROWS;
 /// Partial sums per dot product (one vector of f64).
 const LANES: usize = 4;
 /// Dot products per tile: `TILE_A` first columns times `TILE_B` second columns. 3 x 4 running sums plus 3
@@ -47,6 +50,24 @@ pub struct GramPlan {
     tiles: Vec<Tile>,
     /// For each upper-triangle entry `(a, b)`, `a <= b`, row-major: the index of its moment.
     moment_of_entry: Vec<u32>,
+    /// Moments derived from a moment of the rows before instead of summed ([`GramPlan::consecutive`]), in
+    /// an order where every source comes first.
+    shifts: Vec<Shift>,
+    /// The tiles of the shifted moments, summed only where the rows turn out not to be consecutive.
+    shift_tiles: Vec<Tile>,
+    /// `(variable, predecessor)`: a variable that is, in consecutive rows, its predecessor one row earlier.
+    successions: Vec<(u16, u16)>,
+}
+
+/// A moment whose factors are all, one row earlier, other factors (the constant stays the constant): over
+/// rows `0..n` it is the source moment over rows `-1..n-1`, that is the source's sum less its last row's
+/// product plus the first row's product of its own factors.
+#[derive(Clone, Copy, Debug)]
+struct Shift {
+    moment: u32,
+    source: u32,
+    factors: [u16; 4],
+    source_factors: [u16; 4],
 }
 
 /// `TILE_A x TILE_B` dot products of block columns, with where each one is added.
@@ -60,6 +81,19 @@ struct Tile {
 impl GramPlan {
     /// The plan for `library`'s columns and `outputs` right-hand sides.
     pub fn new(library: &Library, outputs: usize) -> Self {
+        Self::plan(library, outputs, false)
+    }
+
+    /// [`Self::new`] for rows that are consecutive samples of one series, where a lagged variable is, one row
+    /// earlier, the same input at one lag less. The moments whose factors all have such a predecessor
+    /// (for the paper's library the 1 819 of the constant and lag-1 inputs alone, 9 %) are then derived
+    /// from the sums of the others instead of summed. [`GramSystem::build`] checks that the rows are
+    /// consecutive and sums those moments after all where they are not.
+    pub fn consecutive(library: &Library, outputs: usize) -> Self {
+        Self::plan(library, outputs, true)
+    }
+
+    fn plan(library: &Library, outputs: usize, shift: bool) -> Self {
         let columns = library.terms.len();
         let factors: Vec<(u16, u16)> = library.terms.iter().map(|t| t.factors()).collect();
         let used = factors.iter().map(|&(f, g)| usize::from(f.max(g)) + 1).max().unwrap_or(1);
@@ -67,24 +101,78 @@ impl GramPlan {
         // Distinct moments by their sorted factors, each with the first (row-major) entry that has it.
         let mut index_of: HashMap<u64, u32, KeyHasher> =
             HashMap::with_capacity_and_hasher(columns * 8, KeyHasher);
-        let mut second_columns: Vec<Vec<u32>> = vec![Vec::new(); columns];
+        let mut keys: Vec<[u16; 4]> = Vec::new();
+        let mut representatives: Vec<(u32, u32)> = Vec::new();
         let mut moment_of_entry = Vec::with_capacity(columns * (columns + 1) / 2);
-        let mut moments = 0u32;
         for a in 0..columns {
             let fa = factors[a];
             for (b, &fb) in factors.iter().enumerate().skip(a) {
                 let mut key = [fa.0, fa.1, fb.0, fb.1];
                 key.sort_unstable();
-                let packed = key.iter().fold(0u64, |acc, &f| (acc << 16) | u64::from(f));
-                let moment = *index_of.entry(packed).or_insert_with(|| {
-                    second_columns[a].push(b as u32);
-                    moments += 1;
-                    moments - 1
+                let next = keys.len() as u32;
+                let moment = *index_of.entry(pack(key)).or_insert_with(|| {
+                    keys.push(key);
+                    representatives.push((a as u32, b as u32));
+                    next
                 });
                 moment_of_entry.push(moment);
             }
         }
-        let moments = moments as usize;
+        let moments = keys.len();
+
+        // Predecessors of the extended variables (the constant is its own) and the moments they derive.
+        let kinds: Vec<Option<(u8, u8)>> = (0..factors_len)
+            .map(|f| match library.variables.get(f.wrapping_sub(1)).map(|v| v.kind) {
+                Some(VariableKind::Lagged { input, lag }) => Some((input, lag)),
+                _ => None,
+            })
+            .collect();
+        let predecessor: Vec<Option<u16>> = (0..factors_len)
+            .map(|f| {
+                if f == 0 {
+                    return Some(0);
+                }
+                let (input, lag) = kinds[f]?;
+                let earlier = lag.checked_sub(1)?;
+                kinds.iter().position(|k| *k == Some((input, earlier))).map(|g| g as u16)
+            })
+            .collect();
+        let total_lag = |key: &[u16; 4]| {
+            key.iter().map(|&f| kinds[usize::from(f)].map_or(0, |k| u32::from(k.1))).sum::<u32>()
+        };
+        let mut shifts = Vec::new();
+        let mut derived = vec![false; moments];
+        if shift {
+            for (m, key) in keys.iter().enumerate() {
+                if *key == [0; 4] {
+                    continue;
+                }
+                let Some(mut source_key) =
+                    key.iter().map(|&f| predecessor[usize::from(f)]).collect::<Option<Vec<u16>>>()
+                else {
+                    continue;
+                };
+                source_key.sort_unstable();
+                let source_factors = [source_key[0], source_key[1], source_key[2], source_key[3]];
+                if let Some(&source) = index_of.get(&pack(source_factors)) {
+                    shifts.push(Shift { moment: m as u32, source, factors: *key, source_factors });
+                    derived[m] = true;
+                }
+            }
+            // A source has less total lag than the moment derived from it.
+            shifts.sort_by_key(|s| total_lag(&s.factors));
+        }
+        let successions: Vec<(u16, u16)> = (1..factors_len)
+            .filter_map(|f| predecessor[f].filter(|_| shift).map(|g| ((f - 1) as u16, g - 1)))
+            .collect();
+
+        // Each first column's second columns, of the summed and of the derived moments.
+        let mut summed: Vec<Vec<u32>> = vec![Vec::new(); columns];
+        let mut shifted: Vec<Vec<u32>> = vec![Vec::new(); columns];
+        for (m, &(a, b)) in representatives.iter().enumerate() {
+            let lists = if derived[m] { &mut shifted } else { &mut summed };
+            lists[a as usize].push(b);
+        }
         // The moment of each representative pair, to address the tiles' results.
         let entry_index = |a: usize, b: usize| a * columns - a * (a.saturating_sub(1)) / 2 + (b - a);
         let moment_of = |a: u32, b: u32| moment_of_entry[entry_index(a as usize, b as usize)];
@@ -94,26 +182,8 @@ impl GramPlan {
         let rhs_base = moments as u32;
         let sum_sq_base = rhs_base + (columns * outputs) as u32;
         let discard = sum_sq_base + outputs as u32;
-        let mut tiles = Vec::new();
-        // First columns that share the same second columns form a dense block.
-        let mut blocks: HashMap<&[u32], Vec<u32>> = HashMap::new();
-        let mut order: Vec<&[u32]> = Vec::new();
-        for (a, seconds) in second_columns.iter().enumerate() {
-            if seconds.is_empty() {
-                continue;
-            }
-            blocks
-                .entry(seconds.as_slice())
-                .or_insert_with(|| {
-                    order.push(seconds.as_slice());
-                    Vec::new()
-                })
-                .push(a as u32);
-        }
-        for seconds in order {
-            let firsts = &blocks[seconds];
-            tile_block(firsts, seconds, (zero, discard), &mut tiles, moment_of);
-        }
+        let mut tiles = staircase(&summed, (zero, discard), moment_of);
+        let shift_tiles = staircase(&shifted, (zero, discard), moment_of);
         // Phi^T Y: every column against every target.
         let all: Vec<u32> = (0..columns as u32).collect();
         let targets: Vec<u32> = (columns as u32..(columns + outputs) as u32).collect();
@@ -124,12 +194,28 @@ impl GramPlan {
         tile_block(&targets, &targets, (zero, discard), &mut tiles, |s, t| {
             if s == t { sum_sq_base + (t - columns as u32) } else { discard }
         });
-        Self { columns, outputs, factors_len, factors, moments, tiles, moment_of_entry }
+        Self {
+            columns,
+            outputs,
+            factors_len,
+            factors,
+            moments,
+            tiles,
+            moment_of_entry,
+            shifts,
+            shift_tiles,
+            successions,
+        }
     }
 
     /// Distinct moments of the Gram matrix.
     pub fn moments(&self) -> usize {
         self.moments
+    }
+
+    /// Moments derived from others instead of summed.
+    pub fn shifted_moments(&self) -> usize {
+        self.shifts.len()
     }
 
     /// Columns of the library.
@@ -150,6 +236,53 @@ impl GramPlan {
     fn sums_len(&self) -> usize {
         self.moments + self.columns * self.outputs + self.outputs + 1
     }
+}
+
+/// Four sorted factors as one key.
+fn pack(key: [u16; 4]) -> u64 {
+    key.iter().fold(0u64, |acc, &f| (acc << 16) | u64::from(f))
+}
+
+/// The tiles of the dot products of each first column `a` with its second columns `seconds[a]` (ascending),
+/// as a staircase: the runs of consecutive second columns, sorted by where they start, three at a time over
+/// the columns any of the three needs; products outside a run go to the discarded slot. For the paper's
+/// library every run ends at the last column, and the padding is 3.7 % (the improved library's 2.9 %).
+fn staircase(
+    seconds: &[Vec<u32>],
+    (zero, discard): (u32, u32),
+    moment_of: impl Fn(u32, u32) -> u32,
+) -> Vec<Tile> {
+    let mut runs: Vec<(u32, u32, u32)> = Vec::new();
+    for (a, list) in seconds.iter().enumerate() {
+        let mut i = 0;
+        while i < list.len() {
+            let mut j = i + 1;
+            while j < list.len() && list[j] == list[j - 1] + 1 {
+                j += 1;
+            }
+            runs.push((list[i], list[j - 1] + 1, a as u32));
+            i = j;
+        }
+    }
+    runs.sort_unstable();
+    let mut tiles = Vec::new();
+    for group in runs.chunks(TILE_A) {
+        let start = group.iter().map(|r| r.0).min().unwrap_or(0);
+        let end = group.iter().map(|r| r.1).max().unwrap_or(0);
+        let a: [u32; TILE_A] = std::array::from_fn(|i| group.get(i).map_or(zero, |r| r.2));
+        for b0 in (start..end).step_by(TILE_B) {
+            let b: [u32; TILE_B] =
+                std::array::from_fn(|k| if b0 + (k as u32) < end { b0 + k as u32 } else { zero });
+            let dest = std::array::from_fn(|i| {
+                std::array::from_fn(|k| match group.get(i) {
+                    Some(&(s, e, first)) if (s..e).contains(&b[k]) => moment_of(first, b[k]),
+                    _ => discard,
+                })
+            });
+            tiles.push(Tile { a, b, dest });
+        }
+    }
+    tiles
 }
 
 /// Appends the tiles of the dense block `firsts x seconds`, in whichever orientation needs less padding;
@@ -251,14 +384,39 @@ impl GramSystem {
         fill: &(impl Fn(usize, &mut [f64], &mut [f64]) + Sync),
     ) -> Self {
         let segments: Vec<usize> = (0..rows).step_by(SEGMENT_ROWS).collect();
-        let partial: Vec<Vec<f64>> = segments
-            .par_iter()
-            .map(|&start| segment_sums(plan, start, SEGMENT_ROWS.min(rows - start), fill))
-            .collect();
+        let sum_segments = |tiles: &[Tile], sums: &mut [f64]| {
+            let partial: Vec<(Vec<f64>, bool)> = segments
+                .par_iter()
+                .map_init(
+                    || Workspace::new(plan),
+                    |workspace, &start| {
+                        segment_sums(plan, tiles, start, SEGMENT_ROWS.min(rows - start), fill, workspace)
+                    },
+                )
+                .collect();
+            for (segment, _) in &partial {
+                for (sum, value) in sums.iter_mut().zip(segment) {
+                    *sum += value;
+                }
+            }
+            partial.iter().all(|(_, consecutive)| *consecutive)
+        };
         let mut sums = vec![0.0; plan.sums_len()];
-        for segment in &partial {
-            for (sum, value) in sums.iter_mut().zip(segment) {
-                *sum += value;
+        let consecutive = sum_segments(&plan.tiles, &mut sums);
+        if !plan.shifts.is_empty() && rows > 0 {
+            if consecutive {
+                let (first, last) = (extended_row(plan, fill, 0), extended_row(plan, fill, rows - 1));
+                let product = |w: &[f64], f: [u16; 4]| {
+                    (w[usize::from(f[0])] * w[usize::from(f[1])])
+                        * (w[usize::from(f[2])] * w[usize::from(f[3])])
+                };
+                for s in &plan.shifts {
+                    sums[s.moment as usize] = sums[s.source as usize] - product(&last, s.source_factors)
+                        + product(&first, s.factors);
+                }
+            } else {
+                // A variable is not its predecessor one row earlier somewhere: sum those moments too.
+                sum_segments(&plan.shift_tiles, &mut sums);
             }
         }
         let (p, m) = (plan.columns, plan.outputs);
@@ -290,21 +448,64 @@ impl GramSystem {
     }
 }
 
-/// The sums of one segment of rows `start..start + count`.
+/// A segment's buffers, reused from one segment to the next on a thread.
+struct Workspace {
+    /// Column-major: `block[c * BLOCK_ROWS + r]` is column c of row r; columns are the library's, the targets
+    /// and one zero column.
+    block: Vec<f64>,
+    /// The extended variables, column-major likewise.
+    w: Vec<f64>,
+    /// One row's variables and targets.
+    v: Vec<f64>,
+    y: Vec<f64>,
+}
+
+impl Workspace {
+    fn new(plan: &GramPlan) -> Self {
+        Self {
+            block: vec![0.0; (plan.columns + plan.outputs + 1) * BLOCK_ROWS],
+            w: vec![0.0; plan.factors_len * BLOCK_ROWS],
+            v: vec![0.0; plan.factors_len - 1],
+            y: vec![0.0; plan.outputs],
+        }
+    }
+}
+
+/// The extended variables `[1, v...]` of row `r`.
+fn extended_row(
+    plan: &GramPlan,
+    fill: &(impl Fn(usize, &mut [f64], &mut [f64]) + Sync),
+    r: usize,
+) -> Vec<f64> {
+    let mut w = vec![0.0; plan.factors_len];
+    let mut y = vec![0.0; plan.outputs];
+    w[0] = 1.0;
+    fill(r, &mut w[1..], &mut y);
+    w
+}
+
+/// The sums of `tiles` over one segment of rows `start..start + count`, and whether every row's variables
+/// follow from the row before as the plan's successions say (the segment's first row is compared with the
+/// row before it).
 fn segment_sums(
     plan: &GramPlan,
+    tiles: &[Tile],
     start: usize,
     count: usize,
     fill: &(impl Fn(usize, &mut [f64], &mut [f64]) + Sync),
-) -> Vec<f64> {
-    let (p, m, nw) = (plan.columns, plan.outputs, plan.factors_len);
+    workspace: &mut Workspace,
+) -> (Vec<f64>, bool) {
+    let (p, nw) = (plan.columns, plan.factors_len);
     let mut sums = vec![0.0; plan.sums_len()];
-    // Column-major: block[c * BLOCK_ROWS + r] is column c of row r; columns are the library's, the targets
-    // and one zero column; w likewise holds the extended variables.
-    let mut block = vec![0.0; (p + m + 1) * BLOCK_ROWS];
-    let mut w = vec![0.0; nw * BLOCK_ROWS];
-    let mut v = vec![0.0; nw - 1];
-    let mut y = vec![0.0; m];
+    let Workspace { block, w, v, y } = workspace;
+    let mut consecutive = true;
+    let mut previous = if start > 0 && !plan.successions.is_empty() {
+        let mut before = vec![0.0; nw - 1];
+        fill(start - 1, &mut before, y);
+        Some(before)
+    } else {
+        None
+    };
     let mut done = 0;
     while done < count {
         let n = BLOCK_ROWS.min(count - done);
@@ -314,7 +515,17 @@ fn segment_sums(
             block[p * BLOCK_ROWS..].fill(0.0);
         }
         for r in 0..n {
-            fill(start + done + r, &mut v, &mut y);
+            fill(start + done + r, v, y);
+            if !plan.successions.is_empty() {
+                if let Some(before) = &mut previous {
+                    consecutive &= plan.successions.iter().all(|&(var, pred)| {
+                        v[usize::from(var)].to_bits() == before[usize::from(pred)].to_bits()
+                    });
+                    before.copy_from_slice(v);
+                } else {
+                    previous = Some(v.clone());
+                }
+            }
             w[r] = 1.0;
             for (i, &value) in v.iter().enumerate() {
                 w[(i + 1) * BLOCK_ROWS + r] = value;
@@ -323,11 +534,11 @@ fn segment_sums(
                 block[(p + o) * BLOCK_ROWS + r] = value;
             }
         }
-        form_columns(&w, &plan.factors, &mut block[..p * BLOCK_ROWS]);
-        accumulate_tiles(&block, &plan.tiles, &mut sums);
+        form_columns(w, &plan.factors, &mut block[..p * BLOCK_ROWS]);
+        accumulate_tiles(block, tiles, &mut sums);
         done += n;
     }
-    sums
+    (sums, consecutive)
 }
 
 fn column(block: &[f64], c: usize) -> &[f64; BLOCK_ROWS] {
@@ -467,7 +678,39 @@ mod tests {
         assert_eq!(plan.moments(), 20475);
         // The tiles cover them with little padding (and Phi^T Y, Y^T Y besides).
         let useful = 20475 + 325 * 6 + 6;
-        assert!(plan.products_per_row() < useful * 115 / 100, "{}", plan.products_per_row());
+        assert!(plan.products_per_row() < useful * 105 / 100, "{}", plan.products_per_row());
+        assert_eq!(plan.shifted_moments(), 0);
+    }
+
+    #[test]
+    fn consecutive_rows_derive_the_lag_one_moments_and_broken_ones_sum_them() {
+        let library = Library::paper(1);
+        let plan = GramPlan::consecutive(&library, 6);
+        // The constant and the 12 inputs at lag 1 alone: C(16, 4) - 1 moments.
+        assert_eq!(plan.shifted_moments(), 1819);
+        let x = |t: usize| -> Vec<f64> {
+            (0..12).map(|i| (((t * 37 + i * 101) % 89) as f64 / 44.0 - 1.0) * (1.0 + i as f64)).collect()
+        };
+        // Row r holds x(r + 1) at lag 0 and x(r) at lag 1 ...
+        let consecutive = |r: usize| -> Vec<f64> { x(r + 1).into_iter().chain(x(r)).collect() };
+        // ... or, once every 1000 rows, a lag-1 sample from elsewhere.
+        let broken = |r: usize| -> Vec<f64> {
+            x(r + 1).into_iter().chain(x(if r % 1000 == 999 { r + 5 } else { r })).collect()
+        };
+        let y = |r: usize| -> Vec<f64> { (0..6).map(|o| ((r * 13 + o * 7) % 17) as f64 - 8.0).collect() };
+        let rows = SEGMENT_ROWS + 300;
+        let series: [&(dyn Fn(usize) -> Vec<f64> + Sync); 2] = [&consecutive, &broken];
+        for v in series {
+            let ne = GramSystem::build(&plan, rows, &|r, vr: &mut [f64], yr: &mut [f64]| {
+                vr.copy_from_slice(&v(r));
+                yr.copy_from_slice(&y(r));
+            });
+            let (gram, rhs, sum_sq) = direct(&library, rows, v, &y);
+            let (sg, sr, ss) = scales(&gram, &sum_sq);
+            assert_close(&ne.gram, &gram, &sg);
+            assert_close(&ne.rhs, &rhs, &sr);
+            assert_close(&ne.output_sum_sq, &sum_sq, &ss);
+        }
     }
 
     /// The normal equations of `rows` rows of `library`, summed directly in the obvious order.
