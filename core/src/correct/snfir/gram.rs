@@ -597,7 +597,7 @@ fn accumulate_tiles_portable(block: &[f64], tiles: &[Tile], sums: &mut [f64]) {
 
 /// The AVX2 + FMA kernel.
 #[cfg(target_arch = "x86_64")]
-mod x86 {
+pub(super) mod x86 {
     use std::arch::x86_64::{
         __m256d, _mm_cvtsd_f64, _mm_hadd_pd, _mm256_castpd256_pd128, _mm256_extractf128_pd, _mm256_fmadd_pd,
         _mm256_set_pd, _mm256_setzero_pd,
@@ -616,17 +616,17 @@ mod x86 {
         <&[[f64; LANES]; QUADS]>::try_from(groups).unwrap_or(&[[0.0; LANES]; QUADS])
     }
 
-    /// Four consecutive rows of a column (the compiler makes one unaligned vector load of it).
+    /// Four consecutive values (the compiler makes one unaligned vector load of them).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    fn load(x: &[f64; LANES]) -> __m256d {
+    pub(in crate::correct::snfir) fn load(x: &[f64; LANES]) -> __m256d {
         _mm256_set_pd(x[3], x[2], x[1], x[0])
     }
 
     /// `(s0 + s1) + (s2 + s3)` of a vector of partial sums.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    fn sum(v: __m256d) -> f64 {
+    pub(in crate::correct::snfir) fn sum(v: __m256d) -> f64 {
         let pairs = _mm_hadd_pd(_mm256_castpd256_pd128(v), _mm256_extractf128_pd::<1>(v));
         _mm_cvtsd_f64(_mm_hadd_pd(pairs, pairs))
     }

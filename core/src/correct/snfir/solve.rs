@@ -195,25 +195,10 @@ fn prefix_tile(
 /// The AVX2 + FMA kernel of [`prefix_tile`].
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use std::arch::x86_64::{
-        __m256d, _mm_cvtsd_f64, _mm_hadd_pd, _mm256_castpd256_pd128, _mm256_extractf128_pd, _mm256_fmadd_pd,
-        _mm256_set_pd, _mm256_setzero_pd,
-    };
+    use std::arch::x86_64::{_mm256_fmadd_pd, _mm256_setzero_pd};
 
+    use super::super::gram::x86::{load, sum};
     use super::{TILE_COLUMNS, TILE_ROWS};
-
-    #[inline]
-    #[target_feature(enable = "avx2,fma")]
-    fn load(x: &[f64; 4]) -> __m256d {
-        _mm256_set_pd(x[3], x[2], x[1], x[0])
-    }
-
-    #[inline]
-    #[target_feature(enable = "avx2,fma")]
-    fn sum(v: __m256d) -> f64 {
-        let pairs = _mm_hadd_pd(_mm256_castpd256_pd128(v), _mm256_extractf128_pd::<1>(v));
-        _mm_cvtsd_f64(_mm_hadd_pd(pairs, pairs))
-    }
 
     /// 12 dot products of equally long rows, four partial sums each (`(s0 + s1) + (s2 + s3)`), then the
     /// last `len mod 4` terms in order.
