@@ -365,6 +365,9 @@ mod tests {
             for i in (0..n).rev() {
                 z[i] = (z[i] - (i + 1..n).map(|k| l[k * n + i] * z[k]).sum::<f64>()) / l[i * n + i];
             }
+            // Both solve the same equilibrated system with sums in other orders, so they agree to rounding
+            // amplified by its condition (small for these independent pseudo-random columns); 1e-9 leaves
+            // a wide margin for that, while a wrong entry of the tiled factor moves the solution by far more.
             for a in 0..n {
                 let want = z[a] / d[a];
                 assert!(
@@ -382,7 +385,9 @@ mod tests {
         let (system, x, y) = system(n, 200, true);
         let c = SubsetSolver::default().solve(&system, &(0..n).collect::<Vec<_>>(), &[0], None);
         assert_eq!(c[0][7], 0.0, "{:?}", c[0]);
-        // The residual is orthogonal to every column: a least-squares solution on the remaining columns.
+        // The residual is orthogonal to every column: a least-squares solution on the remaining columns. X^T r
+        // is zero up to the rounding of forming G and b and of the solve, small beside X^T y (hence relative
+        // to it); a wrong solution leaves X^T r of the order of X^T y itself.
         for col in 0..n {
             let g: f64 = x
                 .iter()
