@@ -6,11 +6,23 @@
 //! trains the paper's SNFIR on it, re-stamps the 450 frames at 375 Hz (2.67 ms apart, each with the robot
 //! message of its own frame) into a second recording, and tracks that one unpaced (searching around the
 //! target's last projection, then `--whole-frames`) and paced.
+//!
+//! `track` replays the recording on a second thread, which inflates and decodes each 300 KB frame (zstd,
+//! base64, JSON) while the pipeline runs; on a machine whose two vCPUs share a core that slows the pipeline's
+//! thread too. The pipeline alone is timed as well: the same frames and torques decoded first, then detection,
+//! LM, the calibrated chain and the correction on one thread, the fastest of five rounds.
 
 use std::path::Path;
 use std::process::Command;
 
+use std::time::Instant;
+
+use millpose_core::correct::model_file;
 use millpose_core::io::mcap_recording::{McapCamera, McapRecorder, McapRobot, read_calibration};
+use millpose_core::live::track::LiveCorrector;
+use millpose_core::pipeline::{PipelineConfig, PosePipeline};
+use millpose_core::pose::XyzRpy;
+use millpose_core::recording::Measurement;
 use millpose_core::sources::{CameraSource, RobotStream};
 
 const CAMERA_HZ: f64 = 375.0;
@@ -61,6 +73,50 @@ fn restamp(from: &Path, to: &Path) -> millpose_core::Result<usize> {
     Ok(n)
 }
 
+/// The pipeline alone on one thread over the recording's frames, decoded beforehand: the median seconds a
+/// frame (detection, LM, chain, correction) of each of `rounds` rounds, and the frames with a pose.
+fn pipeline_alone(path: &Path, model: &Path, rounds: usize) -> millpose_core::Result<(Vec<f64>, usize)> {
+    let (calibration, _) = read_calibration(path, "bench")?;
+    let mut camera = McapCamera::open(path, "bench")?;
+    let mut robot = McapRobot::open(path, "bench")?;
+    let mut frames = Vec::new();
+    while let Some(frame) = camera.next_frame()? {
+        frames.push(frame);
+    }
+    let mut states = Vec::new();
+    while let Some(state) = robot.next_state()? {
+        states.push(state);
+    }
+    let mut medians = Vec::new();
+    let mut with_pose = 0;
+    for _ in 0..rounds {
+        let (manifest, _, corrector) = model_file::load(model)?;
+        let mut live = LiveCorrector::new(corrector, manifest.sample_period_s);
+        let mut pipeline = PosePipeline::new(calibration.clone(), &PipelineConfig::searching(false));
+        let (mut next, mut latest) = (0, None);
+        let mut per_frame = Vec::with_capacity(frames.len());
+        with_pose = 0;
+        for frame in &frames {
+            while next < states.len() && states[next].time_s <= frame.time_s {
+                latest = Some(&states[next]);
+                next += 1;
+            }
+            let clock = Instant::now();
+            let estimate = pipeline.process(frame);
+            if let (Some(fb), Some(state)) = (&estimate.fb_from_tool, latest) {
+                let measurement =
+                    Measurement { camera_lm: XyzRpy::from_isometry(fb), torques_nm: state.torques_nm };
+                std::hint::black_box(live.correct(frame.time_s, &measurement));
+                with_pose += 1;
+            }
+            per_frame.push(clock.elapsed().as_secs_f64());
+        }
+        per_frame.sort_by(f64::total_cmp);
+        medians.push(per_frame[per_frame.len() / 2]);
+    }
+    Ok((medians, with_pose))
+}
+
 fn summary(json: &str) -> serde_json::Value {
     serde_json::from_str(json.trim()).unwrap_or_else(|e| fail(&format!("unreadable summary: {e}")))
 }
@@ -102,6 +158,17 @@ fn main() {
     ]);
     let frames =
         restamp(&dir.join("twin.mcap"), &dir.join("fast.mcap")).unwrap_or_else(|e| fail(&e.to_string()));
+    let (medians, with_pose) = pipeline_alone(&dir.join("fast.mcap"), &dir.join("m1.model.toml"), 5)
+        .unwrap_or_else(|e| fail(&e.to_string()));
+    let best = medians.iter().copied().fold(f64::INFINITY, f64::min);
+    let worst = medians.iter().copied().fold(0.0, f64::max);
+    println!(
+        "pipeline alone, frames decoded first: {frames} frames of 640 x 480 ({with_pose} with a pose), {:.3} ms a frame at the median (fastest of {} rounds; the slowest {:.3}) = {:.0} frames/s on one core",
+        best * 1e3,
+        medians.len(),
+        worst * 1e3,
+        1.0 / best
+    );
     let fast = format!("mcap:{}", p("fast.mcap"));
     let lines = format!("jsonl:{}", p("lines.jsonl"));
     let model = p("m1.model.toml");

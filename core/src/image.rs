@@ -61,6 +61,20 @@ impl<'a> GrayView<'a> {
         Some(self.bilinear(x, y))
     }
 
+    /// A sampler giving [`sample`](Self::sample)'s values with the limits and the choice of path made once,
+    /// for reading many points (a marker's cells).
+    pub fn sampler(&self) -> Sampler<'a> {
+        let fast = self.fast_bilinear();
+        Sampler {
+            view: *self,
+            x_limit: self.width as f64 - 1.0,
+            y_limit: self.height as f64 - 1.0,
+            xmax: if fast { self.width as u32 - 2 } else { 0 },
+            ymax: if fast { self.height as u32 - 2 } else { 0 },
+            fast,
+        }
+    }
+
     /// Bilinear samples at `n` points spaced `step` along `direction` about `base`
     /// (`base + direction * (j * step + offset)`, j = 0..n), appended to `out`, each the value of
     /// [`sample`](Self::sample) there; `false` (and `out` unchanged) if any point is outside. The points lie on
@@ -128,6 +142,32 @@ impl<'a> GrayView<'a> {
         let top = at(x0, y0) * (1.0 - fx) + at(x1, y0) * fx;
         let bottom = at(x0, y1) * (1.0 - fx) + at(x1, y1) * fx;
         top * (1.0 - fy) + bottom * fy
+    }
+}
+
+/// [`GrayView::sample`] with the view's limits computed once ([`GrayView::sampler`]).
+#[derive(Clone, Copy, Debug)]
+pub struct Sampler<'a> {
+    view: GrayView<'a>,
+    x_limit: f64,
+    y_limit: f64,
+    xmax: u32,
+    ymax: u32,
+    fast: bool,
+}
+
+impl Sampler<'_> {
+    /// The value of [`GrayView::sample`] at `(x, y)`.
+    #[inline]
+    pub fn sample(&self, x: f64, y: f64) -> Option<f64> {
+        if !(x >= 0.0 && y >= 0.0 && x <= self.x_limit && y <= self.y_limit) {
+            return None;
+        }
+        Some(if self.fast {
+            bilinear_at(self.view.data, self.view.stride, self.xmax, self.ymax, x, y)
+        } else {
+            self.view.bilinear(x, y)
+        })
     }
 }
 
@@ -316,6 +356,16 @@ mod tests {
         assert_eq!(v.sample(-0.1, 0.0), None);
         let strided = [0u8, 100, 9, 100, 200, 9];
         assert_eq!(GrayView::new(2, 2, 3, &strided).unwrap().sample(0.5, 0.5), Some(100.0));
+        // The sampler gives the same values, on the fast path and off it (a single column).
+        for view in [v, GrayView::new(2, 2, 3, &strided).unwrap(), GrayView::new(1, 2, 1, &[10, 30]).unwrap()]
+        {
+            let s = view.sampler();
+            for (x, y) in
+                [(0.0, 0.0), (0.5, 0.5), (0.25, 1.0), (1.5, 0.0), (-0.1, 0.0), (0.0, 0.75), (f64::NAN, 0.0)]
+            {
+                assert_eq!(s.sample(x, y), view.sample(x, y), "{x} {y}");
+            }
+        }
         assert!(GrayView::new(2, 2, 3, &strided[..4]).is_none());
     }
 }

@@ -35,7 +35,11 @@ pub struct PipelineConfig {
 ///
 /// With `track_region`, a frame after one with a pose is searched only around the target's projection at
 /// that pose, widened for the target's motion (a quarter of the frame or less where the target is small in
-/// it: detection's threshold, labelling and contours cost in proportion to the area). The result stands
+/// it: detection's threshold, labelling and contours cost in proportion to the area). Where the two frames
+/// before had poses, the motion is the projection's largest move between them, per camera frame counted,
+/// times the frames since the last, times `motion_gain`, plus `min_motion_margin_px` (at most the fixed
+/// margin): a camera at hundreds of frames a second moves the target a pixel or two a frame, and the region
+/// shrinks to the target with its guard. The result stands
 /// only if the whole target, projected at the pose it gives, lies inside the region by the detector's guard
 /// ([`Detector::region_guard_px`]): then every target marker the whole frame would show was searched for
 /// exactly as in the whole frame, and detections and pose are the same bit for bit. Otherwise (the target
@@ -49,6 +53,11 @@ pub struct SearchConfig {
     pub motion_margin_px: f64,
     /// ... plus this fraction of the projection's larger side.
     pub motion_margin_fraction: f64,
+    /// The motion margin where the last two frames had poses: their projections' largest move (per camera
+    /// frame, times the frames since the last) times this...
+    pub motion_gain: f64,
+    /// ... plus this, pixels (never above the fixed margin above).
+    pub min_motion_margin_px: f64,
 }
 
 impl PipelineConfig {
@@ -61,7 +70,13 @@ impl PipelineConfig {
 
 impl Default for SearchConfig {
     fn default() -> Self {
-        Self { track_region: true, motion_margin_px: 24.0, motion_margin_fraction: 0.15 }
+        Self {
+            track_region: true,
+            motion_margin_px: 24.0,
+            motion_margin_fraction: 0.15,
+            motion_gain: 2.0,
+            min_motion_margin_px: 4.0,
+        }
     }
 }
 
@@ -124,8 +139,10 @@ pub struct PosePipeline {
     detector: Detector,
     estimator: PoseEstimator,
     detections: Vec<Detection>,
-    /// The target's projection at the last pose (`None` after a frame without one).
-    last_box: Option<[f64; 4]>,
+    /// The target's projection at the last pose (`None` after a frame without one), and that frame's index.
+    last_box: Option<([f64; 4], usize)>,
+    /// The projection's largest move per camera frame between the last two frames, where both had a pose.
+    motion_px: Option<f64>,
     search_stats: SearchStats,
 }
 
@@ -140,6 +157,7 @@ impl PosePipeline {
             search: config.search,
             detections: Vec::new(),
             last_box: None,
+            motion_px: None,
             search_stats: SearchStats::default(),
         }
     }
@@ -149,13 +167,22 @@ impl PosePipeline {
         self.search_stats
     }
 
-    /// The region to search next: the target's last projection widened by the guard and the motion
-    /// margin, within the image.
-    fn next_region(&self, w: usize, h: usize) -> Option<Region> {
-        let b = self.last_box.filter(|_| self.search.track_region)?;
+    /// The region to search in frame `index`: the target's last projection widened by the guard and the
+    /// motion margin, within the image.
+    fn next_region(&self, index: usize, w: usize, h: usize) -> Option<Region> {
+        let (b, last) = self.last_box.filter(|_| self.search.track_region)?;
         let guard = self.detector.region_guard_px(w, h) as f64;
         let side = (b[2] - b[0]).max(b[3] - b[1]);
-        let margin = guard + self.search.motion_margin_px + self.search.motion_margin_fraction * side;
+        let s = &self.search;
+        let fixed = s.motion_margin_px + s.motion_margin_fraction * side;
+        let motion = match self.motion_px {
+            Some(per_frame) => {
+                let frames = index.saturating_sub(last).max(1) as f64;
+                (s.min_motion_margin_px + s.motion_gain * per_frame * frames).min(fixed)
+            }
+            None => fixed,
+        };
+        let margin = guard + motion;
         let clamp = |v: f64, limit: usize| v.clamp(0.0, limit as f64);
         let region = Region {
             x0: clamp((b[0] - margin).floor(), w) as usize,
@@ -210,7 +237,7 @@ impl PosePipeline {
         let view = frame.image.view();
         let (w, h) = (view.width(), view.height());
         let mut times = [0.0; 2];
-        let region = self.next_region(w, h).filter(|r| !r.is_whole(w, h));
+        let region = self.next_region(frame.index, w, h).filter(|r| !r.is_whole(w, h));
         let start = self.estimator.previous();
         let mut pose = self.detect_and_solve(&view, region, &mut times);
         let c = &self.calibration;
@@ -228,7 +255,14 @@ impl PosePipeline {
             }
             None => self.search_stats.whole += 1,
         }
-        self.last_box = projection;
+        self.motion_px = match (self.last_box, projection) {
+            (Some((before, last)), Some(now)) => {
+                let moved = (0..4).map(|k| (now[k] - before[k]).abs()).fold(0.0, f64::max);
+                Some(moved / frame.index.saturating_sub(last).max(1) as f64)
+            }
+            _ => None,
+        };
+        self.last_box = projection.map(|b| (b, frame.index));
         let [detect_s, pose_s] = times;
         let c = &self.calibration;
         let fb_from_tool = pose.map(|p| c.fb_from_camera * p.camera_from_target * c.target_from_tool);
@@ -427,4 +461,50 @@ pub fn synchronise(
         stats,
         fresh,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, reason = "tests fail loudly")]
+    use super::*;
+    use crate::target::five_face::FiveFaceConfig;
+
+    fn pipeline() -> PosePipeline {
+        let calibration = Calibration {
+            camera: Camera::pinhole(640, 480, 800.0, 800.0, 320.0, 240.0),
+            target: FiveFaceConfig::default().build(),
+            fb_from_camera: Isometry3::identity(),
+            target_from_tool: Isometry3::identity(),
+        };
+        PosePipeline::new(calibration, &PipelineConfig::default())
+    }
+
+    /// The region's margin beyond the box on its left side (the box lies well inside the image).
+    fn left_margin(p: &PosePipeline, index: usize) -> f64 {
+        let region = p.next_region(index, 640, 480).unwrap();
+        200.0 - region.x0 as f64
+    }
+
+    #[test]
+    fn the_region_shrinks_to_the_motion_seen_and_grows_with_the_frames_skipped() {
+        let mut p = pipeline();
+        let guard = p.detector.region_guard_px(640, 480) as f64;
+        p.last_box = Some(([200.0, 150.0, 300.0, 250.0], 10));
+        // No motion known yet: the fixed margin (24 px plus 15 % of the 100 px side).
+        let fixed = left_margin(&p, 11);
+        assert!((fixed - (guard + 24.0 + 15.0)).abs() <= TILE as f64, "{fixed}");
+        // 1.5 px a frame: 4 + 2 x 1.5 px beyond the guard on the next frame, within a tile.
+        p.motion_px = Some(1.5);
+        let next = left_margin(&p, 11);
+        assert!((next - (guard + 7.0)).abs() <= TILE as f64, "{next}");
+        // Five frames on (four dropped): 4 + 2 x 1.5 x 5.
+        let later = left_margin(&p, 15);
+        assert!((later - (guard + 19.0)).abs() <= TILE as f64, "{later}");
+        // Never beyond the fixed margin.
+        p.motion_px = Some(40.0);
+        assert_eq!(left_margin(&p, 11), fixed);
+        // Frames out of order count as one frame on.
+        p.motion_px = Some(1.5);
+        assert_eq!(left_margin(&p, 3), next);
+    }
 }

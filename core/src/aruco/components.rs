@@ -102,26 +102,34 @@ impl Labeller {
     }
 }
 
-/// Packs a row of 0/1 bytes into bits (pixel x is bit x % 64 of word x / 64), eight bytes at a time: the
-/// low bits of eight bytes gathered into one byte by a multiplication.
+/// Packs a row of 0/1 bytes into bits (pixel x is bit x % 64 of word x / 64), each word built in a
+/// register and stored once.
 fn pack_bits(row: &[u8], bits: &mut Vec<u64>) {
     bits.clear();
-    bits.resize(row.len().div_ceil(64), 0);
-    let chunks = row.chunks_exact(8);
+    let words = row.chunks_exact(64);
+    let tail = words.remainder();
+    bits.extend(words.map(pack_word));
+    if !tail.is_empty() {
+        bits.push(pack_word(tail));
+    }
+}
+
+/// Up to 64 bytes of 0/1 as the low bits of a word, eight bytes at a time: the low bits of eight bytes
+/// gathered into one byte by a multiplication.
+fn pack_word(bytes: &[u8]) -> u64 {
+    let chunks = bytes.chunks_exact(8);
     let tail = chunks.remainder();
-    for (i, chunk) in chunks.enumerate() {
-        let word = u64::from_le_bytes([
-            chunk[0], chunk[1], chunk[2], chunk[3], chunk[4], chunk[5], chunk[6], chunk[7],
-        ]);
-        let byte = ((word & 0x0101_0101_0101_0101).wrapping_mul(0x0102_0408_1020_4080)) >> 56;
-        bits[i / 8] |= byte << (8 * (i % 8));
+    let mut word = 0u64;
+    for (k, c) in chunks.enumerate() {
+        let eight = u64::from_le_bytes([c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7]]);
+        let byte = ((eight & 0x0101_0101_0101_0101).wrapping_mul(0x0102_0408_1020_4080)) >> 56;
+        word |= byte << (8 * k);
     }
-    let base = row.len() - tail.len();
+    let base = bytes.len() - tail.len();
     for (k, &v) in tail.iter().enumerate() {
-        if v != 0 {
-            bits[(base + k) / 64] |= 1 << ((base + k) % 64);
-        }
+        word |= u64::from(v != 0) << (base + k);
     }
+    word
 }
 
 /// The first x >= `from` (below `width`) whose bit is `set`.
@@ -166,6 +174,10 @@ fn union(parent: &mut [u32], a: u32, b: u32) {
 /// The eight neighbours clockwise (in image coordinates, y down) starting from the left.
 const NEIGHBOURS: [(i32, i32); 8] = [(-1, 0), (-1, -1), (0, -1), (1, -1), (1, 0), (1, 1), (0, 1), (-1, 1)];
 
+/// After a move in direction `d`, the last background neighbour examined (`d - 1` from the pixel left) seen
+/// from the pixel reached: `NEIGHBOURS[(d + 7) % 8] - NEIGHBOURS[d]`, as an index into [`NEIGHBOURS`].
+const BACKTRACK_AFTER: [usize; 8] = [6, 6, 0, 0, 2, 2, 4, 4];
+
 /// Traces the outer contour of the component containing `start` (its leftmost top pixel) clockwise on the
 /// screen, writing pixel coordinates into `out`; stops after `max_points` (returns false then).
 pub fn trace_outer(
@@ -177,12 +189,10 @@ pub fn trace_outer(
     out: &mut Vec<(u32, u32)>,
 ) -> bool {
     out.clear();
+    // Negative coordinates wrap to values beyond any width or height.
     let inside = |x: i32, y: i32| {
-        x >= 0
-            && y >= 0
-            && (x as usize) < width
-            && (y as usize) < height
-            && mask[y as usize * width + x as usize] != 0
+        let (x, y) = (x as u32 as usize, y as u32 as usize);
+        x < width && y < height && mask[y * width + x] != 0
     };
     let (sx, sy) = (start.0 as i32, start.1 as i32);
     out.push(start);
@@ -206,12 +216,8 @@ pub fn trace_outer(
         };
         let (dx, dy) = NEIGHBOURS[dir];
         let next = (current.0 + dx, current.1 + dy);
-        // The new backtrack: the neighbour of `next` that precedes `dir`'s scan position, i.e. the last
-        // background pixel examined, expressed from `next`.
-        let previous_dir = (dir + 7) % 8;
-        let (bx, by) = NEIGHBOURS[previous_dir];
-        let background = (current.0 + bx, current.1 + by);
-        let new_backtrack = direction_of(next, background);
+        // The new backtrack: the last background pixel examined, seen from `next`.
+        let new_backtrack = BACKTRACK_AFTER[dir];
         // Jacob's stopping criterion: back at the start, entering it the way we first left it.
         if let Some(first) = first_move
             && current == (sx, sy)
@@ -230,12 +236,6 @@ pub fn trace_outer(
         current = next;
         backtrack = new_backtrack;
     }
-}
-
-/// The index in [`NEIGHBOURS`] of `to` seen from `from` (they are 8-neighbours).
-fn direction_of(from: (i32, i32), to: (i32, i32)) -> usize {
-    let d = (to.0 - from.0, to.1 - from.1);
-    NEIGHBOURS.iter().position(|&n| n == d).unwrap_or(0)
 }
 
 #[cfg(test)]
@@ -281,6 +281,14 @@ mod tests {
         l.label(&m, w, h);
         assert_eq!(l.components.len(), 1);
         assert_eq!(l.components[0].area, 9);
+    }
+
+    #[test]
+    fn the_backtrack_table_is_the_neighbour_difference() {
+        for (d, &back) in BACKTRACK_AFTER.iter().enumerate() {
+            let (from, to) = (NEIGHBOURS[d], NEIGHBOURS[(d + 7) % 8]);
+            assert_eq!(NEIGHBOURS[back], (to.0 - from.0, to.1 - from.1), "{d}");
+        }
     }
 
     #[test]

@@ -264,8 +264,8 @@ impl Detector {
     }
 
     /// Decodes a candidate and refines its corners. A candidate that does not decode from its pixel-level
-    /// corners is refined first and read again: on small or oblique markers, where a cell is one or two
-    /// pixels, subpixel corners make the difference.
+    /// corners is refined first and read again where its cells are narrow ([`RETRY_BELOW_CELL_PX`]): on
+    /// small or oblique markers, where a cell is one or two pixels, subpixel corners make the difference.
     fn decode(
         &mut self,
         image: &GrayView<'_>,
@@ -275,8 +275,7 @@ impl Detector {
         let (decoded, quad, refined) = match self.read(image, quad) {
             Ok(decoded) => (decoded, *quad, None),
             Err(first) => {
-                let side = (0..4).map(|k| (quad[(k + 1) % 4] - quad[k]).norm()).sum::<f64>() / 4.0;
-                let worth_retrying = first != Reject::NotMarker && side < RETRY_BELOW_SIDE_PX;
+                let worth_retrying = first != Reject::NotMarker && narrowest_cell(quad) < RETRY_BELOW_CELL_PX;
                 let retry = self.config.refine.filter(|_| worth_retrying).and_then(|config| {
                     // Marginal markers: the mid-level crossings only (the area estimate's window can reach
                     // the next cell there), refined twice (the coarse quad can be a pixel off a border that
@@ -380,9 +379,21 @@ enum Reject {
     NotMarker,
 }
 
-/// Candidates with a mean side below this that fail to decode are refined and read again, pixels (on
-/// larger ones a cell spans several pixels and the pixel-level corners read as well).
-const RETRY_BELOW_SIDE_PX: f64 = 48.0;
+/// Candidates whose narrowest cell is below this that fail to decode are refined and read again, pixels.
+/// The pixel-level corners are within about a pixel of the edges, so on wider cells the sampled centre
+/// half of each cell still lies inside it, and refining cannot change the reading: the twin's failures
+/// there are two touching markers read as one (their narrowest cells 4.5-5.5 px), while every candidate
+/// that refining made readable, in the twin and the shared marker cases, had cells under 3.5 px.
+const RETRY_BELOW_CELL_PX: f64 = 4.0;
+
+/// The narrowest cell of a quad, pixels: across each side, the mean of the two neighbouring sides over the
+/// cells, as the refinement sizes its profiles.
+fn narrowest_cell(quad: &[Point2<f64>; 4]) -> f64 {
+    let lengths: [f64; 4] = std::array::from_fn(|k| (quad[(k + 1) % 4] - quad[k]).norm());
+    (0..4)
+        .map(|k| 0.5 * (lengths[(k + 3) % 4] + lengths[(k + 1) % 4]) / CELLS as f64)
+        .fold(f64::INFINITY, f64::min)
+}
 
 /// Smallest marker extent considered, pixels (six cells of under two pixels cannot be read).
 const MIN_MARKER_PX: usize = 12;
@@ -431,4 +442,29 @@ fn merge(out: &mut Vec<Detection>, detection: Detection) {
         return;
     }
     out.push(detection);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_narrowest_cell_is_across_the_longer_sides() {
+        // A 60 x 24 px rectangle: across its long sides a cell is 24 / 6 = 4 px, across the short ones 10.
+        let quad = [
+            Point2::new(10.0, 10.0),
+            Point2::new(70.0, 10.0),
+            Point2::new(70.0, 34.0),
+            Point2::new(10.0, 34.0),
+        ];
+        assert!((narrowest_cell(&quad) - 4.0).abs() < 1e-12);
+        // Two touching markers of the twin read as one (sides 34, 60, 27, 57 px): not worth a retry.
+        let pair = [
+            Point2::new(225.0, 261.0),
+            Point2::new(228.0, 295.0),
+            Point2::new(171.0, 275.0),
+            Point2::new(169.0, 248.0),
+        ];
+        assert!(narrowest_cell(&pair) > RETRY_BELOW_CELL_PX);
+    }
 }

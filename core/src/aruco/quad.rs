@@ -108,15 +108,15 @@ pub fn fit_quad(
         } else {
             (&points[start..], &points[..start + run - n])
         };
-        let middle = || {
-            first.iter().chain(second).copied().filter(move |q| {
-                let along = (q - pa).dot(&direction);
-                along > skip && along < length - skip
-            })
+        let middle = |q: &Vector2<f64>| {
+            let along = (q - pa).dot(&direction);
+            along > skip && along < length - skip
         };
-        let line = total_least_squares(middle())?;
+        let parts = [first, second];
+        let line = total_least_squares(&parts, middle)?;
         let normal = Vector2::new(-line.1.y, line.1.x);
-        if middle().any(|q| (q - line.0).dot(&normal).abs() > tolerance) {
+        let off_line = |q: &Vector2<f64>| middle(q) && (q - line.0).dot(&normal).abs() > tolerance;
+        if parts.iter().any(|part| part.iter().any(off_line)) {
             return None;
         }
         lines[k] = line;
@@ -141,19 +141,28 @@ pub fn fit_quad(
     Some(quad)
 }
 
-/// The total-least-squares line through `points` (at least two distinct ones).
-fn total_least_squares(points: impl Iterator<Item = Vector2<f64>> + Clone) -> Option<Line> {
-    let (count, sum) = points.clone().fold((0usize, Vector2::zeros()), |(c, s), q| (c + 1, s + q));
+/// The total-least-squares line through the points of `parts` (in order) that `keep` keeps (at least two
+/// distinct ones). Plain loops over the parts: a chained, filtered iterator was not inlined.
+fn total_least_squares(parts: &[&[Vector2<f64>]], keep: impl Fn(&Vector2<f64>) -> bool) -> Option<Line> {
+    let (mut count, mut sum) = (0usize, Vector2::zeros());
+    for part in parts {
+        for q in part.iter().filter(|q| keep(q)) {
+            count += 1;
+            sum += q;
+        }
+    }
     if count < 2 {
         return None;
     }
     let mean = sum / count as f64;
     let (mut sxx, mut sxy, mut syy) = (0.0, 0.0, 0.0);
-    for q in points {
-        let d = q - mean;
-        sxx += d.x * d.x;
-        sxy += d.x * d.y;
-        syy += d.y * d.y;
+    for part in parts {
+        for q in part.iter().filter(|q| keep(q)) {
+            let d = q - mean;
+            sxx += d.x * d.x;
+            sxy += d.x * d.y;
+            syy += d.y * d.y;
+        }
     }
     let angle = 0.5 * (2.0 * sxy).atan2(sxx - syy);
     (sxx + syy > 0.0).then(|| (mean, Vector2::new(angle.cos(), angle.sin())))

@@ -49,18 +49,21 @@ pub fn map(h: &Matrix3<f64>, u: f64, v: f64) -> Option<Point2<f64>> {
 /// The mean grey of each cell, row-major from the cell at `quad[0]`; `None` if a sample leaves the image.
 pub fn cell_means(image: &GrayView<'_>, quad: &[Point2<f64>; 4]) -> Option<[f64; CELLS * CELLS]> {
     let h = square_to_quad(quad)?;
+    let sampler = image.sampler();
     let mut means = [0.0; CELLS * CELLS];
     let step = SAMPLED_FRACTION / SUBSAMPLES as f64;
     let first = 0.5 - SAMPLED_FRACTION / 2.0 + step / 2.0;
+    // The grid's coordinates of the samples, the same along both axes: cell k's subsample i at
+    // `along[k][i]` (computed once, not per sample).
+    let along: [[f64; SUBSAMPLES]; CELLS] =
+        std::array::from_fn(|k| std::array::from_fn(|i| (k as f64 + first + i as f64 * step) / CELLS as f64));
     for r in 0..CELLS {
         for c in 0..CELLS {
             let mut sum = 0.0;
-            for i in 0..SUBSAMPLES {
-                for j in 0..SUBSAMPLES {
-                    let u = (c as f64 + first + j as f64 * step) / CELLS as f64;
-                    let v = (r as f64 + first + i as f64 * step) / CELLS as f64;
+            for &v in &along[r] {
+                for &u in &along[c] {
                     let p = map(&h, u, v)?;
-                    sum += image.sample(p.x, p.y)?;
+                    sum += sampler.sample(p.x, p.y)?;
                 }
             }
             means[r * CELLS + c] = sum / (SUBSAMPLES * SUBSAMPLES) as f64;

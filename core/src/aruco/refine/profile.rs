@@ -41,30 +41,34 @@ impl Refiner {
             let reach = ((0.75 * half_width / step) as usize).max(1);
             let centre = samples / 2;
             let (lo, hi) = (centre.saturating_sub(reach), (centre + reach).min(samples - 1));
-            let mut rise = lo;
-            for j in lo..hi {
-                if profile[j + 1] - profile[j] > profile[rise + 1] - profile[rise] {
-                    rise = j;
+            // The steepest step so far and the peak's and trough's values are kept rather than read again.
+            let (mut rise, mut steepest) = (lo, profile[lo + 1] - profile[lo]);
+            for (j, pair) in profile.windows(2).enumerate().take(hi).skip(lo + 1) {
+                let step = pair[1] - pair[0];
+                if step > steepest {
+                    (rise, steepest) = (j, step);
                 }
             }
             if profile[rise + 1] <= profile[rise] {
                 continue;
             }
             let mut peak = rise + 1;
+            let mut top = profile[peak];
             let mut j = peak;
-            while j + 1 < samples && profile[j + 1] >= profile[peak] - PLATEAU_TOLERANCE {
+            while j + 1 < samples && profile[j + 1] >= top - PLATEAU_TOLERANCE {
                 j += 1;
-                if profile[j] > profile[peak] {
-                    peak = j;
+                if profile[j] > top {
+                    (peak, top) = (j, profile[j]);
                 }
             }
             let open_light = j + 1 == samples;
             let mut trough = rise;
+            let mut bottom = profile[trough];
             let mut j = trough;
-            while j > 0 && profile[j - 1] <= profile[trough] + PLATEAU_TOLERANCE {
+            while j > 0 && profile[j - 1] <= bottom + PLATEAU_TOLERANCE {
                 j -= 1;
-                if profile[j] < profile[trough] {
-                    trough = j;
+                if profile[j] < bottom {
+                    (trough, bottom) = (j, profile[j]);
                 }
             }
             let open_dark = j == 0;
