@@ -101,17 +101,28 @@ impl Refiner {
         for (dark_side, quantile) in [(true, 0.25), (false, 0.75)] {
             let value = |p: &EdgePoint| self.profiles[p.offset + if dark_side { p.trough } else { p.peak }];
             let open = |p: &EdgePoint| if dark_side { p.open_dark } else { p.open_light };
-            self.residuals.clear();
-            self.residuals.extend(self.edge_points.iter().filter(|p| open(p)).map(value));
-            let marker_open = median(&mut self.residuals);
-            self.residuals.clear();
-            self.residuals.extend(self.edge_points.iter().map(value));
-            let marker_any = quantile_nearest_rank(&mut self.residuals, quantile);
+            // The marker's levels, computed only if an edge lacks its own (most markers have them on every
+            // edge).
+            let mut marker: Option<Option<f64>> = None;
             for (k, level) in levels.iter_mut().enumerate() {
                 self.residuals.clear();
                 self.residuals.extend(self.edge_points.iter().filter(|p| p.edge == k && open(p)).map(value));
                 let edge_open = median(&mut self.residuals);
-                let chosen = edge_open.or(marker_open).or(marker_any)?;
+                let chosen = match edge_open {
+                    Some(v) => v,
+                    None => {
+                        (*marker.get_or_insert_with(|| {
+                            self.residuals.clear();
+                            self.residuals.extend(self.edge_points.iter().filter(|p| open(p)).map(value));
+                            let marker_open = median(&mut self.residuals);
+                            marker_open.or_else(|| {
+                                self.residuals.clear();
+                                self.residuals.extend(self.edge_points.iter().map(value));
+                                quantile_nearest_rank(&mut self.residuals, quantile)
+                            })
+                        }))?
+                    }
+                };
                 if dark_side {
                     level.0 = chosen;
                 } else {
