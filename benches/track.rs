@@ -117,6 +117,17 @@ fn pipeline_alone(path: &Path, model: &Path, rounds: usize) -> millpose_core::Re
     Ok((medians, with_pose))
 }
 
+/// The CPU time the hypervisor has taken from this virtual machine so far, ms (the `steal` column of
+/// Linux's /proc/stat, in its 10 ms ticks); `None` where it cannot be read. Latency spikes on a shared VM
+/// come with it: a stall of a few milliseconds delays every frame that arrives meanwhile.
+fn stolen_ms() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/stat").ok()?;
+    let cpu = stat.lines().next()?.split_whitespace().collect::<Vec<_>>();
+    (cpu.first() == Some(&"cpu")).then_some(())?;
+    let ticks: f64 = cpu.get(8)?.parse().ok()?;
+    Some(ticks * 10.0)
+}
+
 fn summary(json: &str) -> serde_json::Value {
     serde_json::from_str(json.trim()).unwrap_or_else(|e| fail(&format!("unreadable summary: {e}")))
 }
@@ -180,14 +191,19 @@ fn main() {
         let mut args =
             vec!["track", "--camera", &fast, "--robot", &fast, "--model", &model, "--out", &lines, "--json"];
         args.extend(extra);
+        let before = stolen_ms();
         let s = summary(&millpose(&args));
+        let stolen = match (before, stolen_ms()) {
+            (Some(a), Some(b)) => format!("{:.0} ms", b - a),
+            _ => "unknown".to_string(),
+        };
         let l = &s["latency_ms"];
         let per_frame = ["detect", "pose", "correct"]
             .iter()
             .map(|k| l[k]["p50"].as_f64().unwrap_or(f64::NAN))
             .sum::<f64>();
         println!(
-            "{label}: {frames} frames of 640 x 480, {} dropped, searched {}; pipeline {:.3} ms a frame at the median (detect {:.3}, pose {:.3}, correct {:.4}) = {:.0} frames/s on one core; total latency p50 {:.3} p99 {:.3} max {:.3} ms; {:.0} frames/s wall",
+            "{label}: {frames} frames of 640 x 480, {} dropped, searched {}; pipeline {:.3} ms a frame at the median (detect {:.3}, pose {:.3}, correct {:.4}) = {:.0} frames/s on one core; total latency p50 {:.3} p99 {:.3} max {:.3} ms; {:.0} frames/s wall; CPU time the hypervisor took meanwhile {stolen}",
             s["dropped_frames"],
             s["search"],
             per_frame,
