@@ -100,6 +100,8 @@ pub struct Refiner {
     points: Vec<Point2<f64>>,
     profiles: Vec<f64>,
     edge_points: Vec<EdgePoint>,
+    /// Edge k's points are `edge_points[edge_starts[k]..edge_starts[k + 1]]` (scanned edge by edge).
+    edge_starts: [usize; 5],
     residuals: Vec<f64>,
 }
 
@@ -107,7 +109,6 @@ pub struct Refiner {
 /// most steeply, and the dark and light levels at the ends of the rise.
 #[derive(Clone, Copy, Debug)]
 struct EdgePoint {
-    edge: usize,
     base: Point2<f64>,
     offset: usize,
     rise: usize,
@@ -181,13 +182,13 @@ impl Refiner {
         for k in 0..4 {
             self.scan_edge(
                 image,
-                k,
                 (quad[k], quad[(k + 1) % 4]),
                 normals[k],
                 half_widths[k],
                 counts[k],
                 config,
             );
+            self.edge_starts[k + 1] = self.edge_points.len();
         }
         let levels = self.levels()?;
         let mut lines = [Line { point: Point2::origin(), direction: Vector2::x() }; 4];
@@ -198,11 +199,8 @@ impl Refiner {
             // Ideal minus distorted pixel of the edge's previous point: the next one's undistortion starts
             // there (neighbouring points are a few pixels apart).
             let mut correction = Vector2::zeros();
-            for i in 0..self.edge_points.len() {
+            for i in self.edge_starts[k]..self.edge_starts[k + 1] {
                 let point = self.edge_points[i];
-                if point.edge != k {
-                    continue;
-                }
                 let (dark, light) = levels[k];
                 if let Some(offset) = self.edge_offset(&point, half_widths[k], dark, light, config) {
                     let p = point.base + normals[k] * offset;

@@ -13,11 +13,9 @@ impl Refiner {
     /// extent of that rise (the profile climbs from the trough to the peak, dips of less than
     /// [`PLATEAU_TOLERANCE`] aside). A neighbouring marker's print just beyond the white margin, or a white
     /// data cell just inside a narrow border, ends the rise early instead of pulling a level window.
-    #[allow(clippy::too_many_arguments, reason = "one edge of the marker being refined")]
     pub(super) fn scan_edge(
         &mut self,
         image: &GrayView<'_>,
-        edge: usize,
         (a, b): (Point2<f64>, Point2<f64>),
         normal: Vector2<f64>,
         half_width: f64,
@@ -75,16 +73,7 @@ impl Refiner {
             if profile[peak] - profile[trough] < config.min_contrast {
                 continue;
             }
-            self.edge_points.push(EdgePoint {
-                edge,
-                base,
-                offset,
-                rise,
-                trough,
-                peak,
-                open_dark,
-                open_light,
-            });
+            self.edge_points.push(EdgePoint { base, offset, rise, trough, peak, open_dark, open_light });
         }
     }
 
@@ -106,7 +95,8 @@ impl Refiner {
             let mut marker: Option<Option<f64>> = None;
             for (k, level) in levels.iter_mut().enumerate() {
                 self.residuals.clear();
-                self.residuals.extend(self.edge_points.iter().filter(|p| p.edge == k && open(p)).map(value));
+                let edge = &self.edge_points[self.edge_starts[k]..self.edge_starts[k + 1]];
+                self.residuals.extend(edge.iter().filter(|p| open(p)).map(value));
                 let edge_open = median(&mut self.residuals);
                 let chosen = match edge_open {
                     Some(v) => v,
