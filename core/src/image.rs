@@ -54,15 +54,11 @@ impl<'a> GrayView<'a> {
 
     /// Bilinear sample at `(x, y)` with pixel centres at integers; `None` outside `[0, w-1] x [0, h-1]`.
     pub fn sample(&self, x: f64, y: f64) -> Option<f64> {
-        let (w, h) = (self.width as f64, self.height as f64);
-        if !(x >= 0.0 && y >= 0.0 && x <= w - 1.0 && y <= h - 1.0) {
-            return None;
-        }
-        Some(self.bilinear(x, y))
+        self.sampler().sample(x, y)
     }
 
     /// A sampler giving [`sample`](Self::sample)'s values with the limits and the choice of path made once,
-    /// for reading many points (a marker's cells).
+    /// for reading many points (a marker's cells); `sample` is one use of it.
     pub fn sampler(&self) -> Sampler<'a> {
         let fast = self.fast_bilinear();
         Sampler {
@@ -145,7 +141,7 @@ impl<'a> GrayView<'a> {
     }
 }
 
-/// [`GrayView::sample`] with the view's limits computed once ([`GrayView::sampler`]).
+/// Bilinear sampling of a view with its limits computed once ([`GrayView::sampler`]).
 #[derive(Clone, Copy, Debug)]
 pub struct Sampler<'a> {
     view: GrayView<'a>,
@@ -157,7 +153,7 @@ pub struct Sampler<'a> {
 }
 
 impl Sampler<'_> {
-    /// The value of [`GrayView::sample`] at `(x, y)`.
+    /// The bilinear sample at `(x, y)` with pixel centres at integers; `None` outside `[0, w-1] x [0, h-1]`.
     #[inline]
     pub fn sample(&self, x: f64, y: f64) -> Option<f64> {
         if !(x >= 0.0 && y >= 0.0 && x <= self.x_limit && y <= self.y_limit) {
@@ -356,14 +352,19 @@ mod tests {
         assert_eq!(v.sample(-0.1, 0.0), None);
         let strided = [0u8, 100, 9, 100, 200, 9];
         assert_eq!(GrayView::new(2, 2, 3, &strided).unwrap().sample(0.5, 0.5), Some(100.0));
-        // The sampler gives the same values, on the fast path and off it (a single column).
-        for view in [v, GrayView::new(2, 2, 3, &strided).unwrap(), GrayView::new(1, 2, 1, &[10, 30]).unwrap()]
-        {
+        // A sampler reused over many points, on the fast path (strided) and off it (a single column).
+        let points =
+            [(0.0, 0.0), (0.5, 0.5), (0.25, 1.0), (1.5, 0.0), (-0.1, 0.0), (0.0, 0.75), (f64::NAN, 0.0)];
+        let strided_view = GrayView::new(2, 2, 3, &strided).unwrap();
+        let column = [10u8, 30];
+        let column_view = GrayView::new(1, 2, 1, &column).unwrap();
+        for (view, expected) in [
+            (strided_view, [Some(0.0), Some(100.0), Some(125.0), None, None, Some(75.0), None]),
+            (column_view, [Some(10.0), None, None, None, None, Some(25.0), None]),
+        ] {
             let s = view.sampler();
-            for (x, y) in
-                [(0.0, 0.0), (0.5, 0.5), (0.25, 1.0), (1.5, 0.0), (-0.1, 0.0), (0.0, 0.75), (f64::NAN, 0.0)]
-            {
-                assert_eq!(s.sample(x, y), view.sample(x, y), "{x} {y}");
+            for ((x, y), want) in points.iter().zip(expected) {
+                assert_eq!(s.sample(*x, *y), want, "{x} {y}");
             }
         }
         assert!(GrayView::new(2, 2, 3, &strided[..4]).is_none());
