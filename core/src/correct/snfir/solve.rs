@@ -195,9 +195,7 @@ fn prefix_tile(
 /// The AVX2 + FMA kernel of [`prefix_tile`].
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use std::arch::x86_64::{_mm256_fmadd_pd, _mm256_setzero_pd};
-
-    use super::super::gram::x86::{load, sum};
+    use super::super::gram::x86::{sum, tile_products};
     use super::{TILE_COLUMNS, TILE_ROWS};
 
     /// 12 dot products of equally long rows, four partial sums each (`(s0 + s1) + (s2 + s3)`), then the
@@ -209,27 +207,14 @@ mod x86 {
         len: usize,
     ) -> [[f64; TILE_COLUMNS]; TILE_ROWS] {
         let quads = len / 4;
-        let (a0, a1, a2) = (
-            &a[0].as_chunks::<4>().0[..quads],
-            &a[1].as_chunks::<4>().0[..quads],
-            &a[2].as_chunks::<4>().0[..quads],
-        );
-        let cb = [
-            &b[0].as_chunks::<4>().0[..quads],
-            &b[1].as_chunks::<4>().0[..quads],
-            &b[2].as_chunks::<4>().0[..quads],
-            &b[3].as_chunks::<4>().0[..quads],
-        ];
-        let mut acc = [[_mm256_setzero_pd(); TILE_COLUMNS]; TILE_ROWS];
-        for q in 0..quads {
-            let x = [load(&a0[q]), load(&a1[q]), load(&a2[q])];
-            for c in 0..TILE_COLUMNS {
-                let y = load(&cb[c][q]);
-                for r in 0..TILE_ROWS {
-                    acc[r][c] = _mm256_fmadd_pd(x[r], y, acc[r][c]);
-                }
-            }
+        fn groups(row: &[f64], quads: usize) -> &[[f64; 4]] {
+            &row.as_chunks::<4>().0[..quads]
         }
+        let acc = tile_products(
+            [groups(a[0], quads), groups(a[1], quads), groups(a[2], quads)],
+            [groups(b[0], quads), groups(b[1], quads), groups(b[2], quads), groups(b[3], quads)],
+            quads,
+        );
         let mut out = [[0.0; TILE_COLUMNS]; TILE_ROWS];
         for r in 0..TILE_ROWS {
             for c in 0..TILE_COLUMNS {

@@ -82,7 +82,7 @@ pub(in crate::correct::snfir) mod x86 {
     /// Four consecutive values (the compiler makes one unaligned vector load of them).
     #[inline]
     #[target_feature(enable = "avx2,fma")]
-    pub(in crate::correct::snfir) fn load(x: &[f64; LANES]) -> __m256d {
+    fn load(x: &[f64; LANES]) -> __m256d {
         _mm256_set_pd(x[3], x[2], x[1], x[0])
     }
 
@@ -94,32 +94,41 @@ pub(in crate::correct::snfir) mod x86 {
         _mm_cvtsd_f64(_mm_hadd_pd(pairs, pairs))
     }
 
-    /// Each tile's 12 dot products as 12 vector accumulators (partial sum `l` over the rows `r = l mod
-    /// 4`): per four rows its 3 + 4 columns are loaded once each for 12 fused multiply-adds.
+    /// The register tile: the `R x C` dot products of rows `a` and `b`, given in groups of four values (the
+    /// first `quads` groups of each), as `R x C` vector accumulators (partial sum `l` over the values
+    /// `l mod 4`). Per group the `R + C` rows are loaded once each for `R x C` fused multiply-adds. Also the
+    /// Cholesky's tiles (`solve.rs`).
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub(in crate::correct::snfir) fn tile_products<const R: usize, const C: usize>(
+        a: [&[[f64; LANES]]; R],
+        b: [&[[f64; LANES]]; C],
+        quads: usize,
+    ) -> [[__m256d; C]; R] {
+        let mut acc = [[_mm256_setzero_pd(); C]; R];
+        let mut x = [_mm256_setzero_pd(); R];
+        for q in 0..quads {
+            for i in 0..R {
+                x[i] = load(&a[i][q]);
+            }
+            for k in 0..C {
+                let y = load(&b[k][q]);
+                for i in 0..R {
+                    acc[i][k] = _mm256_fmadd_pd(x[i], y, acc[i][k]);
+                }
+            }
+        }
+        acc
+    }
+
+    /// Each tile's 12 dot products over the block's rows ([`tile_products`]), added to their sums.
     #[target_feature(enable = "avx2,fma")]
     pub(super) fn accumulate_tiles(block: &[f64], tiles: &[Tile], sums: &mut [f64]) {
         for tile in tiles {
-            let (a0, a1, a2) = (
-                quads(block, tile.a[0] as usize),
-                quads(block, tile.a[1] as usize),
-                quads(block, tile.a[2] as usize),
-            );
-            let cb = [
-                quads(block, tile.b[0] as usize),
-                quads(block, tile.b[1] as usize),
-                quads(block, tile.b[2] as usize),
-                quads(block, tile.b[3] as usize),
-            ];
-            let mut acc = [[_mm256_setzero_pd(); TILE_B]; TILE_A];
-            for q in 0..QUADS {
-                let a = [load(&a0[q]), load(&a1[q]), load(&a2[q])];
-                for k in 0..TILE_B {
-                    let b = load(&cb[k][q]);
-                    for i in 0..TILE_A {
-                        acc[i][k] = _mm256_fmadd_pd(a[i], b, acc[i][k]);
-                    }
-                }
-            }
+            let column = |c: u32| &quads(block, c as usize)[..];
+            let a = [column(tile.a[0]), column(tile.a[1]), column(tile.a[2])];
+            let b = [column(tile.b[0]), column(tile.b[1]), column(tile.b[2]), column(tile.b[3])];
+            let acc = tile_products(a, b, QUADS);
             for i in 0..TILE_A {
                 for k in 0..TILE_B {
                     sums[tile.dest[i][k] as usize] += sum(acc[i][k]);
