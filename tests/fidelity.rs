@@ -88,6 +88,28 @@ fn the_figures_are_the_reference_scripts_on_the_public_dataset() {
 }
 
 #[test]
+fn the_real_rotation_error_is_slow_and_flips_between_two_levels_on_hole_milling() {
+    let Some(dataset) = common::dataset_dir() else { return };
+    let dir = dataset.display().to_string();
+    // The values docs/fidelity.md reports (checked there against numpy: the same to the digits given).
+    let near = |value: f64, expected: f64| (value - expected).abs() <= 0.005;
+    let r = fidelity(&dir, "milling-1", &[]).recording;
+    assert!(
+        near(r.rot_resid_sd, 0.399) && near(r.rot_lag1_acf, 0.930) && near(r.rot_bimodality, 0.478),
+        "{r:?}"
+    );
+    assert!(near(r.lever_r2, 0.310), "{r:?}");
+    let h = fidelity(&dir, "hole-milling", &[]).recording;
+    assert!(
+        near(h.rot_resid_sd, 0.532) && near(h.rot_lag1_acf, 0.958) && near(h.rot_bimodality, 0.790),
+        "{h:?}"
+    );
+    assert!(near(h.lever_r2, 0.683), "{h:?}");
+    // The pose map removes the same error from E_R: the LM rotation explains itself.
+    assert!(h.posetq_er < 0.02 && h.raw_er > 0.5, "{h:?}");
+}
+
+#[test]
 fn a_recording_against_itself_is_inside_every_band_and_plots_are_written() {
     let Some(dataset) = common::dataset_dir() else { return };
     let dir = dataset.display().to_string();
@@ -98,7 +120,13 @@ fn a_recording_against_itself_is_inside_every_band_and_plots_are_written() {
     for c in &doc.comparison {
         assert!(c.ratio.is_none_or(|r| (r - 1.0).abs() < 1e-12), "{c:?}");
     }
-    for plot in ["error_spectrum.png", "autocorrelation.png", "error_vs_velocity.png", "torques.png"] {
+    for plot in [
+        "error_spectrum.png",
+        "autocorrelation.png",
+        "error_vs_velocity.png",
+        "torques.png",
+        "rotation_residual.png",
+    ] {
         let bytes = std::fs::read(plots.path().join(plot)).unwrap();
         assert!(bytes.starts_with(b"\x89PNG") && bytes.len() > 10_000, "{plot}");
     }

@@ -13,8 +13,12 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 mod bands;
+mod rotation;
+mod series;
+mod timing;
 
 pub use bands::{Band, bands};
+pub use series::{Series, gradient, series};
 
 use crate::linalg::lstsq;
 use crate::recording::Recording;
@@ -51,6 +55,25 @@ pub struct FidelityStats {
     pub corr_ev: f64,
     /// Share of sample-to-sample jumps of the residual beyond 5 robust sigmas, mean of x, y, z.
     pub jump_share: f64,
+    /// The rotation error's figures, which the reference script does not compute ([`rotation`]): the largest
+    /// per-axis standard deviation of the rotation error less its least-squares map of the true position and
+    /// the torques (all rows), deg. The LM rotation is not in that map: it would explain its own error
+    /// whenever the true orientation hardly changes.
+    #[serde(default)]
+    pub rot_resid_sd: f64,
+    /// Lag-1 autocorrelation of that residual on the same axis.
+    #[serde(default)]
+    pub rot_lag1_acf: f64,
+    /// Sarle's bimodality coefficient of that residual on the same axis, (skewness^2 + 1) / kurtosis: 1/3 for
+    /// a normal distribution, 5/9 for a uniform one, towards 1 for a residual that switches between two
+    /// levels (a pose flipping between the two solutions of a nearly planar view).
+    #[serde(default)]
+    pub rot_bimodality: f64,
+    /// Share of the position error's variance (x, y, z summed) that a least-squares map of the rotation error
+    /// and a constant explains: how much of the position error a rotation about a point away from the tool
+    /// carries (the lever from the target to the tool).
+    #[serde(default)]
+    pub lever_r2: f64,
     /// Standard deviation of joint torque 1, N m.
     pub tq_std_1: f64,
     /// The same, joint 2.
@@ -73,6 +96,8 @@ enum Design {
     Bias,
     Pose,
     PoseTorques,
+    /// A constant, the true position and the torques.
+    TruthTorques,
 }
 
 /// The rows of a recording in the dataset's units: LM pose, truth, torques, and the error (LM - truth,
@@ -168,9 +193,21 @@ impl Rows {
             Design::Bias => 1,
             Design::Pose => 7,
             Design::PoseTorques => 13,
+            Design::TruthTorques => 10,
         };
         let mut x = DMatrix::from_element(n, cols, 1.0);
         if design == Design::Bias {
+            return x;
+        }
+        if design == Design::TruthTorques {
+            for (i, (p, t)) in self.truth.iter().zip(&self.torques).enumerate() {
+                for j in 0..3 {
+                    x[(i, 1 + j)] = p[j];
+                }
+                for j in 0..6 {
+                    x[(i, 4 + j)] = t[j];
+                }
+            }
             return x;
         }
         for j in 0..6 {
@@ -241,21 +278,10 @@ pub fn stats(recording: &Recording) -> Result<FidelityStats> {
 
     let residual = rows.residual(Design::PoseTorques, n)?;
     let axis = |e: &[[f64; 6]], j: usize| -> Vec<f64> { e.iter().map(|r| r[j]).collect() };
-    let lag1 = mean(
-        &(0..3)
-            .map(|j| {
-                let r = axis(&residual, j);
-                let m = mean(&r);
-                let c: Vec<f64> = r.iter().map(|v| v - m).collect();
-                let num: f64 = c.windows(2).map(|w| w[0] * w[1]).sum();
-                let den: f64 = c.iter().map(|v| v * v).sum();
-                if den > 0.0 { num / den } else { 0.0 }
-            })
-            .collect::<Vec<_>>(),
-    );
+    let lag1 = mean(&(0..3).map(|j| lag1_acf(&axis(&residual, j))).collect::<Vec<_>>());
 
     let period = recording.sample_period_secs;
-    let offset_s = time_offset(&rows, period);
+    let offset_s = timing::time_offset(&rows, period);
 
     let velocity: Vec<Vec<f64>> = (0..3).map(|j| gradient(&axis(&rows.truth, j), period)).collect();
     let corr_ev = mean(&(0..3).map(|j| pearson(&axis(&rows.error, j), &velocity[j])).collect::<Vec<_>>());
@@ -277,6 +303,7 @@ pub fn stats(recording: &Recording) -> Result<FidelityStats> {
             .collect::<Vec<_>>(),
     );
     let tq: Vec<f64> = (0..6).map(|j| std(&axis(&rows.torques, j))).collect();
+    let rotation = rotation::figures(&rows)?;
     Ok(FidelityStats {
         raw_et: avg(&raw, false),
         raw_er: avg(&raw, true),
@@ -289,6 +316,10 @@ pub fn stats(recording: &Recording) -> Result<FidelityStats> {
         offset_s,
         corr_ev,
         jump_share,
+        rot_resid_sd: rotation.resid_sd,
+        rot_lag1_acf: rotation.lag1_acf,
+        rot_bimodality: rotation.bimodality,
+        lever_r2: rotation.lever_r2,
         tq_std_1: tq[0],
         tq_std_2: tq[1],
         tq_std_3: tq[2],
@@ -299,108 +330,18 @@ pub fn stats(recording: &Recording) -> Result<FidelityStats> {
     })
 }
 
-/// The series the statistics are made of, for plots: per row, the position error (LM - truth), what the
-/// pose + torques map leaves of it (fitted on all rows), and the tool's velocity, mm and mm/s.
-pub struct Series {
-    /// LM - truth, mm.
-    pub error_mm: Vec<[f64; 3]>,
-    /// The error less its pose + torques fit, mm.
-    pub residual_mm: Vec<[f64; 3]>,
-    /// The true tool's velocity, mm/s.
-    pub velocity_mm_s: Vec<[f64; 3]>,
-}
-
-/// The series of `recording` (see [`Series`]).
-pub fn series(recording: &Recording) -> Result<Series> {
-    if recording.len() < MIN_ROWS {
-        return Err(Error::TooFewRows {
-            what: format!("the fidelity series of {}", recording.name),
-            required: MIN_ROWS,
-            actual: recording.len(),
-        });
-    }
-    let rows = Rows::of(recording);
-    let residual = rows.residual(Design::PoseTorques, rows.lm.len())?;
-    let v: Vec<Vec<f64>> = (0..3)
-        .map(|j| gradient(&rows.truth.iter().map(|r| r[j]).collect::<Vec<_>>(), recording.sample_period_secs))
-        .collect();
-    Ok(Series {
-        error_mm: rows.error.iter().map(|e| [e[0], e[1], e[2]]).collect(),
-        residual_mm: residual.iter().map(|e| [e[0], e[1], e[2]]).collect(),
-        velocity_mm_s: (0..rows.lm.len()).map(|i| [v[0][i], v[1][i], v[2][i]]).collect(),
-    })
-}
-
-/// numpy's `gradient` with spacing `h`: central differences inside, one-sided at the ends.
-pub fn gradient(f: &[f64], h: f64) -> Vec<f64> {
-    let n = f.len();
-    if n < 2 {
-        return vec![0.0; n];
-    }
-    (0..n)
-        .map(|i| match i {
-            0 => (f[1] - f[0]) / h,
-            i if i == n - 1 => (f[n - 1] - f[n - 2]) / h,
-            i => (f[i + 1] - f[i - 1]) / (2.0 * h),
-        })
-        .collect()
-}
-
-/// The shift d in [-0.3, 0.3] s (steps of 5 ms) minimising the summed variance over x, y, z of LM(t) -
-/// truth(t + d), truth interpolated linearly between its rows, over the rows where t + d lies inside the
-/// recording; rounded to 1 ms.
-fn time_offset(rows: &Rows, period: f64) -> f64 {
-    let n = rows.lm.len();
-    // numpy's `arange(n) / rate` and `arange(-0.3, 0.3001, 0.005)` (start + i * (second - start)), so that
-    // the rows inside each shift's window are the script's to the last bit.
-    let rate = 1.0 / period;
-    let t: Vec<f64> = (0..n).map(|i| i as f64 / rate).collect();
-    let last = t[n - 1];
-    let start = -0.3;
-    let delta = (start + 0.005) - start;
-    let mut best = (f64::INFINITY, 0.0);
-    let mut v = Vec::with_capacity(n);
-    for step in 0..=120 {
-        let d = start + step as f64 * delta;
-        let mut total = 0.0;
-        for j in 0..3 {
-            v.clear();
-            for i in 0..n {
-                let x = t[i] + d;
-                if !(0.0..=last).contains(&x) {
-                    continue;
-                }
-                // The row at or before x (t is uniform; rounding checked both ways).
-                let mut k = ((x / period).floor() as usize).min(n - 1);
-                while k > 0 && t[k] > x {
-                    k -= 1;
-                }
-                while k + 1 < n && t[k + 1] <= x {
-                    k += 1;
-                }
-                let g = if k + 1 < n {
-                    let slope = (rows.truth[k + 1][j] - rows.truth[k][j]) / (t[k + 1] - t[k]);
-                    slope * (x - t[k]) + rows.truth[k][j]
-                } else {
-                    rows.truth[k][j]
-                };
-                v.push(rows.lm[i][j] - g);
-            }
-            if !v.is_empty() {
-                // Two passes, as numpy's var: the mean first (the LM bias may be large).
-                let m = mean(&v);
-                total += v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / v.len() as f64;
-            }
-        }
-        if total < best.0 {
-            best = (total, d);
-        }
-    }
-    (best.1 * 1000.0).round() / 1000.0
+/// Lag-1 autocorrelation of `r` about its mean (0 for a constant).
+fn lag1_acf(r: &[f64]) -> f64 {
+    let m = mean(r);
+    let c: Vec<f64> = r.iter().map(|v| v - m).collect();
+    let num: f64 = c.windows(2).map(|w| w[0] * w[1]).sum();
+    let den: f64 = c.iter().map(|v| v * v).sum();
+    if den > 0.0 { num / den } else { 0.0 }
 }
 
 impl FidelityStats {
-    /// The figures by name, in the reference script's order.
+    /// The figures by name, in the reference script's order, the rotation figures (which it lacks) after
+    /// `jump_share`.
     pub fn figures(&self) -> Vec<(&'static str, f64)> {
         vec![
             ("raw_et", self.raw_et),
@@ -414,6 +355,10 @@ impl FidelityStats {
             ("offset_s", self.offset_s),
             ("corr_ev", self.corr_ev),
             ("jump_share", self.jump_share),
+            ("rot_resid_sd", self.rot_resid_sd),
+            ("rot_lag1_acf", self.rot_lag1_acf),
+            ("rot_bimodality", self.rot_bimodality),
+            ("lever_r2", self.lever_r2),
             ("tq_std_1", self.tq_std_1),
             ("tq_std_2", self.tq_std_2),
             ("tq_std_3", self.tq_std_3),

@@ -20,7 +20,11 @@ use millpose_core::io::fidelity::{FIDELITY_FORMAT, FidelityDocument, FidelityInp
 /// (`lag1_acf`); the time shift of LM against truth (`offset_s`, negative: LM late); the correlation of the
 /// error with the tool's velocity (`corr_ev`); the share of jumps beyond 5 robust sigmas (`jump_share`);
 /// the torques' standard deviations (`tq_std_1..6`). The definitions are `../shared/checks/
-/// fidelity_stats.py`'s, which this agrees with (tested).
+/// fidelity_stats.py`'s, which this agrees with (tested). Four more, which the script lacks, describe the
+/// rotation error once its map of the true position and the torques is taken out: its spread on the widest
+/// axis (`rot_resid_sd`, deg), how slow it is (`rot_lag1_acf`), whether it switches between two levels
+/// (`rot_bimodality`, 1/3 for normal noise, towards 1 for a pose flipping between the two solutions of a
+/// nearly planar view), and how much of the position error a linear map of it explains (`lever_r2`).
 ///
 /// With `--against DATASET`, the same figures of a reference (the real process of the same name, unless
 /// `--against-process` names another) beside them, with the ratio, the band a faithful twin must meet
@@ -49,8 +53,8 @@ pub struct FidelityArgs {
     #[arg(long)]
     json: bool,
 
-    /// Write PNG plots (error spectra, autocorrelations, error against velocity, torque histograms; the
-    /// reference overlaid) into this folder.
+    /// Write PNG plots (error spectra, autocorrelations, error against velocity, torque histograms, the
+    /// rotation residual over time; the reference overlaid) into this folder.
     #[arg(long, value_name = "DIR")]
     plots: Option<PathBuf>,
 }

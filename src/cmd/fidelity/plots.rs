@@ -1,5 +1,6 @@
 //! The fidelity plots: the LM error's spectrum, the residual's autocorrelation, the error against the
-//! tool's velocity and the torques' histograms, the recording and the reference overlaid.
+//! tool's velocity, the torques' histograms and the rotation residual over time, the recording and the
+//! reference overlaid.
 
 use std::path::{Path, PathBuf};
 
@@ -68,8 +69,35 @@ pub fn write_all(dir: &Path, recording: &Recording, reference: Option<&Recording
     histograms(&path, &sets.iter().map(|(n, c, _, r)| (n.clone(), *c, *r)).collect::<Vec<_>>())
         .with_context(|| format!("writing {}", path.display()))?;
     written.push(path);
+    let path = dir.join("rotation_residual.png");
+    let lines: Vec<Line> = sets
+        .iter()
+        .map(|(n, c, s, r)| {
+            let axis = ["roll", "pitch", "yaw"][s.rotation_axis.min(2)];
+            let shown = (ROTATION_SHOWN_S / r.sample_period_secs) as usize;
+            let points = s.rotation_residual_deg.iter().take(shown).enumerate();
+            (
+                format!("{n} ({axis})"),
+                *c,
+                points.map(|(i, v)| (i as f64 * r.sample_period_secs, *v)).collect(),
+            )
+        })
+        .collect();
+    lines_plot(
+        &path,
+        "rotation error less its map of the true position and torques, on its widest axis (first 120 s)",
+        "time (s)",
+        "residual (deg)",
+        &lines,
+        false,
+    )
+    .with_context(|| format!("writing {}", path.display()))?;
+    written.push(path);
     Ok(written)
 }
+
+/// How much of the rotation residual its plot shows, s: enough to see how long it dwells at a level.
+const ROTATION_SHOWN_S: f64 = 120.0;
 
 type Line = (String, RGBColor, Vec<(f64, f64)>);
 
