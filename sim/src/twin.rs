@@ -15,7 +15,7 @@ use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 use millpose_core::camera::Camera;
 use millpose_core::io::run::DrawnErrors;
-use millpose_core::pipeline::{Calibration, SampleSchedule};
+use millpose_core::pipeline::{Calibration, PipelineConfig, PosePipeline, SampleSchedule};
 use millpose_core::pose::MM_PER_M;
 use millpose_core::progress::Progress;
 use millpose_core::target::Target;
@@ -130,16 +130,31 @@ impl Twin {
         );
         drawn.camera.fx *= 1.0 + breathing;
         drawn.camera.fy *= 1.0 + breathing;
-        let optics = hand_eye::Optics {
-            calibrated: &scenario.camera,
-            true_camera: &drawn.camera,
-            design: &scenario.target,
-            built: &drawn.target,
+        let registered = if e.hand_eye_registration {
+            // The production pipeline on still frames of the true cell (the registration's noise is drawn).
+            let mut rig = CameraRig::as_built(
+                &drawn.camera,
+                fb_from_camera,
+                &scenario.target,
+                &drawn.target,
+                &cell,
+                &scenario.rig_config(),
+            )?;
+            let told = Calibration {
+                camera: scenario.camera,
+                target: scenario.target.clone(),
+                fb_from_camera,
+                target_from_tool: Isometry3::identity(),
+            };
+            let mut pipeline = PosePipeline::new(told, &PipelineConfig::searching(true));
+            let mut index = 0;
+            hand_eye::register(&fb_from_camera, &poses, &drawn.camera_to_base, |camera_from_target| {
+                index += 1;
+                hand_eye::pipeline_pose(&mut rig, &mut pipeline, index, camera_from_target)
+            })?
+        } else {
+            None
         };
-        let registered = e
-            .hand_eye_registration
-            .then(|| hand_eye::register(&optics, &fb_from_camera, &poses, &drawn.camera_to_base))
-            .flatten();
         let mut errors = drawn.report(&scenario);
         errors.focus_breathing_rel = breathing;
         errors.registration_poses = if registered.is_some() { poses.len() } else { 0 };

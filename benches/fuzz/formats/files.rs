@@ -90,6 +90,10 @@ pub(super) fn scenario(_dir: &Path) -> Format {
                 Scenario::parse(&resolved, &path).unwrap_or_else(|e| panic!("the resolved file: {e}"));
             let twice = again.resolved_toml(None).unwrap_or_else(|e| panic!("resolving again: {e}"));
             assert_eq!(twice, resolved, "the resolved file resolves to itself");
+            // The camera's registration renders 200 frames of the cell (seconds a scenario); its inputs are
+            // the cell's, checked above, and every scenario run exercises it.
+            let mut scenario = scenario;
+            scenario.file.errors.hand_eye_registration = false;
             let twin = Twin::prepare(scenario, None).map_err(err)?;
             let schedule = twin.schedule();
             assert!(schedule.count >= 1 && schedule.period_s > 0.0);

@@ -86,25 +86,16 @@ fn size_of(p: &Isometry3<f64>) -> (f64, f64) {
     (p.translation.vector.norm() * MM_PER_M, p.rotation.angle().to_degrees())
 }
 
-/// The target as built: each face (the markers of one plane) moved rigidly about its centre, then each flat
+/// The target as built: each face (the markers of one plane) moved rigidly about its centre, a wedge then
+/// lifted off the face it stands on where the motion sank it in ([`rest_on_faces`]), then each flat
 /// rectangular marker's print (one without junction corners) moved within its face, each corner by
 /// `target_print_mm` per axis (1 sigma): shifted, turned and stretched along its sides.
 pub fn build_target(design: &Target, errors: &ErrorsSection, rng: &mut ChaCha8Rng) -> Target {
     let mut built = design.clone();
     // Moved faces no longer meet exactly: the built target keeps the design's junction corners.
     built.name_junctions(Some(&design.junction_corners()));
-    for members in design.plane_groups() {
-        let centre = members.iter().map(|&i| design.markers[i].centre().coords).sum::<Vector3<f64>>()
-            / members.len() as f64;
-        let motion = perturbation(rng, errors.target_face_position_mm, errors.target_face_rotation_deg);
-        let about = Isometry3::from_parts(Translation3::from(centre), UnitQuaternion::identity());
-        let moved = about * motion * about.inverse();
-        for &i in &members {
-            for c in &mut built.markers[i].corners_m {
-                *c = moved * *c;
-            }
-        }
-    }
+    let (groups, motions) = face_motions(design, errors, rng);
+    move_groups(&mut built, &groups, &rest_on_faces(design, &groups, &motions));
     if errors.target_print_mm > 0.0 {
         // Shift, turn and stretch along its sides (a rectangle still, which the renderer draws): per axis a
         // corner's variance is 2 parts from the shift, 1 from the turn and 2 from the stretch, `part` each.
@@ -134,12 +125,141 @@ pub fn build_target(design: &Target, errors: &ErrorsSection, rng: &mut ChaCha8Rn
     built
 }
 
+/// The plane groups of `design` (its faces' flat markers, and each wedge) and each one's drawn rigid
+/// motion about its centre.
+fn face_motions(
+    design: &Target,
+    errors: &ErrorsSection,
+    rng: &mut ChaCha8Rng,
+) -> (Vec<Vec<usize>>, Vec<Isometry3<f64>>) {
+    let groups = design.plane_groups();
+    let motions = groups
+        .iter()
+        .map(|members| {
+            let centre = members.iter().map(|&i| design.markers[i].centre().coords).sum::<Vector3<f64>>()
+                / members.len() as f64;
+            let motion = perturbation(rng, errors.target_face_position_mm, errors.target_face_rotation_deg);
+            let about = Isometry3::from_parts(Translation3::from(centre), UnitQuaternion::identity());
+            about * motion * about.inverse()
+        })
+        .collect();
+    (groups, motions)
+}
+
+/// Moves the markers of each group of `target` by its motion.
+fn move_groups(target: &mut Target, groups: &[Vec<usize>], motions: &[Isometry3<f64>]) {
+    for (members, moved) in groups.iter().zip(motions) {
+        for &i in members {
+            for c in &mut target.markers[i].corners_m {
+                *c = moved * *c;
+            }
+        }
+    }
+}
+
+/// `motions` (one per plane group of `design`) with every group that stands on another (a wedge, whose low
+/// edge lies on its face's plane) lifted along that face's moved normal until none of its corners on the face
+/// is below it. A wedge is glued onto its face: drawn independently, half the motions would sink its low edge
+/// into the face, which then hides a strip of its border and the marker cannot be read (a 1 mm, 1 deg
+/// construction error hid 4 of the 12 markers a hole-milling replay sees, every frame). A print on the body
+/// itself (a face) rests on nothing the renderer draws, so faces keep their motions.
+fn rest_on_faces(design: &Target, groups: &[Vec<usize>], motions: &[Isometry3<f64>]) -> Vec<Isometry3<f64>> {
+    /// A corner within this of a plane lies on it, m.
+    const ON_PLANE_M: f64 = 1e-9;
+    let plane = |g: &[usize]| {
+        let m = &design.markers[g[0]];
+        (m.corners_m[0], m.normal())
+    };
+    groups
+        .iter()
+        .zip(motions)
+        .enumerate()
+        .map(|(k, (members, moved))| {
+            let corners: Vec<_> = members.iter().flat_map(|&i| design.markers[i].corners_m).collect();
+            let (_, own) = plane(members);
+            let base = groups.iter().zip(motions).enumerate().find_map(|(f, (face, face_moved))| {
+                let (origin, normal) = plane(face);
+                let on: Vec<_> =
+                    corners.iter().filter(|c| ((*c - origin).dot(&normal)).abs() < ON_PLANE_M).collect();
+                (f != k && !on.is_empty() && own.dot(&normal) < 1.0 - 1e-9)
+                    .then(|| (on, face_moved * origin, face_moved.rotation * normal))
+            });
+            let Some((on, origin, normal)) = base else { return *moved };
+            let depth = on.iter().map(|c| (moved * **c - origin).dot(&normal)).fold(0.0, f64::min);
+            Translation3::from(normal * -depth) * moved
+        })
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     #![allow(clippy::unwrap_used, reason = "tests fail loudly")]
     use super::*;
     use crate::render::geometry::{BodyConfig, SceneGeometry};
     use millpose_core::target::five_face::FiveFaceConfig;
+
+    #[test]
+    fn built_wedges_rest_on_their_faces_and_stay_readable() {
+        let design = FiveFaceConfig::default().build();
+        let errors = ErrorsSection {
+            target_face_position_mm: 1.0,
+            target_face_rotation_deg: 1.0,
+            ..ErrorsSection::none()
+        };
+        let body = BodyConfig::default();
+        // Each wedge from 1 m along its own normal, and how many are wholly in sight.
+        let readable = |target: &Target| {
+            let scene = SceneGeometry::from_built(&design, target, &body).unwrap();
+            (0..target.markers.len())
+                .filter(|&i| {
+                    let m = &target.markers[i];
+                    design.plane_groups().iter().any(|g| g == &vec![i])
+                        && scene.marker_visibility(target, i, &(m.centre() + m.normal())) == Some(true)
+                })
+                .count()
+        };
+        assert_eq!(readable(&design), 20);
+        let (mut sunk, mut rested, mut lifted, mut wedges) = (0, 0, 0, 0);
+        for seed in 0..10 {
+            let (groups, motions) = face_motions(&design, &errors, &mut Stream::CellErrors.rng(seed));
+            let mut free = design.clone();
+            free.name_junctions(Some(&design.junction_corners()));
+            let mut built = free.clone();
+            move_groups(&mut free, &groups, &motions);
+            let resting = rest_on_faces(&design, &groups, &motions);
+            move_groups(&mut built, &groups, &resting);
+            let as_built = build_target(&design, &errors, &mut Stream::CellErrors.rng(seed));
+            assert!(built == as_built, "seed {seed}: the built target is the resting motions'");
+            sunk += readable(&free);
+            rested += readable(&built);
+            for (g, members) in groups.iter().enumerate().filter(|(_, g)| g.len() == 1) {
+                // Wedge `8 f + 4 + k` stands on face f, whose flat markers are `8 f .. 8 f + 3`.
+                let i = members[0];
+                let f = (design.markers[i].id as usize / 8) * 8;
+                let on_face = |c: &nalgebra::Point3<f64>| {
+                    let d = &design.markers[f];
+                    ((c - d.corners_m[0]).dot(&d.normal())).abs() < 1e-9
+                };
+                let face = &built.markers[f];
+                let heights: Vec<f64> = (design.markers[i].corners_m.iter().zip(&built.markers[i].corners_m))
+                    .filter(|(d, _)| on_face(d))
+                    .map(|(_, b)| (b - face.corners_m[0]).dot(&face.normal()))
+                    .collect();
+                assert_eq!(heights.len(), 2, "marker {}: its low edge", design.markers[i].id);
+                let lowest = heights.iter().copied().fold(f64::INFINITY, f64::min);
+                assert!(lowest > -1e-12, "marker {} sinks {lowest} m into its face", design.markers[i].id);
+                lifted += usize::from(resting[g] != motions[g]);
+                wedges += 1;
+            }
+        }
+        // About half the draws sank a wedge, which was lifted until it touched. Sunk, 114 of the 200 were
+        // wholly in sight; resting, 188 (the rest hidden at an edge by the neighbouring face, moved out).
+        assert!(lifted > wedges / 4 && lifted < 3 * wedges / 4, "{lifted} of {wedges}");
+        assert!(
+            rested * 10 >= wedges * 9 && sunk * 10 < wedges * 7,
+            "readable: {rested} resting, {sunk} sunk"
+        );
+    }
 
     #[test]
     fn prints_move_within_their_faces_and_are_drawn_there() {

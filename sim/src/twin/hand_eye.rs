@@ -2,107 +2,69 @@
 //! of the target is registered to the laser tracker's over poses along the machining path, so that the
 //! camera's poses carried into FB agree with the tracker's on average there.
 //!
-//! The camera's poses in this registration come from the calibrated lens and the designed target, as the
-//! pipeline's do: what the lens and the target as built get wrong (the focal length's breathing, a face
-//! off its design) is absorbed by the registration where the target was, and left to grow with the
-//! distance from there. Each pose is solved from the built target's corners projected through the true
-//! lens (no rendering, no noise); the image noise's share of the registration's error is drawn
-//! ([`ErrorsSection::camera_to_base_deg`](crate::scenario::ErrorsSection), applied about the poses' centre,
-//! where a registration's translation is best determined).
+//! The camera's poses in this registration are the production pipeline's ([`pipeline_pose`]): a still
+//! frame of the true cell (the lens as it images, the target as built) rendered without noise and run
+//! through the detector and the pose estimator, which know the calibrated lens and the designed target.
+//! What the lens and the target as built get wrong (the focal length's breathing, a face off its design)
+//! is absorbed by the registration where the target was, and left to grow with the distance from there;
+//! and the registration sees the markers the pipeline sees, so a marker the detector misses or the
+//! estimator rejects biases neither. The image noise's share of the registration's error is drawn
+//! ([`ErrorsSection::camera_to_base_deg`](crate::scenario::ErrorsSection), applied about the poses'
+//! centre, where a registration's translation is best determined).
 
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
-use millpose_core::camera::Camera;
-use millpose_core::lsq::LmConfig;
-use millpose_core::pnp::{Correspondence, reprojection};
+use millpose_core::pipeline::PosePipeline;
 use millpose_core::pose::mean_rotation;
-use millpose_core::target::Target;
+use millpose_core::sources::CameraFrame;
 
-/// A marker takes part in a pose when it faces the camera at least this much (the cosine between its
-/// normal and the direction to the camera: within about 70 deg).
-const FACING_COS: f64 = 0.35;
+use crate::Result;
+use crate::render::rig::CameraRig;
 
-/// The lens and target the pipeline knows, and the true ones the camera images.
-#[derive(Clone, Copy, Debug)]
-pub struct Optics<'a> {
-    /// The lens as calibrated.
-    pub calibrated: &'a Camera,
-    /// The lens as it images at the working distance.
-    pub true_camera: &'a Camera,
-    /// The target's design.
-    pub design: &'a Target,
-    /// The target as built.
-    pub built: &'a Target,
-}
-
-/// The camera's pose of the target at `camera_from_target` (true), solved from the built target's visible
-/// corners projected through the true lens, with the calibrated lens and the design; `None` where fewer
-/// than two markers face the camera within the image.
-pub fn camera_pose(optics: &Optics<'_>, camera_from_target: &Isometry3<f64>) -> Option<Isometry3<f64>> {
-    let mut correspondences = Vec::new();
-    let mut markers = 0;
-    for (built, design) in optics.built.markers.iter().zip(&optics.design.markers) {
-        let centre = camera_from_target * built.centre();
-        let normal = camera_from_target.rotation * built.normal();
-        if normal.dot(&(-centre.coords.normalize())) < FACING_COS {
-            continue;
-        }
-        let seen: Vec<_> = built
-            .corners_m
-            .iter()
-            .zip(&design.corners_m)
-            .filter_map(|(b, d)| {
-                let px = optics.true_camera.project(&(camera_from_target * b))?;
-                let inside = px.x >= 0.0
-                    && px.y >= 0.0
-                    && px.x < f64::from(optics.true_camera.width)
-                    && px.y < f64::from(optics.true_camera.height);
-                inside.then(|| Correspondence::point(*d, px))
-            })
-            .collect();
-        if seen.len() == 4 {
-            correspondences.extend(seen);
-            markers += 1;
-        }
-    }
-    if markers < 2 {
-        return None;
-    }
-    let active = vec![true; correspondences.len()];
-    let solution = reprojection::solve(
-        optics.calibrated,
-        &correspondences,
-        &active,
-        camera_from_target,
-        &LmConfig::default(),
-    );
-    solution.cost.is_finite().then_some(solution.state)
+/// The pipeline's pose of the target held still at `camera_from_target` (true) before `rig`, frame `index`
+/// rendered without noise; `None` where the pipeline finds none.
+pub fn pipeline_pose(
+    rig: &mut CameraRig,
+    pipeline: &mut PosePipeline,
+    index: usize,
+    camera_from_target: &Isometry3<f64>,
+) -> Result<Option<Isometry3<f64>>> {
+    let frame = rig.capture_still(index, 0.0, camera_from_target, false)?;
+    let frame = CameraFrame {
+        index,
+        time_s: 0.0,
+        device_time_s: 0.0,
+        exposure_us: 0.0,
+        image: frame.image.to_gray8(),
+    };
+    Ok(pipeline.process(&frame).pose.map(|p| p.camera_from_target))
 }
 
 /// The registered `fb_from_camera`: the mean over `fb_from_targets` (true poses of the target) of what
-/// each pose says the camera's pose is, the tracker's truth against the camera's solved pose; then turned
+/// each pose says the camera's pose is, the tracker's truth against the camera's pose of the target
+/// (`solve`'s, from the true `camera_from_target` at the camera's true pose `fb_from_camera`); then turned
 /// and shifted by `error` about the centre of the poses solved. `None` when no pose could be solved.
 pub fn register(
-    optics: &Optics<'_>,
     fb_from_camera: &Isometry3<f64>,
     fb_from_targets: &[Isometry3<f64>],
     error: &Isometry3<f64>,
-) -> Option<Isometry3<f64>> {
-    let (solved_poses, estimates): (Vec<&Isometry3<f64>>, Vec<Isometry3<f64>>) = fb_from_targets
-        .iter()
-        .filter_map(|fb_from_target| {
-            let solved = camera_pose(optics, &(fb_from_camera.inverse() * fb_from_target))?;
-            Some((fb_from_target, fb_from_target * solved.inverse()))
-        })
-        .unzip();
+    mut solve: impl FnMut(&Isometry3<f64>) -> Result<Option<Isometry3<f64>>>,
+) -> Result<Option<Isometry3<f64>>> {
+    let (mut solved_poses, mut estimates) = (Vec::new(), Vec::new());
+    for fb_from_target in fb_from_targets {
+        if let Some(solved) = solve(&(fb_from_camera.inverse() * fb_from_target))? {
+            solved_poses.push(fb_from_target);
+            estimates.push(fb_from_target * solved.inverse());
+        }
+    }
     let rotations: Vec<UnitQuaternion<f64>> = estimates.iter().map(|e| e.rotation).collect();
-    let rotation = mean_rotation(&rotations, 1)?;
+    let Some(rotation) = mean_rotation(&rotations, 1) else { return Ok(None) };
     let n = estimates.len() as f64;
     let translation = estimates.iter().map(|e| e.translation.vector).sum::<Vector3<f64>>() / n;
     let registered = Isometry3::from_parts(Translation3::from(translation), rotation);
     let centre = solved_poses.iter().map(|p| p.translation.vector).sum::<Vector3<f64>>() / n;
     let about = Isometry3::from_parts(Translation3::from(centre), UnitQuaternion::identity());
-    Some(about * error * about.inverse() * registered)
+    Ok(Some(about * error * about.inverse() * registered))
 }
 
 /// The relative change of a lens's focal length (its image distance, which the pinhole model's focal length
@@ -123,7 +85,75 @@ mod tests {
     #![allow(clippy::unwrap_used, reason = "tests fail loudly")]
     use super::*;
     use crate::scenario::default_camera;
+    use millpose_core::camera::Camera;
+    use millpose_core::lsq::LmConfig;
+    use millpose_core::pnp::{Correspondence, reprojection};
+    use millpose_core::target::Target;
     use millpose_core::target::five_face::FiveFaceConfig;
+
+    // A pose solver without a renderer, for the registration's arithmetic: every corner of the markers
+    // facing the camera, projected exactly, solved with the calibrated lens and the design.
+
+    /// A marker takes part in a pose when it faces the camera at least this much (the cosine between its
+    /// normal and the direction to the camera: within about 70 deg).
+    const FACING_COS: f64 = 0.35;
+
+    /// The lens and target the pipeline knows, and the true ones the camera images (for the solver below).
+    #[derive(Clone, Copy, Debug)]
+    struct Optics<'a> {
+        /// The lens as calibrated.
+        calibrated: &'a Camera,
+        /// The lens as it images at the working distance.
+        true_camera: &'a Camera,
+        /// The target's design.
+        design: &'a Target,
+        /// The target as built.
+        built: &'a Target,
+    }
+
+    /// The camera's pose of the target at `camera_from_target` (true), solved from the built target's visible
+    /// corners projected through the true lens, with the calibrated lens and the design; `None` where fewer
+    /// than two markers face the camera within the image.
+    fn camera_pose(optics: &Optics<'_>, camera_from_target: &Isometry3<f64>) -> Option<Isometry3<f64>> {
+        let mut correspondences = Vec::new();
+        let mut markers = 0;
+        for (built, design) in optics.built.markers.iter().zip(&optics.design.markers) {
+            let centre = camera_from_target * built.centre();
+            let normal = camera_from_target.rotation * built.normal();
+            if normal.dot(&(-centre.coords.normalize())) < FACING_COS {
+                continue;
+            }
+            let seen: Vec<_> = built
+                .corners_m
+                .iter()
+                .zip(&design.corners_m)
+                .filter_map(|(b, d)| {
+                    let px = optics.true_camera.project(&(camera_from_target * b))?;
+                    let inside = px.x >= 0.0
+                        && px.y >= 0.0
+                        && px.x < f64::from(optics.true_camera.width)
+                        && px.y < f64::from(optics.true_camera.height);
+                    inside.then(|| Correspondence::point(*d, px))
+                })
+                .collect();
+            if seen.len() == 4 {
+                correspondences.extend(seen);
+                markers += 1;
+            }
+        }
+        if markers < 2 {
+            return None;
+        }
+        let active = vec![true; correspondences.len()];
+        let solution = reprojection::solve(
+            optics.calibrated,
+            &correspondences,
+            &active,
+            camera_from_target,
+            &LmConfig::default(),
+        );
+        solution.cost.is_finite().then_some(solution.state)
+    }
 
     #[test]
     fn breathing_of_an_8_5_mm_lens_calibrated_at_0_3_m_and_used_at_1_5_m() {
@@ -154,7 +184,8 @@ mod tests {
             )
         };
         let poses: Vec<_> = [-0.1, 0.0, 0.1].iter().map(|&x| turned(x)).collect();
-        let registered = register(&optics, &fb_from_camera, &poses, &Isometry3::identity()).unwrap();
+        let solve = |camera_from_target: &Isometry3<f64>| Ok(camera_pose(&optics, camera_from_target));
+        let registered = register(&fb_from_camera, &poses, &Isometry3::identity(), solve).unwrap().unwrap();
         // Unregistered, the 2 % too long focal length puts the target 30 mm too far; registered, the mean
         // error over the poses (1.4 to 1.6 m away) is gone, while each keeps the part that grows with its
         // depth from their centre (2 % of 0.1 m).

@@ -12,7 +12,9 @@ pub struct ErrorsSection {
     /// physical cell, whatever their other random streams.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub seed: Option<u64>,
-    /// Position of each printed face of the target (its markers move together), per axis, mm.
+    /// Position of each printed face of the target (its markers move together; a wedge's marker is a face of
+    /// its own), per axis, mm. A wedge glued onto a face rests on it: where the draw would sink its low edge
+    /// into the face, it is lifted until it touches.
     pub target_face_position_mm: f64,
     /// Orientation of each face about its centre, per axis, degrees.
     pub target_face_rotation_deg: f64,
