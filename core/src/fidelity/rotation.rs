@@ -12,7 +12,7 @@
 
 use nalgebra::DMatrix;
 
-use super::{Design, Rows, lag1_acf, mean};
+use super::{Design, Rows, lag1_acf, mean, std};
 use crate::Result;
 use crate::linalg::lstsq;
 
@@ -28,11 +28,10 @@ pub(super) struct RotationFigures {
 /// it spreads most: that axis (0 roll, 1 pitch, 2 yaw), its standard deviation and the series.
 pub(super) fn widest_residual(rows: &Rows) -> Result<(usize, f64, Vec<f64>)> {
     let residual = rows.residual(Design::TruthTorques, rows.error.len())?;
-    let axis = |j: usize| -> Vec<f64> { residual.iter().map(|r| r[3 + j]).collect() };
-    let (sd, widest) = (0..3)
-        .map(|j| (central_moments(&axis(j)).0.sqrt(), j))
-        .fold((0.0, 0), |best, c| if c.0 > best.0 { c } else { best });
-    Ok((widest, sd, axis(widest)))
+    let mut axes: Vec<Vec<f64>> = (0..3).map(|j| residual.iter().map(|r| r[3 + j]).collect()).collect();
+    let (sd, widest) =
+        (0..3).map(|j| (std(&axes[j]), j)).fold((0.0, 0), |best, c| if c.0 > best.0 { c } else { best });
+    Ok((widest, sd, axes.swap_remove(widest)))
 }
 
 /// The figures of `rows` (all rows).
@@ -64,7 +63,7 @@ fn central_moments(v: &[f64]) -> (f64, f64, f64) {
 /// Sarle's bimodality coefficient (skewness^2 + 1) / kurtosis, population moments (0 for a constant).
 fn bimodality(v: &[f64]) -> f64 {
     let (m2, m3, m4) = central_moments(v);
-    if m2 <= 0.0 || m4 <= 0.0 {
+    if m2 <= 0.0 {
         return 0.0;
     }
     (m3 * m3 / (m2 * m2 * m2) + 1.0) / (m4 / (m2 * m2))
@@ -95,7 +94,9 @@ mod tests {
 
     #[test]
     fn bimodality_is_a_third_for_a_normal_sample_and_near_one_for_two_levels() {
-        // A sum of 12 uniforms (a fixed generator) is close enough to normal for the coefficient.
+        // A sum of 12 uniforms (a fixed generator) is close enough to normal for the coefficient: its excess
+        // kurtosis is -0.1, so the coefficient is 0.345 rather than 1/3; 0.02 also covers the sampling error
+        // of 20 000 draws (about 0.004), as it does for the uniform sample's 5/9.
         let mut state = 12345u64;
         let mut uniform = || {
             state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
