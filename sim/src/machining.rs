@@ -292,7 +292,12 @@ pub fn simulate_with(
             let sample = MachiningSample {
                 time_secs: t + dt,
                 joints_rad: plant.joint_positions(),
-                torques_nm: controller.report(&plant.joint_torques(), &qd, &mut rng),
+                torques_nm: controller.report(
+                    &plant.joint_torques(),
+                    &dynamics.gravity_torques(&plant.joint_positions(), &config.plant.gravity),
+                    &qd,
+                    &mut rng,
+                ),
                 fb_from_tool: fb_from_flange * cell.flange_from_tool,
                 fb_from_tool_commanded: cell.fb_from_workpiece * path.sample(t + dt).workpiece_from_tool,
                 tracker_from_probe: measurement,

@@ -47,6 +47,7 @@ pub fn machining_config(scenario: &Scenario, duration_s: f64) -> MachiningConfig
     config.controller.viscous_friction_nm_s_per_rad = drives.viscous_friction_nm_s_per_rad;
     config.controller.friction_transition_rad_s = drives.friction_transition_rad_s;
     config.controller.torque_noise_nm = drives.torque_noise_nm;
+    config.controller.counterbalance_share = drives.counterbalance_share;
     let control_rate_hz = 1.0 / config.plant.step_secs;
     config.sample_rate_hz =
         MACHINING_SAMPLE_RATE_HZ.max(scenario.file.sensor.frame_rate_hz).min(control_rate_hz);

@@ -59,7 +59,8 @@ fn follows_the_path_and_deflects_under_the_cutting_forces() {
 }
 
 /// Reported torques have the real cell's magnitudes (gravity dominates axes 2 and 3; the dataset has
-/// -1474 and -3512 N m at the NAS 979 start, with a counterbalance on axis 2 that this model leaves out).
+/// -1474 and -3512 N m at the NAS 979 start, with a counterbalance on axis 2 that a bare machining run
+/// leaves out: scenarios put it in through `[drives]`).
 #[test]
 fn torques_have_realistic_magnitudes() {
     let r = run(Process::Milling1, 2.0, |_, _| {}).unwrap();

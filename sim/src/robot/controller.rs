@@ -6,7 +6,10 @@
 //!
 //! The drives' torque reports are the gearbox torques plus the drive train's friction (Coulomb, whose sign
 //! follows the direction of motion, and viscous: the report comes from the motor's current, which overcomes
-//! it), with sensor noise, read out at the controller's reporting rate (10 Hz in the paper's cell).
+//! it), with sensor noise, read out at the controller's reporting rate (10 Hz in the paper's cell). A2's
+//! counterbalance (the KR240's hydropneumatic cylinder between the base and link 2) carries a share of the
+//! arm's weight moment about A2 beside the gearbox, so A2's gearbox, and its report, carry only the rest. The
+//! link moves as without it: the feedforward winds the motor for what its gearbox carries.
 
 use millpose_core::random::standard_normal;
 use nalgebra::Vector3;
@@ -29,6 +32,8 @@ pub struct ControllerConfig {
     pub viscous_friction_nm_s_per_rad: Joints,
     /// The joint rate over which the Coulomb friction changes sign, rad/s.
     pub friction_transition_rad_s: f64,
+    /// Share of A2's gravity torque that its counterbalance carries, in [0, 1] (0: none).
+    pub counterbalance_share: f64,
     /// Include the inertial and Coriolis terms in the feedforward (gravity is always included).
     pub inertial_feedforward: bool,
 }
@@ -41,6 +46,7 @@ impl Default for ControllerConfig {
             coulomb_friction_nm: [0.0; 6],
             viscous_friction_nm_s_per_rad: [0.0; 6],
             friction_transition_rad_s: 1e-4,
+            counterbalance_share: 0.0,
             inertial_feedforward: true,
         }
     }
@@ -81,14 +87,23 @@ impl Controller {
         std::array::from_fn(|i| q[i] + (tau[i] + self.damping[i] * qd[i]) / self.stiffness[i])
     }
 
-    /// A torque report at joint rates `qd` (rad/s): the gearbox torques, plus the friction of the drive
-    /// train the motor overcomes (the report comes from the motor's current), with the drives' noise.
-    pub fn report(&self, torques_nm: &Joints, qd: &Joints, rng: &mut ChaCha8Rng) -> Joints {
+    /// A torque report at joint rates `qd` (rad/s): the torques the joints transmit (`torques_nm`, what a
+    /// gearbox without a counterbalance would carry), less what A2's counterbalance takes of the gravity
+    /// torques `gravity_nm` at the link's angles, plus the friction of the drive train the motor overcomes
+    /// (the report comes from the motor's current), with the drives' noise.
+    pub fn report(
+        &self,
+        torques_nm: &Joints,
+        gravity_nm: &Joints,
+        qd: &Joints,
+        rng: &mut ChaCha8Rng,
+    ) -> Joints {
         let c = &self.config;
         std::array::from_fn(|i| {
             let friction = c.coulomb_friction_nm[i] * (qd[i] / c.friction_transition_rad_s).tanh()
                 + c.viscous_friction_nm_s_per_rad[i] * qd[i];
-            torques_nm[i] + friction + c.torque_noise_nm[i] * standard_normal(rng)
+            let counterbalance = if i == 1 { c.counterbalance_share * gravity_nm[i] } else { 0.0 };
+            torques_nm[i] - counterbalance + friction + c.torque_noise_nm[i] * standard_normal(rng)
         })
     }
 }
@@ -116,11 +131,35 @@ mod tests {
         let controller = Controller::new(config, &plant);
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let gearbox = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
-        let moving = controller.report(&gearbox, &[0.1, -0.1, 0.2, 0.0, 0.0, 5e-4], &mut rng);
+        let none = [0.0; 6];
+        let moving = controller.report(&gearbox, &none, &[0.1, -0.1, 0.2, 0.0, 0.0, 5e-4], &mut rng);
         assert!((moving[0] - 101.0).abs() < 1e-9 && (moving[1] + 198.0).abs() < 1e-9, "{moving:?}");
         assert!((moving[2] - 13.0).abs() < 1e-9 && moving[3] == 4.0, "{moving:?}");
         // Within the transition the Coulomb term is a smooth share of its size.
         assert!((moving[5] - (6.0 + 10.0 * 0.5f64.tanh())).abs() < 1e-9, "{moving:?}");
-        assert_eq!(controller.report(&gearbox, &[0.0; 6], &mut rng), gearbox);
+        assert_eq!(controller.report(&gearbox, &none, &[0.0; 6], &mut rng), gearbox);
+    }
+
+    #[test]
+    fn the_counterbalance_takes_its_share_of_a2s_gravity_torque_only() {
+        let config = ControllerConfig {
+            torque_noise_nm: [0.0; 6],
+            counterbalance_share: 0.9,
+            ..ControllerConfig::default()
+        };
+        let plant = PlantConfig {
+            stiffness_nm_per_rad: [1e7; 6],
+            damping_nm_s_per_rad: [1.0; 6],
+            step_secs: 1e-3,
+            gravity: Vector3::zeros(),
+        };
+        let controller = Controller::new(config, &plant);
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let transmitted = [10.0, -2500.0, -1500.0, 4.0, 5.0, 6.0];
+        let gravity = [0.0, -2400.0, -1400.0, 1.0, 2.0, 0.0];
+        let report = controller.report(&transmitted, &gravity, &[0.0; 6], &mut rng);
+        // A2: -2500 + 0.9 * 2400 = -340; the other joints as transmitted.
+        assert!((report[1] + 340.0).abs() < 1e-9, "{report:?}");
+        assert_eq!([report[0], report[2], report[3], report[4], report[5]], [10.0, -1500.0, 4.0, 5.0, 6.0]);
     }
 }

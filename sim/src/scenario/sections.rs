@@ -89,6 +89,20 @@ impl Default for EvaluationSection {
 /// modes, one per direction of motion (each torque's correlation with the sign of a tool velocity component
 /// is 0.63-0.85), and half the distance between them (k-means, k = 2) is 290, 680, 328, 132, 202, 78 N m
 /// (milling-2: 281, 665, 312, 131, 209, 74).
+///
+/// The wrist's drive trains add viscous friction, sized on milling-roll, where the replayed tool turns A4
+/// and A6 at about 12 and 10 deg/s: a least-squares fit of each real torque to a constant, the smooth sign
+/// of the replayed joint's rate and the rate itself gives 231 N m s / rad on A4 and 432 on A6 (explaining
+/// 90 % and 95 % of their variance, against 87 % and 85 % with the sign alone). Elsewhere the wrist turns
+/// below 0.5 deg/s, where this adds under 4 N m. The arm's joints show none that agrees between the
+/// recordings.
+///
+/// A2's counterbalance carries most of the arm's weight moment about A2: the real tau2's mean is -98, -109,
+/// -99 and -323 N m on milling-1, milling-2, hole-milling and milling-roll, where the model's gravity torque
+/// along the replayed paths averages -2 508, -2 352, -2 311 and -2 314 N m (shares 0.96, 0.95, 0.96, 0.86),
+/// and the real tau2 does not follow the gravity torque's changes along a path (its least-squares gain on
+/// them, beside the friction's modes, is -0.1 and -0.3 on milling-1 and milling-2, where that torque
+/// varies by 490 and 520 N m).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DrivesSection {
@@ -101,17 +115,20 @@ pub struct DrivesSection {
     pub friction_transition_rad_s: f64,
     /// Standard deviation of the reported torques' noise per joint, N m.
     pub torque_noise_nm: [f64; 6],
+    /// Share of A2's gravity torque its counterbalance carries, in [0, 1] (0: none).
+    pub counterbalance_share: f64,
 }
 
 impl Default for DrivesSection {
     fn default() -> Self {
-        // The controller's own defaults, but for the Coulomb friction sized from the dataset.
+        // The controller's own defaults, but for the friction and the counterbalance sized from the dataset.
         let drives = crate::robot::controller::ControllerConfig::default();
         Self {
             coulomb_friction_nm: [290.0, 680.0, 330.0, 130.0, 200.0, 80.0],
-            viscous_friction_nm_s_per_rad: drives.viscous_friction_nm_s_per_rad,
+            viscous_friction_nm_s_per_rad: [0.0, 0.0, 0.0, 230.0, 0.0, 430.0],
             friction_transition_rad_s: drives.friction_transition_rad_s,
             torque_noise_nm: drives.torque_noise_nm,
+            counterbalance_share: 0.95,
         }
     }
 }
@@ -132,6 +149,10 @@ impl DrivesSection {
         let t = self.friction_transition_rad_s;
         if !(t.is_finite() && t > 0.0 && t <= 1.0) {
             return Err(format!("[drives] friction_transition_rad_s = {t} is not in (0, 1]"));
+        }
+        let share = self.counterbalance_share;
+        if !(0.0..=1.0).contains(&share) {
+            return Err(format!("[drives] counterbalance_share = {share} is not in [0, 1]"));
         }
         Ok(())
     }
