@@ -18,11 +18,18 @@
 //!    +-10 um and the sampler's timing left out of the commanded path; a sharp corner is rounded by about
 //!    a millimetre at the feed rate).
 //! 3. **Placement** (the fit into the cell). The dataset's FB has y up: the spindle points along -y (the
-//!    layers of milling-1 and the helices of hole-milling descend in y, the retracts climb). Its axes go to
-//!    the workpiece frame's as x -> x, y -> z, z -> -y; the orientation's change from its mean turns with
-//!    them, on top of the twin's vertical tool. The path is shifted so that the centre of the box around
-//!    the points cut lies on the workpiece's z axis and the highest point cut is one depth of cut below its
-//!    top face.
+//!    layers of milling-1 and the helices of hole-milling descend in y, the retracts climb). The real robot
+//!    reached along its z: each real torque has two modes, one per direction of its joint's motion (the
+//!    drive train's friction), and on milling-1, milling-2 and hole-milling tau1 follows the sign of the
+//!    tool's x velocity (correlation 0.79-0.95: A1 moves the tool across the reach) while tau2 and tau3
+//!    follow that of its z velocity (0.72-0.98: A2 and A3 move it along the reach). So its axes go to the
+//!    workpiece frame's as x -> y, y -> z, z -> x (the twin's robot reaches along +x). The orientation's
+//!    change from its mean turns with them, on top of the twin's vertical tool, its angles read as KUKA's
+//!    A, B, C (about z, y, x: [`abc_rotation`]): on milling-roll the real tau4 and tau6 follow the
+//!    orientation's changes (0.91, 0.93) and tau5 does not (0.02), as when A4 and A6 turn the tool about the
+//!    reach, the dataset's z; read as a roll about x, the turn is A5's. The recordings keep their places:
+//!    the dataset's FB origin lies at [`DATASET_ORIGIN_XY_M`] on the workpiece's top face, and each path is
+//!    lowered so that its highest point cut is one depth of cut below that face.
 //! 4. **Cutting.** The recording does not say when the tool cuts: a point is cut when the path moves there
 //!    at the process's feed rate ([`FEED_BAND`] of it), so rapid moves, plunges at rest and stops are not.
 //!
@@ -55,6 +62,11 @@ pub const JUMP_PERIODS: f64 = 3.0;
 pub const SMOOTHING_S: f64 = 0.1;
 /// How much longer than a replayed path a run may be, s (one period: the path holds its last pose).
 pub const END_TOLERANCE_S: f64 = PERIOD_S;
+/// Where the dataset's FB origin lies on the workpiece's top face, workpiece frame, m: milling-1's box
+/// around its points cut (step 4) is then centred on the workpiece's z axis (the box of milling-2 and of
+/// hole-milling is within 0.4 mm of it: the three cut one part; milling-roll's lies 87 mm farther out from
+/// the robot and 15 mm aside).
+pub const DATASET_ORIGIN_XY_M: [f64; 2] = [0.0153, -0.0116];
 /// Speeds that count as cutting, as fractions of the feed rate.
 pub const FEED_BAND: (f64, f64) = (0.25, 1.5);
 
@@ -89,9 +101,17 @@ pub struct ReplayedPath {
     cutting: Vec<bool>,
 }
 
-/// The dataset's FB axes in the workpiece frame (x -> x, y -> z, z -> -y).
+/// The dataset's FB axes in the workpiece frame (x -> y, y -> z, z -> x: the real robot reaches along the
+/// dataset's z, see the module's step 3).
 pub fn workpiece_from_dataset() -> Rotation3<f64> {
-    Rotation3::from_matrix_unchecked(Matrix3::new(1.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0))
+    Rotation3::from_matrix_unchecked(Matrix3::new(0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0))
+}
+
+/// A row's orientation (the tool's in the dataset's FB), its three angles (`angles_rad`, in the columns'
+/// order) read as KUKA's A, B, C of the FB in the tool's frame: the turns about z, y and x, composed as
+/// `Rz(A) Ry(B) Rx(C)`, then inverted (step 3 tells why).
+pub fn abc_rotation(angles_rad: &Vector3<f64>) -> Rotation3<f64> {
+    Rotation3::from_euler_angles(angles_rad.z, angles_rad.y, angles_rad.x).inverse()
 }
 
 impl ReplayedPath {
@@ -115,7 +135,7 @@ impl ReplayedPath {
         let (times, held_rows, gaps) = row_times(&points, cut.rapid_m_s);
         // Orientations as rotation vectors from their mean.
         let rotations: Vec<UnitQuaternion<f64>> =
-            poses.iter().map(|p| UnitQuaternion::from_rotation_matrix(&p.rotation())).collect();
+            poses.iter().map(|p| UnitQuaternion::from_rotation_matrix(&abc_rotation(&p.rpy_rad))).collect();
         let mean = mean_rotation(&rotations, 2).unwrap_or_else(UnitQuaternion::identity);
         let turns: Vec<Vector3<f64>> = rotations.iter().map(|r| (r * mean.inverse()).scaled_axis()).collect();
 
@@ -135,19 +155,21 @@ impl ReplayedPath {
         let speeds: Vec<f64> = (0..placed.len()).map(|k| grid_velocity(&placed, k).norm()).collect();
         let (low, high) = (FEED_BAND.0 * cut.feed_m_s, FEED_BAND.1 * cut.feed_m_s);
         let cutting: Vec<bool> = speeds.iter().map(|s| (low..=high).contains(s)).collect();
-        let (mut lo, mut hi) = (Vector3::repeat(f64::INFINITY), Vector3::repeat(f64::NEG_INFINITY));
-        for (p, _) in placed.iter().zip(&cutting).filter(|(_, c)| **c) {
-            lo = lo.inf(p);
-            hi = hi.sup(p);
-        }
-        if !lo.x.is_finite() {
+        let top = placed
+            .iter()
+            .zip(&cutting)
+            .filter(|(_, c)| **c)
+            .map(|(p, _)| p.z)
+            .fold(f64::NEG_INFINITY, f64::max);
+        if !top.is_finite() {
             return Err(format!(
                 "the path never moves at the process's feed rate ({:.1} to {:.1} mm/s), so no point of it is cut",
                 low * MM_PER_M,
                 high * MM_PER_M
             ));
         }
-        let shift_m = Vector3::new(-(lo.x + hi.x) / 2.0, -(lo.y + hi.y) / 2.0, -cut.ap_m - hi.z);
+        let [x, y] = DATASET_ORIGIN_XY_M;
+        let shift_m = Vector3::new(x, y, -cut.ap_m - top);
         let positions = placed.iter().map(|p| p + shift_m).collect();
         Ok(Self {
             source: source.to_path_buf(),
@@ -340,13 +362,14 @@ mod tests {
         assert_eq!((path.held_rows, path.gaps), (0, 0));
         // 219 rows of 0.1 s.
         assert!((path.duration_secs() - 21.9).abs() < 1e-9, "{}", path.duration_secs());
-        // The middle of the first side: dataset (0, -115, -50) mm -> workpiece (0, 50, about -1) mm (the
+        // The middle of the first side: dataset (0, -115, -50) mm -> workpiece (-50, 0, about -1) mm off the
+        // dataset's origin, at (15.3, -11.6) mm on the top face (the
         // retract's smoothed start, passing through the feed rate at most 0.6 mm higher, is the top cut).
         let mid = path.sample(2.5);
         let p = mid.workpiece_from_tool.translation.vector * MM_PER_M;
-        assert!(p.x.abs() < 1e-6 && (p.y - 50.0).abs() < 1e-6 && p.z < -1.0 && p.z > -1.6, "{p:?}");
+        assert!((p.x + 34.7).abs() < 1e-6 && (p.y + 11.6).abs() < 1e-6 && p.z < -1.0 && p.z > -1.6, "{p:?}");
         assert!(mid.cutting && (mid.speed_m_s - 0.02).abs() < 1e-6, "{mid:?}");
-        assert!((mid.direction - Vector3::x()).norm() < 1e-6);
+        assert!((mid.direction - Vector3::y()).norm() < 1e-6);
         // The tool points down; the retract is not cut.
         let down = mid.workpiece_from_tool.rotation * Vector3::z();
         assert!((down + Vector3::z()).norm() < 1e-9, "{down:?}");
@@ -366,9 +389,9 @@ mod tests {
             let numeric = (position(t + h) - position(t - h)) / (2.0 * h);
             assert!((numeric - velocity(t)).norm() < 1e-6, "{t} s: {numeric:?} against {:?}", velocity(t));
         }
-        // Along x, turning towards -y (the dataset's +z) at the corner.
+        // Along y (the dataset's x), turning towards +x (the dataset's +z) at the corner.
         assert!(
-            velocity(5.0).x > 0.001 && velocity(5.0).y < -0.001,
+            velocity(5.0).y > 0.001 && velocity(5.0).x > 0.001,
             "turning at the corner: {:?}",
             velocity(5.0)
         );
