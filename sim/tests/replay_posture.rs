@@ -1,6 +1,6 @@
 //! The replayed path's placement in the cell (`sim::process::replay`, step 3) puts the robot where the real
-//! one stood: along the real hole-milling path, each real joint torque's two modes (the drive train's
-//! friction, one per direction of motion) follow the sign of the twin's rate of the same joint.
+//! one stood and turns the tool as it did: each real joint torque's two modes (the drive train's friction,
+//! one per direction of motion) follow the sign of the twin's rate of the same joint along the replayed path.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, reason = "tests fail loudly")]
 
@@ -22,15 +22,20 @@ fn correlation(a: &[f64], b: &[f64]) -> f64 {
     cov / (va * vb).sqrt()
 }
 
-#[test]
-fn the_real_torques_follow_the_replayed_joints_directions_of_motion() {
+/// Per joint, one value per real row.
+type PerJoint = Vec<Vec<f64>>;
+
+/// Per joint, the twin's joint rates (rad/s) along the replay of `process` when each real row was taken
+/// (central differences over 0.2 s of the inverse kinematics every 10 ms), beside that row's real torques;
+/// `None` without the public dataset.
+fn replayed(process: &str, torques: &str) -> Option<(PerJoint, PerJoint)> {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
-    let torques_file = root.join("../../shared/dataset/Torques_Milling_3.mat");
+    let torques_file = root.join("../../shared/dataset").join(torques);
     if !torques_file.is_file() {
         eprintln!("skipped: the public dataset is not at {}", torques_file.display());
-        return;
+        return None;
     }
-    let scenario = Scenario::load(&root.join("../scenarios/replay/hole-milling.toml")).unwrap();
+    let scenario = Scenario::load(&root.join(format!("../scenarios/replay/{process}.toml"))).unwrap();
     let real = load_torques(&torques_file).unwrap();
     let replay = scenario.replay.clone().unwrap();
     let cell = scenario.cell();
@@ -39,20 +44,15 @@ fn the_real_torques_follow_the_replayed_joints_directions_of_motion() {
     let model = RobotModel::from_urdf(&kr240::urdf()).unwrap();
     let base_from_fb = cell.fb_from_base.inverse();
     let desired = |t: f64| base_from_fb * cell.fb_from_workpiece * path.sample(t).workpiece_from_tool;
-    let reach = |t: f64, seed: &[f64; 6]| {
-        model.inverse_kinematics(&desired(t), &cell.flange_from_tool, seed, &config.ik).unwrap()
-    };
-
-    // The twin's joint rates when each real row was taken (central differences over 0.2 s), beside the
-    // real torques of that row.
     let (dt, half) = (0.01, 10);
     let steps = (config.duration_secs / dt) as usize;
     let mut q = vec![start_configuration(&model, &desired(0.0), &cell.flange_from_tool, &config.ik).unwrap()];
     for k in 1..=steps {
-        let next = reach(k as f64 * dt, &q[k - 1]);
-        q.push(next);
+        let next =
+            model.inverse_kinematics(&desired(k as f64 * dt), &cell.flange_from_tool, &q[k - 1], &config.ik);
+        q.push(next.unwrap());
     }
-    let (mut signs, mut torques) = (vec![Vec::new(); 6], vec![Vec::new(); 6]);
+    let (mut rates, mut torques) = (vec![Vec::new(); 6], vec![Vec::new(); 6]);
     let mut row = 0;
     for k in half..=steps - half {
         let passed = replay.rows_by(k as f64 * dt);
@@ -61,23 +61,49 @@ fn the_real_torques_follow_the_replayed_joints_directions_of_motion() {
         }
         row = passed;
         for j in 0..6 {
-            let rate = (q[k + half][j] - q[k - half][j]) / (2.0 * half as f64 * dt);
-            // A joint at rest within 0.02 deg/s counts as neither direction.
-            signs[j].push(if rate.abs() < 0.02f64.to_radians() { 0.0 } else { rate.signum() });
+            rates[j].push((q[k + half][j] - q[k - half][j]) / (2.0 * half as f64 * dt));
             torques[j].push(real[row - 1][j]);
         }
     }
     assert!(torques[0].len() > real.len() * 9 / 10, "{} of {} rows", torques[0].len(), real.len());
-    let own: Vec<f64> = (0..6).map(|j| correlation(&signs[j], &torques[j])).collect();
-    eprintln!("correlation of each real torque with the sign of the twin's rate of its joint: {own:.2?}");
-    // Measured: A1 -0.92, A2 0.95, A3 0.95 (A4 0.05, A5 -0.88, A6 -0.78); with the dataset's x along the
-    // robot's reach, as before, 0.05, 0.02, 0.02. A1's sign is the other way round (the dataset's x is
+    Some((rates, torques))
+}
+
+/// A rate's direction: a joint within 0.02 deg/s of rest counts as neither.
+fn signs(rates: &[f64]) -> Vec<f64> {
+    rates.iter().map(|r| if r.abs() < 0.02f64.to_radians() { 0.0 } else { r.signum() }).collect()
+}
+
+fn mean_abs_deg_s(rates: &[f64]) -> f64 {
+    rates.iter().map(|r| r.abs()).sum::<f64>() / rates.len() as f64 * 180.0 / std::f64::consts::PI
+}
+
+#[test]
+fn the_real_arm_torques_follow_the_replayed_joints_directions() {
+    let Some((rates, torques)) = replayed("hole-milling", "Torques_Milling_3.mat") else { return };
+    let own: Vec<f64> = (0..6).map(|j| correlation(&signs(&rates[j]), &torques[j])).collect();
+    eprintln!("hole-milling: each real torque against the sign of the twin's rate of its joint: {own:.2?}");
+    // Measured: A1 -0.93, A2 0.97, A3 0.96 (A4 -0.05, A5 -0.76, A6 -0.72); with the dataset's x along the
+    // robot's reach, as before, 0.07, 0.01, 0.01. A1's sign is the other way round (the dataset's x is
     // mirrored against the robot's axes, or its A1 torque counted the other way): the placement is a
     // rotation, and no rotation matches the signs of all three.
     for j in 0..3 {
         assert!(own[j].abs() > 0.85, "A{}: {:.2}", j + 1, own[j]);
     }
     // The arm's axes are told apart: the tangential A1 does not follow the radial A2's direction.
-    let crossed = correlation(&signs[1], &torques[0]);
+    let crossed = correlation(&signs(&rates[1]), &torques[0]);
     assert!(crossed.abs() < 0.3, "A1's torque against A2's direction: {crossed:.2}");
+}
+
+#[test]
+fn on_milling_roll_the_wrist_turns_the_tool_as_the_real_torques_show() {
+    let Some((rates, torques)) = replayed("milling-roll", "Torques_Milling_Roll.mat") else { return };
+    let speed: Vec<f64> = rates.iter().map(|r| mean_abs_deg_s(r)).collect();
+    let own: Vec<f64> = (0..6).map(|j| correlation(&signs(&rates[j]), &torques[j])).collect();
+    eprintln!("milling-roll: mean joint speeds {speed:.2?} deg/s; torque against direction {own:.2?}");
+    // Measured: A4 12.3, A5 2.0, A6 10.5 deg/s; the real tau4 and tau6 against their joints' directions
+    // -0.91 and -0.92, tau5 0.00 (the real tau5 has no modes on milling-roll). Read as a roll about x, the
+    // turn would be A5's (9.8 deg/s, A4 and A6 under 1.4).
+    assert!(speed[4] < 0.25 * speed[3].min(speed[5]), "{speed:.2?}");
+    assert!(own[3].abs() > 0.85 && own[5].abs() > 0.85, "{own:.2?}");
 }

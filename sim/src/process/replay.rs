@@ -25,9 +25,11 @@
 //!    follow that of its z velocity (0.72-0.98: A2 and A3 move it along the reach). So its axes go to the
 //!    workpiece frame's as x -> y, y -> z, z -> x (the twin's robot reaches along +x). The orientation's
 //!    change from its mean turns with them, on top of the twin's vertical tool, its angles read as KUKA's
-//!    A, B, C (about z, y, x: [`abc_rotation`]): on milling-roll the real tau4 and tau6 follow the
-//!    orientation's changes (0.91, 0.93) and tau5 does not (0.02), as when A4 and A6 turn the tool about the
-//!    reach, the dataset's z; read as a roll about x, the turn is A5's. The recordings keep their places:
+//!    A, B, C (about z, y, x) of the FB in the tool's frame ([`abc_rotation`]): on milling-roll the real
+//!    tau4 and tau6 follow the orientation's changes (0.91, 0.93) and tau5 does not (0.02), as when A4 and
+//!    A6 turn the tool about the reach, the dataset's z; read as a roll about x, the turn is A5's. So read,
+//!    A1, A2, A4 and A6 move with the signs they have on the other recordings (A3's is reversed; the A, B, C
+//!    of the tool in the FB reverse A1's and A6's too). The recordings keep their places:
 //!    the dataset's FB origin lies at [`DATASET_ORIGIN_XY_M`] on the workpiece's top face, and each path is
 //!    lowered so that its highest point cut is one depth of cut below that face.
 //! 4. **Cutting.** The recording does not say when the tool cuts: a point is cut when the path moves there
@@ -362,9 +364,9 @@ mod tests {
         assert_eq!((path.held_rows, path.gaps), (0, 0));
         // 219 rows of 0.1 s.
         assert!((path.duration_secs() - 21.9).abs() < 1e-9, "{}", path.duration_secs());
-        // The middle of the first side: dataset (0, -115, -50) mm -> workpiece (-50, 0, about -1) mm off the
-        // dataset's origin, at (15.3, -11.6) mm on the top face (the
-        // retract's smoothed start, passing through the feed rate at most 0.6 mm higher, is the top cut).
+        // The middle of the first side: dataset (0, -115, -50) mm -> workpiece (-50, 0, about -1) mm from the
+        // dataset's origin, which lies at (15.3, -11.6) mm on the top face (the retract's smoothed start,
+        // passing through the feed rate at most 0.6 mm higher, is the top cut).
         let mid = path.sample(2.5);
         let p = mid.workpiece_from_tool.translation.vector * MM_PER_M;
         assert!((p.x + 34.7).abs() < 1e-6 && (p.y + 11.6).abs() < 1e-6 && p.z < -1.0 && p.z > -1.6, "{p:?}");
