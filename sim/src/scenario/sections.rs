@@ -99,10 +99,10 @@ impl Default for EvaluationSection {
 ///
 /// A2's counterbalance carries most of the arm's weight moment about A2: the real tau2's mean is -98, -109,
 /// -99 and -323 N m on milling-1, milling-2, hole-milling and milling-roll, where the model's gravity torque
-/// along the replayed paths averages -2 508, -2 352, -2 311 and -2 314 N m (shares 0.96, 0.95, 0.96, 0.86),
+/// along the replayed paths averages -2 508, -2 352, -2 311 and -2 658 N m (shares 0.96, 0.95, 0.96, 0.88),
 /// and the real tau2 does not follow the gravity torque's changes along a path (its least-squares gain on
-/// them, beside the friction's modes, is -0.1 and -0.3 on milling-1 and milling-2, where that torque
-/// varies by 490 and 520 N m).
+/// them, beside the friction's modes, is -0.1 and -0.3 on milling-1 and milling-2, where that torque's
+/// standard deviation is 490 and 520 N m).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DrivesSection {
