@@ -113,6 +113,17 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
 
+    /// A controller with `config` on stiff gearboxes, for its reports alone.
+    fn reporting(config: ControllerConfig) -> Controller {
+        let plant = PlantConfig {
+            stiffness_nm_per_rad: [1e7; 6],
+            damping_nm_s_per_rad: [1.0; 6],
+            step_secs: 1e-3,
+            gravity: Vector3::zeros(),
+        };
+        Controller::new(config, &plant)
+    }
+
     #[test]
     fn reports_carry_the_drive_trains_friction_with_the_direction_of_motion() {
         let config = ControllerConfig {
@@ -122,13 +133,7 @@ mod tests {
             friction_transition_rad_s: 1e-3,
             ..ControllerConfig::default()
         };
-        let plant = PlantConfig {
-            stiffness_nm_per_rad: [1e7; 6],
-            damping_nm_s_per_rad: [1.0; 6],
-            step_secs: 1e-3,
-            gravity: Vector3::zeros(),
-        };
-        let controller = Controller::new(config, &plant);
+        let controller = reporting(config);
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let gearbox = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
         let none = [0.0; 6];
@@ -147,13 +152,7 @@ mod tests {
             counterbalance_share: 0.9,
             ..ControllerConfig::default()
         };
-        let plant = PlantConfig {
-            stiffness_nm_per_rad: [1e7; 6],
-            damping_nm_s_per_rad: [1.0; 6],
-            step_secs: 1e-3,
-            gravity: Vector3::zeros(),
-        };
-        let controller = Controller::new(config, &plant);
+        let controller = reporting(config);
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let transmitted = [10.0, -2500.0, -1500.0, 4.0, 5.0, 6.0];
         let gravity = [0.0, -2400.0, -1400.0, 1.0, 2.0, 0.0];
