@@ -26,12 +26,12 @@
 //!    workpiece frame's as x -> y, y -> z, z -> x (the twin's robot reaches along +x). The orientation's
 //!    change from its mean turns with them, on top of the twin's vertical tool, its angles read as KUKA's
 //!    A, B, C (about z, y, x) of the FB in the tool's frame ([`abc_rotation`]): on milling-roll the real
-//!    tau4 and tau6 follow the orientation's changes (0.91, 0.93) and tau5 does not (0.02), as when A4 and
-//!    A6 turn the tool about the reach, the dataset's z; read as a roll about x, the turn is A5's. So read,
-//!    A1, A2, A4 and A6 move with the signs they have on the other recordings (A3's is reversed; the A, B, C
-//!    of the tool in the FB reverse A1's and A6's too). The recordings keep their places:
-//!    the dataset's FB origin lies at [`DATASET_ORIGIN_XY_M`] on the workpiece's top face, and each path is
-//!    lowered so that its highest point cut is one depth of cut below that face.
+//!    tau4 and tau6 follow the sign of the orientation's changes (0.91, -0.92) and tau5 does not (-0.01),
+//!    as when A4 and A6 turn the tool about the reach, the dataset's z; read as a roll about x, the turn is
+//!    A5's. So read, A1, A2, A4 and A6 move with the signs they have on the other recordings (A3's is
+//!    reversed; the A, B, C of the tool in the FB reverse A1's and A6's too). The recordings keep their
+//!    places: the dataset's FB origin lies at [`DATASET_ORIGIN_XY_M`] on the workpiece's top face, and each
+//!    path is lowered so that its highest point cut is one depth of cut below that face.
 //! 4. **Cutting.** The recording does not say when the tool cuts: a point is cut when the path moves there
 //!    at the process's feed rate ([`FEED_BAND`] of it), so rapid moves, plunges at rest and stops are not.
 //!
