@@ -90,8 +90,10 @@ fn the_real_arm_torques_follow_the_replayed_joints_directions() {
     for j in 0..3 {
         assert!(own[j].abs() > 0.85, "A{}: {:.2}", j + 1, own[j]);
     }
-    // The arm's axes are told apart: the tangential A1 does not follow the radial A2's direction.
+    // The arm's axes are told apart: the tangential A1 does not follow the radial A2's direction (measured
+    // 0.05).
     let crossed = correlation(&signs(&rates[1]), &torques[0]);
+    eprintln!("A1's torque against A2's direction: {crossed:.2}");
     assert!(crossed.abs() < 0.3, "A1's torque against A2's direction: {crossed:.2}");
 }
 
@@ -103,7 +105,8 @@ fn on_milling_roll_the_wrist_turns_the_tool_as_the_real_torques_show() {
     eprintln!("milling-roll: mean joint speeds {speed:.2?} deg/s; torque against direction {own:.2?}");
     // Measured: A4 12.3, A5 2.0, A6 10.5 deg/s; the real tau4 and tau6 against their joints' directions
     // -0.91 and -0.92, tau5 0.00 (the real tau5 has no modes on milling-roll). Read as a roll about x, the
-    // turn would be A5's (9.8 deg/s, A4 and A6 under 1.4).
+    // turn would be A5's (9.8 deg/s, A4 and A6 under 1.4). The bound on A5, a quarter of the slower of A4
+    // and A6 (2.6 deg/s), sits between the two readings.
     assert!(speed[4] < 0.25 * speed[3].min(speed[5]), "{speed:.2?}");
     assert!(own[3].abs() > 0.85 && own[5].abs() > 0.85, "{own:.2?}");
 }
