@@ -164,17 +164,6 @@ fn median(v: &[f64]) -> f64 {
     crate::stats::median_midpoint(&mut s)
 }
 
-fn pearson(a: &[f64], b: &[f64]) -> f64 {
-    let (ma, mb) = (mean(a), mean(b));
-    let (mut sab, mut saa, mut sbb) = (0.0, 0.0, 0.0);
-    for (x, y) in a.iter().zip(b) {
-        sab += (x - ma) * (y - mb);
-        saa += (x - ma) * (x - ma);
-        sbb += (y - mb) * (y - mb);
-    }
-    if saa > 0.0 && sbb > 0.0 { sab / (saa * sbb).sqrt() } else { 0.0 }
-}
-
 impl Rows {
     fn of(recording: &Recording) -> Self {
         let lm: Vec<[f64; 6]> = recording.samples.iter().map(|s| s.camera_lm.to_dataset_row()).collect();
@@ -284,7 +273,8 @@ pub fn stats(recording: &Recording) -> Result<FidelityStats> {
     let offset_s = timing::time_offset(&rows, period);
 
     let velocity: Vec<Vec<f64>> = (0..3).map(|j| gradient(&axis(&rows.truth, j), period)).collect();
-    let corr_ev = mean(&(0..3).map(|j| pearson(&axis(&rows.error, j), &velocity[j])).collect::<Vec<_>>());
+    let corr_ev =
+        mean(&(0..3).map(|j| crate::stats::pearson(&axis(&rows.error, j), &velocity[j])).collect::<Vec<_>>());
 
     let jump_share = mean(
         &(0..3)

@@ -289,12 +289,13 @@ pub fn simulate_with(
             let fb_from_flange = cell.fb_from_base * base_from_flange;
             let fb_from_probe = fb_from_flange * cell.flange_from_probe;
             let measurement = tracker.measure(&fb_from_probe);
+            let joints_rad = plant.joint_positions();
             let sample = MachiningSample {
                 time_secs: t + dt,
-                joints_rad: plant.joint_positions(),
+                joints_rad,
                 torques_nm: controller.report(
                     &plant.joint_torques(),
-                    &dynamics.gravity_torques(&plant.joint_positions(), &config.plant.gravity),
+                    &dynamics.gravity_torques(&joints_rad, &config.plant.gravity),
                     &qd,
                     &mut rng,
                 ),

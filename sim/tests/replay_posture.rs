@@ -7,20 +7,11 @@
 use std::path::Path;
 
 use millpose_core::dataset::load_torques;
+use millpose_core::stats::pearson;
 use millpose_sim::machining::start_configuration;
 use millpose_sim::robot::{RobotModel, kr240};
 use millpose_sim::scenario::Scenario;
 use millpose_sim::twin::machining_config;
-
-/// Pearson's correlation of two equally long series.
-fn correlation(a: &[f64], b: &[f64]) -> f64 {
-    let n = a.len() as f64;
-    let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
-    let cov: f64 = a.iter().zip(b).map(|(x, y)| (x - ma) * (y - mb)).sum();
-    let va: f64 = a.iter().map(|x| (x - ma).powi(2)).sum();
-    let vb: f64 = b.iter().map(|y| (y - mb).powi(2)).sum();
-    cov / (va * vb).sqrt()
-}
 
 /// Per joint, one value per real row.
 type PerJoint = Vec<Vec<f64>>;
@@ -81,7 +72,7 @@ fn mean_abs_deg_s(rates: &[f64]) -> f64 {
 #[test]
 fn the_real_arm_torques_follow_the_replayed_joints_directions() {
     let Some((rates, torques)) = replayed("hole-milling", "Torques_Milling_3.mat") else { return };
-    let own: Vec<f64> = (0..6).map(|j| correlation(&signs(&rates[j]), &torques[j])).collect();
+    let own: Vec<f64> = (0..6).map(|j| pearson(&signs(&rates[j]), &torques[j])).collect();
     eprintln!("hole-milling: each real torque against the sign of the twin's rate of its joint: {own:.2?}");
     // Measured: A1 -0.93, A2 0.97, A3 0.96 (A4 -0.05, A5 -0.76, A6 -0.72); with the dataset's x along the
     // robot's reach, as before, 0.07, 0.01, 0.01. A1's sign is the other way round (the dataset's x is
@@ -92,7 +83,7 @@ fn the_real_arm_torques_follow_the_replayed_joints_directions() {
     }
     // The arm's axes are told apart: the tangential A1 does not follow the radial A2's direction (measured
     // 0.05).
-    let crossed = correlation(&signs(&rates[1]), &torques[0]);
+    let crossed = pearson(&signs(&rates[1]), &torques[0]);
     eprintln!("A1's torque against A2's direction: {crossed:.2}");
     assert!(crossed.abs() < 0.3, "A1's torque against A2's direction: {crossed:.2}");
 }
@@ -101,7 +92,7 @@ fn the_real_arm_torques_follow_the_replayed_joints_directions() {
 fn on_milling_roll_the_wrist_turns_the_tool_as_the_real_torques_show() {
     let Some((rates, torques)) = replayed("milling-roll", "Torques_Milling_Roll.mat") else { return };
     let speed: Vec<f64> = rates.iter().map(|r| mean_abs_deg_s(r)).collect();
-    let own: Vec<f64> = (0..6).map(|j| correlation(&signs(&rates[j]), &torques[j])).collect();
+    let own: Vec<f64> = (0..6).map(|j| pearson(&signs(&rates[j]), &torques[j])).collect();
     eprintln!("milling-roll: mean joint speeds {speed:.2?} deg/s; torque against direction {own:.2?}");
     // Measured: A4 12.3, A5 2.0, A6 10.5 deg/s; the real tau4 and tau6 against their joints' directions
     // -0.91 and -0.92, tau5 0.00 (the real tau5 has no modes on milling-roll). Read as a roll about x, the

@@ -66,7 +66,7 @@ pub const SMOOTHING_S: f64 = 0.1;
 pub const END_TOLERANCE_S: f64 = PERIOD_S;
 /// Where the dataset's FB origin lies on the workpiece's top face, workpiece frame, m: milling-1's box
 /// around its points cut (step 4) is then centred on the workpiece's z axis (the box of milling-2 and of
-/// hole-milling is within 0.4 mm of it: the three cut one part; milling-roll's lies 87 mm farther out from
+/// hole-milling is within 0.41 mm of it: the three cut one part; milling-roll's lies 87 mm farther out from
 /// the robot and 15 mm aside).
 pub const DATASET_ORIGIN_XY_M: [f64; 2] = [0.0153, -0.0116];
 /// Speeds that count as cutting, as fractions of the feed rate.

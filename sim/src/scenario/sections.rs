@@ -92,7 +92,8 @@ impl Default for EvaluationSection {
 ///
 /// The wrist's drive trains add viscous friction, sized on milling-roll, where the replayed tool turns A4
 /// and A6 at about 12 and 10 deg/s: a least-squares fit of each real torque to a constant, the smooth sign
-/// of the replayed joint's rate and the rate itself gives 231 N m s / rad on A4 and 432 on A6 (explaining
+/// of the replayed joint's rate and the rate itself gives 231 N m s / rad on A4 and 432 on A6 in size (their
+/// signs come out reversed with the Coulomb terms', as A1's do: see the replay's placement; explaining
 /// 90 % and 95 % of their variance, against 87 % and 85 % with the sign alone). Elsewhere the wrist turns
 /// below 0.5 deg/s, where this adds under 4 N m. The arm's joints show none that agrees between the
 /// recordings.
