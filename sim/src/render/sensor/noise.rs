@@ -21,17 +21,25 @@ struct PixelModel {
 }
 
 impl PixelModel {
-    /// Digital number of `e` electrons.
+    /// Digital number of `e` electrons: rounded half up, clamped to `0..=max` (NaN gives 0).
     #[inline]
     fn dn(&self, e: f32) -> u16 {
-        // Clamped first, so the conversion through i32 is exact (and vectorises).
-        ((e * self.k + self.black).clamp(0.0, self.max) + 0.5) as i32 as u16
+        // `max` and `min` send NaN to 0 as `clamp` and the cast would; the floor is then a whole number
+        // in 0..=65535, which adding 2^23 places in the mantissa's low bits exactly: the same value as
+        // `as i32`, without the saturating cast's range checks (which keep the loop scalar).
+        let whole = ((e * self.k + self.black).max(0.0).min(self.max) + 0.5).floor();
+        ((whole + EXACT_INTEGERS_FROM).to_bits() - EXACT_INTEGERS_FROM.to_bits()) as u16
     }
 }
 
+/// 2^23: an f32 at or above it has no fraction bits, so `x + 2^23` for a whole `x` in `0..2^23` is exact.
+const EXACT_INTEGERS_FROM: f32 = 8_388_608.0;
+
+impl PixelModel {}
+
 /// The standard normals of the pixels `first..first + z.len()` of the frame with `key`.
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
-fn chunk_normals(table: &[f32], key: u64, first: u32, z: &mut [f32]) {
+fn chunk_normals(table: &NormalTable, key: u64, first: u32, z: &mut [f32]) {
     let mut bits = [0u32; NOISE_CHUNK];
     let bits = &mut bits[..z.len()];
     for (j, b) in bits.iter_mut().enumerate() {
@@ -65,16 +73,22 @@ fn expose_chunk(
 
 const NORMAL_TABLE_BITS: u32 = 16;
 
+/// The table's entries: one per cell edge, `2^16 + 1` (a fixed size, so that the lookups of
+/// [`table_normal`] are in bounds by their type and the loop over a chunk needs no checks).
+type NormalTable = [f32; (1 << NORMAL_TABLE_BITS) + 1];
+
 /// The inverse normal distribution function at 2^16 equally spaced probabilities (cell centres), for
 /// [`table_normal`].
-fn normal_table() -> &'static [f32] {
-    static TABLE: std::sync::OnceLock<Vec<f32>> = std::sync::OnceLock::new();
+fn normal_table() -> &'static NormalTable {
+    static TABLE: std::sync::OnceLock<Box<NormalTable>> = std::sync::OnceLock::new();
     TABLE.get_or_init(|| {
         let n = 1usize << NORMAL_TABLE_BITS;
-        // Cell centres at (i + 0.5) / n keep the table finite at both ends.
-        (0..=n)
-            .map(|i| inverse_normal_cdf(((i as f64).min(n as f64 - 0.5).max(0.5)) / n as f64) as f32)
-            .collect()
+        let mut table = Box::new([0.0; (1 << NORMAL_TABLE_BITS) + 1]);
+        for (i, entry) in table.iter_mut().enumerate() {
+            // Cell centres at (i + 0.5) / n keep the table finite at both ends.
+            *entry = inverse_normal_cdf(((i as f64).min(n as f64 - 0.5).max(0.5)) / n as f64) as f32;
+        }
+        table
     })
 }
 
@@ -83,10 +97,11 @@ fn normal_table() -> &'static [f32] {
 /// are cut at the table's ends (|z| <= 4.42, the distribution's mass beyond is 1e-5), which lowers the
 /// variance by about 2e-4 of itself.
 #[inline]
-fn table_normal(table: &[f32], bits: u32) -> f32 {
+fn table_normal(table: &NormalTable, bits: u32) -> f32 {
+    // i < 2^16, so i + 1 is the table's last entry at most.
     let i = (bits >> (32 - NORMAL_TABLE_BITS)) as usize;
     let f = (bits & ((1 << (32 - NORMAL_TABLE_BITS)) - 1)) as f32 / (1u32 << (32 - NORMAL_TABLE_BITS)) as f32;
-    let (a, b) = (table[i], table[(i + 1).min(table.len() - 1)]);
+    let (a, b) = (table[i], table[i + 1]);
     a + (b - a) * f
 }
 
@@ -195,6 +210,32 @@ pub fn expose_noisy(c: &SensorConfig, radiance: &[f32], vignetting: &[f32], key:
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn digital_numbers_are_the_clamped_values_rounded_half_up() {
+        let model = PixelModel {
+            full_well_e: 10_000.0,
+            read_var: 4.0,
+            read_e: 2.0,
+            k: 0.4,
+            black: 64.0,
+            max: 4095.0,
+        };
+        let cast = |e: f32| ((e * model.k + model.black).clamp(0.0, model.max) + 0.5) as i32 as u16;
+        // Ties (x.5 in digital numbers), their neighbours in f32, both clamps, and values that are not numbers.
+        let mut values = vec![f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -1e9, 1e9, -160.0, 0.0];
+        for i in -200..12_000 {
+            let e = i as f32 * 1.25; // e * 0.4 = i / 2: every half digital number
+            values.extend([
+                e,
+                f32::from_bits(e.to_bits() + 1),
+                f32::from_bits(e.to_bits().saturating_sub(1)),
+            ]);
+        }
+        for e in values {
+            assert_eq!(model.dn(e), cast(e), "{e}");
+        }
+    }
 
     #[test]
     fn normal_quantiles_and_table_draws_are_right() {
