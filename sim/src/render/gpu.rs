@@ -26,7 +26,7 @@ use millpose_core::camera::Camera;
 use super::geometry::SceneGeometry;
 use crate::{Error, Result};
 use device::{Gpu, render_error};
-use draw_order::{DrawItem, grid_rays, scene_hull};
+use draw_order::{DrawItem, grid_rays, item_hulls, scene_hull};
 use mesh::{VERTEX_BYTES, build_mesh};
 use pipelines::Pipelines;
 
@@ -106,6 +106,8 @@ pub struct Renderer {
     errors: Arc<Mutex<Vec<String>>>,
     /// Points whose images bound the scene's (target frame): face corners, cylinder rims.
     hull: Vec<Point3<f64>>,
+    /// The same points item by item, for the draw order's bounds.
+    item_hulls: Vec<Vec<Point3<f64>>>,
     /// The region the last frame rendered (outside it the radiance is the background).
     last_region: Option<Region>,
 }
@@ -202,6 +204,7 @@ impl Renderer {
             uncovered: Vec::new(),
             errors,
             hull: scene_hull(scene),
+            item_hulls: item_hulls(scene),
             last_region: None,
         })
     }

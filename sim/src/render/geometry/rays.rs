@@ -34,17 +34,29 @@ impl SceneGeometry {
     }
 
     /// Every face and cylinder a ray passes through, as (ray parameter, item) with items numbered faces
-    /// first, then cylinders (`faces.len() + i`); faces only from their front side. Unsorted.
-    pub fn hits_along(&self, o: &Point3<f64>, d: &Vector3<f64>, out: &mut Vec<(f64, usize)>) {
+    /// first, then cylinders (`faces.len() + i`); faces only from their front side; only the items
+    /// `among` names (the others are not tested). Unsorted.
+    pub fn hits_along(
+        &self,
+        o: &Point3<f64>,
+        d: &Vector3<f64>,
+        among: impl Fn(usize) -> bool,
+        out: &mut Vec<(f64, usize)>,
+    ) {
         out.clear();
         for (fi, f) in self.faces.iter().enumerate() {
-            if let Some((t, _)) = f.hit(o, d) {
+            if among(fi)
+                && let Some((t, _)) = f.hit(o, d)
+            {
                 out.push((t, fi));
             }
         }
         for (ci, c) in self.cylinders.iter().enumerate() {
-            if let Some(t) = c.intersect(o, d) {
-                out.push((t, self.faces.len() + ci));
+            let item = self.faces.len() + ci;
+            if among(item)
+                && let Some(t) = c.intersect(o, d)
+            {
+                out.push((t, item));
             }
         }
     }

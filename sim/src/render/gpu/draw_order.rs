@@ -38,15 +38,22 @@ const REGION_MARGIN_PX: f64 = 3.0;
 /// Points bounding the scene: every face's corners and each cylinder's rims (on polygons circumscribing
 /// the circles, so that the hull's image covers the cylinder's).
 pub fn scene_hull(scene: &SceneGeometry) -> Vec<Point3<f64>> {
-    let mut points = Vec::new();
+    item_hulls(scene).into_iter().flatten().collect()
+}
+
+/// [`scene_hull`] item by item (faces, then cylinders): each item lies inside the convex hull of its
+/// points.
+pub fn item_hulls(scene: &SceneGeometry) -> Vec<Vec<Point3<f64>>> {
+    let mut hulls = Vec::new();
     for f in &scene.faces {
         let [u0, u1, v0, v1] = f.rect;
-        for (a, b) in [(u0, v0), (u1, v0), (u1, v1), (u0, v1)] {
-            points.push(f.origin + a * f.u + b * f.v);
-        }
+        hulls.push(
+            [(u0, v0), (u1, v0), (u1, v1), (u0, v1)].map(|(a, b)| f.origin + a * f.u + b * f.v).to_vec(),
+        );
     }
     const SIDES: usize = 24;
     for c in &scene.cylinders {
+        let mut points = Vec::with_capacity(2 * SIDES);
         let axis = c.axis.normalize();
         let helper = if axis.x.abs() < 0.9 { Vector3::x() } else { Vector3::y() };
         let e1 = axis.cross(&helper).normalize();
@@ -58,8 +65,35 @@ pub fn scene_hull(scene: &SceneGeometry) -> Vec<Point3<f64>> {
             points.push(c.base + rim);
             points.push(c.base + c.length_m * axis + rim);
         }
+        hulls.push(points);
     }
-    points
+    hulls
+}
+
+/// Normalised image units an item's bounds are widened by, so that rounding never leaves out a ray that
+/// grazes its edge (about 1e-3 px at the cameras here).
+const BOUNDS_MARGIN: f64 = 1e-6;
+
+/// The bounds in the normalised image plane (x0, y0, x1, y1) of each item's hull seen at
+/// `camera_from_target`; `None` where a hull point is not in front of the camera (no bound there).
+/// A convex solid in front of the camera projects inside the convex hull of its vertices' projections,
+/// so a ray outside an item's bounds cannot meet it.
+fn item_bounds(hulls: &[Vec<Point3<f64>>], camera_from_target: &Isometry3<f64>) -> Vec<Option<[f64; 4]>> {
+    hulls
+        .iter()
+        .map(|hull| {
+            let mut b = [f64::INFINITY, f64::INFINITY, f64::NEG_INFINITY, f64::NEG_INFINITY];
+            for p in hull {
+                let q = camera_from_target * p;
+                if q.z <= 1e-9 {
+                    return None;
+                }
+                let (x, y) = (q.x / q.z, q.y / q.z);
+                b = [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)];
+            }
+            Some([b[0] - BOUNDS_MARGIN, b[1] - BOUNDS_MARGIN, b[2] + BOUNDS_MARGIN, b[3] + BOUNDS_MARGIN])
+        })
+        .collect()
 }
 
 /// Something drawn as one unit in painter's order: a face (its white print, then its markers' black cells)
@@ -112,9 +146,10 @@ impl Renderer {
 
     /// Painter's order for `camera_from_target`: every item that can be seen, each after everything it
     /// covers. Rays on a 6-pixel grid over `region` (where the scene's hull projects, so the only place two
-    /// items can overlap) list what they pass through; each pair of consecutive hits along a ray says which
-    /// of the two comes first; a topological sort of those constraints (ties and any cycle broken far to
-    /// near by the items' centres) gives the order.
+    /// items can overlap) list what they pass through (testing only the items whose bounds in the image
+    /// hold the ray, and no ray that fewer than two items' bounds hold: those add no constraint); each pair
+    /// of consecutive hits along a ray says which of the two comes first; a topological sort of those
+    /// constraints (ties and any cycle broken far to near by the items' centres) gives the order.
     pub(super) fn draw_order(&self, camera_from_target: &Isometry3<f64>, region: &Region) -> Vec<usize> {
         let n = self.items.len();
         let target_from_camera = camera_from_target.inverse();
@@ -132,12 +167,30 @@ impl Renderer {
         let (x0, x1) = (f64::from(region.x0), f64::from(region.x1));
         let (y0, y1) = (f64::from(region.y0), f64::from(region.y1));
         let mut before = vec![0u128; n]; // before[j]: the items that must be drawn before j
+        let bounds = item_bounds(&self.item_hulls, camera_from_target);
         let mut hits = Vec::new();
         for (pixel, ray) in &self.grid_rays {
             if !(pixel.x >= x0 && pixel.x <= x1 && pixel.y >= y0 && pixel.y <= y1) {
                 continue;
             }
-            self.scene.hits_along(&camera_in_target, &(target_from_camera.rotation * ray), &mut hits);
+            let mut among = 0u128;
+            for (i, b) in bounds.iter().enumerate() {
+                let holds = match b {
+                    Some([bx0, by0, bx1, by1]) if ray.z > 0.0 => {
+                        let (x, y) = (ray.x / ray.z, ray.y / ray.z);
+                        x >= *bx0 && x <= *bx1 && y >= *by0 && y <= *by1
+                    }
+                    _ => true,
+                };
+                if holds {
+                    among |= 1u128 << i;
+                }
+            }
+            if among.count_ones() < 2 {
+                continue;
+            }
+            let d = target_from_camera.rotation * ray;
+            self.scene.hits_along(&camera_in_target, &d, |i| i < 128 && among & (1u128 << i) != 0, &mut hits);
             if hits.len() < 2 {
                 continue;
             }
@@ -185,4 +238,56 @@ pub fn grid_rays(camera: &Camera) -> Vec<(Point2<f64>, Vector3<f64>)> {
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::render::geometry::{BodyConfig, Cylinder};
+    use millpose_core::target::five_face::FiveFaceConfig;
+    use nalgebra::{Translation3, UnitQuaternion};
+
+    #[test]
+    fn every_item_a_ray_meets_holds_the_ray_in_its_bounds() {
+        let target = FiveFaceConfig::default().build();
+        let mut scene = SceneGeometry::from_target(&target, &BodyConfig::default()).unwrap();
+        // A spindle standing on the top face, as the cell mounts one.
+        scene.cylinders.push(Cylinder {
+            base: Point3::new(0.0, 0.0, 0.2),
+            axis: Vector3::z(),
+            length_m: 0.3,
+            radius_m: 0.06,
+            albedo: 0.5,
+        });
+        let hulls = item_hulls(&scene);
+        assert_eq!(hulls.len(), scene.faces.len() + scene.cylinders.len());
+        let (mut rays, mut met) = (0, 0);
+        for k in 0..24 {
+            // The camera 0.8 m from the target's centre, around and above it, looking at it.
+            let a = std::f64::consts::TAU * k as f64 / 24.0;
+            let eye = Point3::new(0.8 * a.cos(), 0.8 * a.sin(), 0.1 + 0.05 * k as f64);
+            let look = UnitQuaternion::face_towards(&(Point3::new(0.0, 0.0, 0.1) - eye), &Vector3::z());
+            let target_from_camera = Isometry3::from_parts(Translation3::from(eye.coords), look);
+            let bounds = item_bounds(&hulls, &target_from_camera.inverse());
+            let mut hits = Vec::new();
+            for i in -40..=40 {
+                for j in -40..=40 {
+                    let ray = Vector3::new(f64::from(i) * 0.006, f64::from(j) * 0.006, 1.0);
+                    let d = target_from_camera.rotation * ray;
+                    scene.hits_along(&eye, &d, |_| true, &mut hits);
+                    rays += 1;
+                    for &(_, item) in &hits {
+                        met += 1;
+                        let b = bounds[item].expect("the whole scene is in front of the camera");
+                        assert!(
+                            ray.x >= b[0] && ray.x <= b[2] && ray.y >= b[1] && ray.y <= b[3],
+                            "{k} {i} {j}"
+                        );
+                    }
+                }
+            }
+        }
+        // The rays met items often enough for the check to mean something.
+        assert!(met > rays / 4, "{met} hits of {rays} rays");
+    }
 }
