@@ -75,10 +75,11 @@ pub fn item_hulls(scene: &SceneGeometry) -> Vec<Vec<Point3<f64>>> {
 const BOUNDS_MARGIN: f64 = 1e-6;
 
 /// The bounds in the normalised image plane (x0, y0, x1, y1) of each item's hull seen at
-/// `camera_from_target`; `None` where a hull point is not in front of the camera (no bound there).
-/// A convex solid in front of the camera projects inside the convex hull of its vertices' projections,
-/// so a ray outside an item's bounds cannot meet it.
-fn item_bounds(hulls: &[Vec<Point3<f64>>], camera_from_target: &Isometry3<f64>) -> Vec<Option<[f64; 4]>> {
+/// `camera_from_target`; unbounded where a hull point is not in front of the camera. A convex solid in
+/// front of the camera projects inside the convex hull of its vertices' projections, so a ray outside an
+/// item's bounds cannot meet it.
+fn item_bounds(hulls: &[Vec<Point3<f64>>], camera_from_target: &Isometry3<f64>) -> Vec<[f64; 4]> {
+    const UNBOUNDED: [f64; 4] = [f64::NEG_INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::INFINITY];
     hulls
         .iter()
         .map(|hull| {
@@ -86,14 +87,24 @@ fn item_bounds(hulls: &[Vec<Point3<f64>>], camera_from_target: &Isometry3<f64>) 
             for p in hull {
                 let q = camera_from_target * p;
                 if q.z <= 1e-9 {
-                    return None;
+                    return UNBOUNDED;
                 }
                 let (x, y) = (q.x / q.z, q.y / q.z);
                 b = [b[0].min(x), b[1].min(y), b[2].max(x), b[3].max(y)];
             }
-            Some([b[0] - BOUNDS_MARGIN, b[1] - BOUNDS_MARGIN, b[2] + BOUNDS_MARGIN, b[3] + BOUNDS_MARGIN])
+            [b[0] - BOUNDS_MARGIN, b[1] - BOUNDS_MARGIN, b[2] + BOUNDS_MARGIN, b[3] + BOUNDS_MARGIN]
         })
         .collect()
+}
+
+/// Whether `bounds` ([`item_bounds`]) hold the ray `ray` (camera frame); every bound holds a ray that does
+/// not point ahead of the camera.
+fn holds(bounds: &[f64; 4], ray: &Vector3<f64>) -> bool {
+    if ray.z <= 0.0 {
+        return true;
+    }
+    let (x, y) = (ray.x / ray.z, ray.y / ray.z);
+    x >= bounds[0] && x <= bounds[2] && y >= bounds[1] && y <= bounds[3]
 }
 
 /// Something drawn as one unit in painter's order: a face (its white print, then its markers' black cells)
@@ -175,14 +186,7 @@ impl Renderer {
             }
             let mut among = 0u128;
             for (i, b) in bounds.iter().enumerate() {
-                let holds = match b {
-                    Some([bx0, by0, bx1, by1]) if ray.z > 0.0 => {
-                        let (x, y) = (ray.x / ray.z, ray.y / ray.z);
-                        x >= *bx0 && x <= *bx1 && y >= *by0 && y <= *by1
-                    }
-                    _ => true,
-                };
-                if holds {
+                if holds(b, ray) {
                     among |= 1u128 << i;
                 }
             }
@@ -278,11 +282,8 @@ mod tests {
                     rays += 1;
                     for &(_, item) in &hits {
                         met += 1;
-                        let b = bounds[item].expect("the whole scene is in front of the camera");
-                        assert!(
-                            ray.x >= b[0] && ray.x <= b[2] && ray.y >= b[1] && ray.y <= b[3],
-                            "{k} {i} {j}"
-                        );
+                        assert!(bounds[item][2].is_finite(), "the whole scene is in front of the camera");
+                        assert!(holds(&bounds[item], &ray), "{k} {i} {j}");
                     }
                 }
             }

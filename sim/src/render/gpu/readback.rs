@@ -46,20 +46,21 @@ impl Renderer {
             self.uncovered.clear();
             self.uncovered.resize(rw * rh, 0);
             let inv = 1.0 / RADIANCE_SCALE;
+            let mut texels = vec![0u16; rw];
             for image in view.chunks_exact(pass_bytes as usize) {
                 let rows = image.chunks_exact(row_bytes as usize);
                 for ((row, sums), misses) in
                     rows.zip(self.sums.chunks_exact_mut(rw)).zip(self.uncovered.chunks_exact_mut(rw))
                 {
-                    for ((texel, sum), miss) in
-                        row[..2 * rw].chunks_exact(2).zip(sums.iter_mut()).zip(misses.iter_mut())
-                    {
-                        let v = u16::from_le_bytes([texel[0], texel[1]]);
-                        if v == UNCOVERED {
-                            *miss += 1;
-                        } else {
-                            *sum += f32::from(v) * inv;
-                        }
+                    // The row's texels first, then branch-free sums over equal slices (both loops
+                    // vectorise); adding 0 for an uncovered sample leaves the sum's bits as they were.
+                    for (t, bytes) in texels.iter_mut().zip(row[..2 * rw].chunks_exact(2)) {
+                        *t = u16::from_le_bytes([bytes[0], bytes[1]]);
+                    }
+                    for ((&v, sum), miss) in texels.iter().zip(sums.iter_mut()).zip(misses.iter_mut()) {
+                        let covered = v != UNCOVERED;
+                        *sum += if covered { f32::from(v) * inv } else { 0.0 };
+                        *miss += u8::from(!covered);
                     }
                 }
             }
