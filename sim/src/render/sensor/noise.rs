@@ -35,8 +35,6 @@ impl PixelModel {
 /// 2^23: an f32 at or above it has no fraction bits, so `x + 2^23` for a whole `x` in `0..2^23` is exact.
 const EXACT_INTEGERS_FROM: f32 = 8_388_608.0;
 
-impl PixelModel {}
-
 /// The standard normals of the pixels `first..first + z.len()` of the frame with `key`.
 #[multiversion::multiversion(targets("x86_64+avx2+fma"))]
 fn chunk_normals(table: &NormalTable, key: u64, first: u32, z: &mut [f32]) {
