@@ -103,6 +103,8 @@ pub struct Renderer {
     background: Vec<f32>,
     sums: Vec<f32>,
     uncovered: Vec<u8>,
+    /// One row of a pass's texels, decoded (the readback's scratch).
+    texels: Vec<u16>,
     errors: Arc<Mutex<Vec<String>>>,
     /// Points whose images bound the scene's (target frame): face corners, cylinder rims.
     hull: Vec<Point3<f64>>,
@@ -201,6 +203,7 @@ impl Renderer {
             readback,
             background,
             sums: Vec::new(),
+            texels: Vec::new(),
             uncovered: Vec::new(),
             errors,
             hull: scene_hull(scene),

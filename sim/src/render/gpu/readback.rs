@@ -46,7 +46,9 @@ impl Renderer {
             self.uncovered.clear();
             self.uncovered.resize(rw * rh, 0);
             let inv = 1.0 / RADIANCE_SCALE;
-            let mut texels = vec![0u16; rw];
+            self.texels.clear();
+            self.texels.resize(rw, 0);
+            let texels = &mut self.texels;
             for image in view.chunks_exact(pass_bytes as usize) {
                 let rows = image.chunks_exact(row_bytes as usize);
                 for ((row, sums), misses) in
