@@ -110,6 +110,22 @@ fn the_real_rotation_error_is_slow_and_flips_between_two_levels_on_hole_milling(
 }
 
 #[test]
+fn the_real_rotation_error_holds_plateaus_and_does_not_come_back_with_the_place() {
+    let Some(dataset) = common::dataset_dir() else { return };
+    let dir = dataset.display().to_string();
+    // An independent numpy computation (scipy's cKDTree for the revisits) gives these to the digits given,
+    // and the revisit counts exactly.
+    let near = |value: f64, expected: f64| (value - expected).abs() <= 0.0005;
+    for (process, step, rate, revisit, revisits) in
+        [("milling-1", 0.0529, 0.7127, 0.3471, 11_784), ("hole-milling", 0.0460, 0.9468, 0.5927, 41)]
+    {
+        let r = fidelity(&dir, process, &[]).recording;
+        assert!(near(r.rot_step_median, step) && near(r.rot_jump_rate, rate), "{process}: {r:?}");
+        assert!(near(r.rot_revisit_sd, revisit) && r.rot_revisits == revisits, "{process}: {r:?}");
+    }
+}
+
+#[test]
 fn a_recording_against_itself_is_inside_every_band_and_plots_are_written() {
     let Some(dataset) = common::dataset_dir() else { return };
     let dir = dataset.display().to_string();

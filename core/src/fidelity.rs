@@ -13,7 +13,7 @@ use nalgebra::DMatrix;
 use serde::{Deserialize, Serialize};
 
 mod bands;
-mod rotation;
+pub mod rotation;
 mod series;
 mod timing;
 
@@ -74,6 +74,22 @@ pub struct FidelityStats {
     /// carries (the lever from the target to the tool).
     #[serde(default)]
     pub lever_r2: f64,
+    /// Median of the rotation error's steps between consecutive rows (Euclidean norm of the change of the
+    /// three angle errors), deg.
+    #[serde(default)]
+    pub rot_step_median: f64,
+    /// Steps of the rotation error beyond [`rotation::JUMP_DEG`] between consecutive rows, per second.
+    #[serde(default)]
+    pub rot_jump_rate: f64,
+    /// How far apart the rotation errors of two visits to one place are, deg: over the rows with a revisit
+    /// (the first row at least [`rotation::REVISIT_GAP_S`] later within [`rotation::REVISIT_RADIUS_MM`] of
+    /// the true position), `sqrt(mean |e_i - e_j|^2 / 2)` of the angle errors. The part of the error that
+    /// does not come back with the place, which no map of the pose can remove.
+    #[serde(default)]
+    pub rot_revisit_sd: f64,
+    /// Rows with a revisit (`rot_revisit_sd` is 0 when none has).
+    #[serde(default)]
+    pub rot_revisits: usize,
     /// Standard deviation of joint torque 1, N m.
     pub tq_std_1: f64,
     /// The same, joint 2.
@@ -293,7 +309,7 @@ pub fn stats(recording: &Recording) -> Result<FidelityStats> {
             .collect::<Vec<_>>(),
     );
     let tq: Vec<f64> = (0..6).map(|j| std(&axis(&rows.torques, j))).collect();
-    let rotation = rotation::figures(&rows)?;
+    let rotation = rotation::figures(&rows, period)?;
     Ok(FidelityStats {
         raw_et: avg(&raw, false),
         raw_er: avg(&raw, true),
@@ -310,6 +326,10 @@ pub fn stats(recording: &Recording) -> Result<FidelityStats> {
         rot_lag1_acf: rotation.lag1_acf,
         rot_bimodality: rotation.bimodality,
         lever_r2: rotation.lever_r2,
+        rot_step_median: rotation.step_median,
+        rot_jump_rate: rotation.jump_rate_hz,
+        rot_revisit_sd: rotation.revisit_sd,
+        rot_revisits: rotation.revisits,
         tq_std_1: tq[0],
         tq_std_2: tq[1],
         tq_std_3: tq[2],
@@ -349,6 +369,10 @@ impl FidelityStats {
             ("rot_lag1_acf", self.rot_lag1_acf),
             ("rot_bimodality", self.rot_bimodality),
             ("lever_r2", self.lever_r2),
+            ("rot_step_median", self.rot_step_median),
+            ("rot_jump_rate", self.rot_jump_rate),
+            ("rot_revisit_sd", self.rot_revisit_sd),
+            ("rot_revisits", self.rot_revisits as f64),
             ("tq_std_1", self.tq_std_1),
             ("tq_std_2", self.tq_std_2),
             ("tq_std_3", self.tq_std_3),

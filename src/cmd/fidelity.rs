@@ -24,7 +24,11 @@ use millpose_core::io::fidelity::{FIDELITY_FORMAT, FidelityDocument, FidelityInp
 /// rotation error once its map of the true position and the torques is taken out: its spread on the widest
 /// axis (`rot_resid_sd`, deg), how slow it is (`rot_lag1_acf`), whether it switches between two levels
 /// (`rot_bimodality`, 1/3 for normal noise, towards 1 for a pose flipping between the two solutions of a
-/// nearly planar view), and how much of the position error a linear map of it explains (`lever_r2`).
+/// nearly planar view), and how much of the position error a linear map of it explains (`lever_r2`); and of
+/// the rotation error itself, the median step between rows (`rot_step_median`, deg), how often it jumps by
+/// more than 0.3 deg (`rot_jump_rate`, per second), and how far apart the errors of two visits to one place
+/// are (`rot_revisit_sd`, deg: within 2 mm, at least 30 s apart, over `rot_revisits` rows), the part no map of
+/// the pose can remove.
 ///
 /// With `--against DATASET`, the same figures of a reference (the real process of the same name, unless
 /// `--against-process` names another) beside them, with the ratio, the band a faithful twin must meet
@@ -158,6 +162,9 @@ fn document(
     }
 }
 
+/// The figures that are counts, printed without decimals.
+const COUNTS: [&str; 2] = ["rot_revisits", "rows"];
+
 fn text(d: &FidelityDocument) -> String {
     let mut t = format!("fidelity of {} ({})", d.inputs.recording, d.inputs.process);
     if let (Some(r), Some(p)) = (&d.inputs.reference, &d.inputs.reference_process) {
@@ -165,21 +172,22 @@ fn text(d: &FidelityDocument) -> String {
     }
     t.push_str("\n\n");
     let with_reference = d.reference.is_some();
-    t.push_str(&format!("{:<12} {:>11}", "figure", "value"));
+    t.push_str(&format!("{:<15} {:>11}", "figure", "value"));
     if with_reference {
         t.push_str(&format!(" {:>11} {:>8}  {:<28} {}", "reference", "ratio", "band", "inside"));
     }
     t.push('\n');
     for c in &d.comparison {
-        if c.figure == "rows" {
-            t.push_str(&format!("{:<12} {:>11}", c.figure, c.value));
+        let count = COUNTS.contains(&c.figure.as_str());
+        if count {
+            t.push_str(&format!("{:<15} {:>11}", c.figure, c.value));
         } else {
-            t.push_str(&format!("{:<12} {:>11.4}", c.figure, c.value));
+            t.push_str(&format!("{:<15} {:>11.4}", c.figure, c.value));
         }
         if with_reference {
             let r = match c.reference {
                 None => "-".to_string(),
-                Some(r) if c.figure == "rows" => format!("{r}"),
+                Some(r) if count => format!("{r}"),
                 Some(r) => format!("{r:.4}"),
             };
             let ratio = c.ratio.map_or("-".to_string(), |r| format!("{r:.3}"));

@@ -9,12 +9,39 @@
 //! nearly planar view (`docs/fidelity.md`). A rotation error the pose map removes (`posetq_er`) cannot show
 //! it: the LM rotation is in that map and explains its own error whenever the true orientation hardly
 //! changes.
+//!
+//! Three more tell how the error moves from row to row and whether it comes back where the tool does: the
+//! median step between rows, how often it jumps by more than [`JUMP_DEG`], and how far apart the errors
+//! of two visits to one place are ([`revisit_sd`]). The real milling-1 holds its rotation error on
+//! plateaus for 0.3-1.5 s and jumps between them 0.7 times a second, and two visits to one place differ by
+//! 0.35 deg (RMS over the axes, / sqrt 2): a part no map of the pose can remove. The twin's first replays
+//! stepped more from row to row (grazing markers found in one frame and missed in the next) and repeated
+//! more where they came back.
+
+use std::collections::HashMap;
 
 use nalgebra::DMatrix;
 
-use super::{Design, Rows, lag1_acf, mean, std};
+use super::{Design, Rows, lag1_acf, mean, median, std};
 use crate::Result;
 use crate::linalg::lstsq;
+
+/// A step of the rotation error between two rows larger than this counts as a jump, deg: ten times the
+/// real milling-1's spread at rest (0.026 deg over its first 4 s) and below its plateaus' steps (0.3-0.9
+/// deg).
+pub const JUMP_DEG: f64 = 0.3;
+
+/// Two rows are at one place when their true positions lie within this, mm.
+pub const REVISIT_RADIUS_MM: f64 = 2.0;
+
+/// ... and a revisit when they are at least this far apart in time, s (well beyond the real rotation
+/// error's correlation, which is gone after 5 s).
+pub const REVISIT_GAP_S: f64 = 30.0;
+
+/// Rows near a row's place (in the grid cells around it, its own first) that the search for its revisit
+/// looks at, at most: it bounds the time a file whose rows crowd just beyond the radius could take to
+/// this many distances a row. On the public dataset the figures are the same with no bound.
+const REVISIT_CANDIDATES: usize = 512;
 
 /// The rotation figures of one recording (see [`super::FidelityStats`]).
 pub(super) struct RotationFigures {
@@ -22,6 +49,10 @@ pub(super) struct RotationFigures {
     pub lag1_acf: f64,
     pub bimodality: f64,
     pub lever_r2: f64,
+    pub step_median: f64,
+    pub jump_rate_hz: f64,
+    pub revisit_sd: f64,
+    pub revisits: usize,
 }
 
 /// The rotation error less its map of the true position and the torques (all rows), deg, on the axis where
@@ -34,15 +65,79 @@ pub(super) fn widest_residual(rows: &Rows) -> Result<(usize, f64, Vec<f64>)> {
     Ok((widest, sd, axes.swap_remove(widest)))
 }
 
-/// The figures of `rows` (all rows).
-pub(super) fn figures(rows: &Rows) -> Result<RotationFigures> {
+/// The figures of `rows` (all rows, `period` s apart).
+pub(super) fn figures(rows: &Rows, period: f64) -> Result<RotationFigures> {
     let (_, resid_sd, worst) = widest_residual(rows)?;
+    let steps: Vec<f64> = rows.error.windows(2).map(|w| angle_distance(&w[0], &w[1])).collect();
+    let duration = steps.len() as f64 * period;
+    let jumps = steps.iter().filter(|s| **s > JUMP_DEG).count();
+    let (revisit_sd, revisits) = revisit_sd(rows, period);
     Ok(RotationFigures {
         resid_sd,
         lag1_acf: lag1_acf(&worst),
         bimodality: bimodality(&worst),
         lever_r2: lever_r2(&rows.error)?,
+        step_median: median(&steps),
+        jump_rate_hz: if duration > 0.0 { jumps as f64 / duration } else { 0.0 },
+        revisit_sd,
+        revisits,
     })
+}
+
+/// The Euclidean distance between the angle errors (deg) of two error rows.
+fn angle_distance(a: &[f64; 6], b: &[f64; 6]) -> f64 {
+    ((a[3] - b[3]).powi(2) + (a[4] - b[4]).powi(2) + (a[5] - b[5]).powi(2)).sqrt()
+}
+
+/// How far apart the rotation errors of two visits to one place are: for each row, its first revisit (the
+/// earliest row at least [`REVISIT_GAP_S`] later whose true position lies within [`REVISIT_RADIUS_MM`]),
+/// and over the rows that have one, `sqrt(mean |e_i - e_j|^2 / 2)` of their angle errors (deg): the standard
+/// deviation of the part of the error that does not come back with the place, were the two visits
+/// independent. Returns it and how many rows had a revisit (0 and 0 when none had). A row whose search
+/// looks at [`REVISIT_CANDIDATES`] later rows near its place without finding one within the radius counts
+/// as having none.
+pub(super) fn revisit_sd(rows: &Rows, period: f64) -> (f64, usize) {
+    let gap = (REVISIT_GAP_S / period).ceil() as usize;
+    let cell =
+        |p: &[f64; 6]| -> [i64; 3] { std::array::from_fn(|j| (p[j] / REVISIT_RADIUS_MM).floor() as i64) };
+    // The rows in each cell of a grid as fine as the radius, in time order: a revisit lies in one of the 27
+    // cells around the row's.
+    let mut grid: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
+    for (i, p) in rows.truth.iter().enumerate() {
+        grid.entry(cell(p)).or_default().push(i);
+    }
+    let near = |i: usize, j: usize| {
+        let (a, b) = (&rows.truth[i], &rows.truth[j]);
+        (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2) < REVISIT_RADIUS_MM.powi(2)
+    };
+    let (mut sum, mut count) = (0.0, 0usize);
+    for (i, p) in rows.truth.iter().enumerate() {
+        let c = cell(p);
+        let mut first: Option<usize> = None;
+        let mut budget = REVISIT_CANDIDATES;
+        // The row's own cell first (13 is the middle of the 3 x 3 x 3).
+        for d in std::iter::once(13).chain((0..27i64).filter(|d| *d != 13)) {
+            let key = [c[0] + d % 3 - 1, c[1] + (d / 3) % 3 - 1, c[2] + d / 9 - 1];
+            let Some(list) = grid.get(&key) else { continue };
+            let from = list.partition_point(|&j| j < i + gap);
+            let bound = first.unwrap_or(usize::MAX);
+            for &j in list[from..].iter().take_while(|&&j| j < bound) {
+                if budget == 0 {
+                    break;
+                }
+                budget -= 1;
+                if near(i, j) {
+                    first = Some(j);
+                    break;
+                }
+            }
+        }
+        if let Some(j) = first {
+            sum += angle_distance(&rows.error[i], &rows.error[j]).powi(2);
+            count += 1;
+        }
+    }
+    if count == 0 { (0.0, 0) } else { ((sum / count as f64 / 2.0).sqrt(), count) }
 }
 
 /// The second, third and fourth central moments of `v` (population).
@@ -114,6 +209,54 @@ mod tests {
         assert!(bimodality(&switching) > 0.95);
         assert!(lag1_acf(&switching) > 0.9 && lag1_acf(&normal).abs() < 0.03);
         assert_eq!(bimodality(&[2.0; 10]), 0.0);
+    }
+
+    /// Rows 0.1 s apart along a circle of 50 mm radius, a lap every 20 s, with the angle error `error(i)`.
+    fn circling(n: usize, error: impl Fn(usize) -> [f64; 3]) -> Rows {
+        let truth: Vec<[f64; 6]> = (0..n)
+            .map(|i| {
+                let a = i as f64 * std::f64::consts::TAU / 200.0;
+                [50.0 * a.cos(), 50.0 * a.sin(), 10.0, 0.0, 0.0, 0.0]
+            })
+            .collect();
+        let error = (0..n)
+            .map(|i| {
+                let e = error(i);
+                [0.0, 0.0, 0.0, e[0], e[1], e[2]]
+            })
+            .collect();
+        Rows { lm: truth.clone(), truth, torques: vec![[0.0; 6]; n], error }
+    }
+
+    #[test]
+    fn two_visits_differ_by_what_does_not_come_back_with_the_place() {
+        // Rows 1.57 mm apart along the circle: a row's first revisit 30 s on is the one a row short of two
+        // laps later (1.57 mm away), two laps itself being later.
+        let n = 3000;
+        let place = |i: usize| 0.5 * (i as f64 * std::f64::consts::TAU / 200.0).sin();
+        let (sd, revisits) = revisit_sd(&circling(n, |i| [place(i), 0.2, -place(i)]), 0.1);
+        assert_eq!(revisits, n - 399);
+        // What the place explains comes back, less its change over 1.57 mm (about 0.02 deg).
+        assert!(sd < 0.02, "{sd}");
+        // A slow wave in time (period 37 s) does not: over pairs 39.9 s apart its two values differ by
+        // a^2 (1 - cos(w dt)) in mean square, the phases spread over many periods.
+        let (a, w) = (0.4, std::f64::consts::TAU / 37.0);
+        let wave = |i: usize| a * (w * i as f64 * 0.1).sin();
+        let (sd, _) = revisit_sd(&circling(n, |i| [place(i) + wave(i), 0.0, 0.0]), 0.1);
+        let expected = a * ((1.0 - (w * 39.9).cos()) / 2.0).sqrt();
+        assert!((sd - expected).abs() < 0.03 * expected, "{sd} against {expected}");
+        // Nothing revisited: none.
+        assert_eq!(revisit_sd(&circling(250, |_| [0.0; 3]), 0.1), (0.0, 0));
+    }
+
+    #[test]
+    fn plateaus_step_little_and_jump_at_their_ends() {
+        // Plateaus of 20 rows 0.5 deg apart on one axis, with a ripple of 0.01 deg: 49 jumps in 999 steps.
+        let rows =
+            circling(1000, |i| [0.5 * ((i / 20) % 2) as f64 + 0.01 * ((i % 3) as f64 - 1.0), 0.0, 0.0]);
+        let f = figures(&rows, 0.1).unwrap();
+        assert!((f.jump_rate_hz - 49.0 / 99.9).abs() < 1e-12, "{}", f.jump_rate_hz);
+        assert!((f.step_median - 0.01).abs() < 1e-9, "{}", f.step_median);
     }
 
     #[test]
