@@ -10,9 +10,11 @@ use std::path::PathBuf;
 use millpose_core::aruco::{Detector, DetectorConfig, Region};
 use millpose_core::camera::Camera;
 use millpose_core::image::GrayImage;
+use millpose_core::pipeline::{Calibration, PipelineConfig, PosePipeline};
 use millpose_core::pnp::{PoseConfig, PoseEstimator};
-use millpose_core::target::Target;
-use nalgebra::Point2;
+use millpose_core::sources::CameraFrame;
+use millpose_core::target::{Target, TargetMarker};
+use nalgebra::{Isometry3, Matrix3, Point2, Point3, Translation3, UnitQuaternion, Vector2, Vector3};
 
 #[test]
 fn finds_rendered_markers_with_subpixel_corners() {
@@ -269,7 +271,7 @@ fn cube_poses_beat_opencv() {
             serde_json::from_value(image["camera_from_target"]["translation_mm"].clone()).unwrap();
         let r: Vec<Vec<f64>> =
             serde_json::from_value(image["camera_from_target"]["rotation"].clone()).unwrap();
-        let rt = nalgebra::Matrix3::from_fn(|i, j| r[i][j]);
+        let rt = Matrix3::from_fn(|i, j| r[i][j]);
         let tp = pose.camera_from_target.translation.vector * 1000.0;
         t_sum += ((tp.x - t[0]).powi(2) + (tp.y - t[1]).powi(2) + (tp.z - t[2]).powi(2)).sqrt();
         let rp = pose.camera_from_target.rotation.to_rotation_matrix();
@@ -380,4 +382,92 @@ fn random_regions_find_only_what_the_whole_image_finds() {
     }
     // The regions are large enough, often enough, to hold markers.
     assert!(found > 100, "{found} markers found in all the regions");
+}
+
+/// Frames of a flat board of six markers (40 mm, 3 x 2, 20 mm apart) seen from 0.6 m, tilted 12 deg; the
+/// marker `broken`, where given, has a black bar joined to the middle of its top edge, so that its
+/// thresholded blob is not a quadrilateral while its edges and cells can still be read.
+fn board_frame(index: usize, broken: Option<u32>) -> (CameraFrame, Calibration) {
+    let camera = Camera::pinhole(640, 480, 800.0, 800.0, 320.0, 240.0);
+    let side = 0.04;
+    let markers: Vec<TargetMarker> = (0..6u32)
+        .map(|k| {
+            let (x, y) = (-0.09 + 0.06 * (k % 3) as f64, -0.05 + 0.06 * (k / 3) as f64);
+            let corners_m = [(0.0, 0.0), (side, 0.0), (side, side), (0.0, side)]
+                .map(|(dx, dy)| Point3::new(x + dx, y + dy, 0.0));
+            TargetMarker { id: 10 + k, corners_m, junction: None }
+        })
+        .collect();
+    let target = Target { name: "board".into(), dictionary: "DICT_4X4_100".into(), markers };
+    let pose = Isometry3::from_parts(
+        Translation3::new(0.01, -0.005, 0.6),
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 12f64.to_radians()),
+    );
+    let drawn: Vec<(u32, Matrix3<f64>)> = (target.markers.iter())
+        .map(|m| (m.id, common::marker_homography(m.corners_m.map(|c| camera.project(&(pose * c)).unwrap()))))
+        .collect();
+    let mut image = common::render_markers(640, 480, &drawn, 1.0, 4);
+    if let Some(id) = broken {
+        let m = target.marker(id).unwrap();
+        let [tl, tr, ..] = m.corners_m.map(|c| camera.project(&(pose * c)).unwrap());
+        let (mid, along) = (Point2::from((tl.coords + tr.coords) / 2.0), (tr - tl).normalize());
+        let out = Vector2::new(along.y, -along.x); // away from the marker: the top edge's outer normal
+        for step in -2..14 {
+            for across in -1..=1 {
+                let p = mid + out * f64::from(step) + along * f64::from(across);
+                image.data[p.y.round() as usize * 640 + p.x.round() as usize] = 30;
+            }
+        }
+    }
+    let frame =
+        CameraFrame { index, time_s: index as f64 * 0.1, device_time_s: 0.0, exposure_us: 0.0, image };
+    let calibration = Calibration {
+        camera,
+        target,
+        fb_from_camera: Isometry3::identity(),
+        target_from_tool: Isometry3::identity(),
+    };
+    (frame, calibration)
+}
+
+#[test]
+fn a_marker_the_search_misses_is_kept_from_the_frame_before() {
+    let (first, calibration) = board_frame(0, None);
+    let (second, _) = board_frame(1, Some(14));
+    let pipeline = |keep_markers: bool| {
+        PosePipeline::new(calibration.clone(), &PipelineConfig { keep_markers, ..PipelineConfig::default() })
+    };
+    let sorted = |mut ids: Vec<u32>| {
+        ids.sort_unstable();
+        ids
+    };
+    // The search alone finds all six in the first frame and misses the broken one in the second.
+    let mut fresh = pipeline(false);
+    assert_eq!(sorted(fresh.process(&first).detected_ids), [10, 11, 12, 13, 14, 15]);
+    assert_eq!(sorted(fresh.process(&second).detected_ids), [10, 11, 12, 13, 15]);
+    // Kept from the frame before, it is found where it is, to a tenth of a pixel.
+    let mut keeping = pipeline(true);
+    keeping.process(&first);
+    let estimate = keeping.process(&second);
+    assert_eq!(sorted(estimate.detected_ids), [10, 11, 12, 13, 14, 15]);
+    assert_eq!(keeping.search_stats().kept_markers, 1);
+    let truth = calibration.target.marker(14).unwrap().corners_m;
+    let pose = estimate.pose.unwrap().camera_from_target;
+    let kept = keeping.detections().iter().find(|d| d.id == 14).unwrap();
+    for (found, corner) in kept.corners_px.iter().zip(&truth) {
+        let projected = calibration.camera.project(&(pose * corner)).unwrap();
+        assert!((found - projected).norm() < 0.1, "{found} against {projected}");
+    }
+    // Where the bits read another id, or the marker turned, nothing is found.
+    let quad: [Point2<f64>; 4] =
+        std::array::from_fn(|k| calibration.camera.project(&(pose * truth[k])).unwrap());
+    let mut detector = Detector::new(DetectorConfig::default(), 640, 480);
+    let view = second.image.view();
+    assert!(detector.refind(&view, &quad, 14, None).is_some());
+    assert!(detector.refind(&view, &quad, 13, None).is_none());
+    assert!(detector.refind(&view, &std::array::from_fn(|k| quad[(k + 1) % 4]), 14, None).is_none());
+    // Nothing is kept that the frame before did not have: a pipeline that starts at the second frame misses it.
+    let mut late = pipeline(true);
+    assert_eq!(sorted(late.process(&second).detected_ids), [10, 11, 12, 13, 15]);
+    assert_eq!(late.search_stats().kept_markers, 0);
 }

@@ -222,6 +222,16 @@ fn same_scenario_and_seed_give_the_same_bits() {
     }
     assert_eq!(doc_a.detection, doc_b.detection);
     assert_eq!(method(&doc_a, MethodName::Lm).metric, method(&doc_b, MethodName::Lm).metric);
+
+    // The same cell with its pipeline keeping markers from frame to frame: more markers a frame (the
+    // oblique ones its search finds in some frames only).
+    let kept = dir.path().join("kept");
+    let doc_k =
+        run("hole-milling", "15", "lm", &kept, &["--no-recording", "--set", "sensor.keep_markers=true"]);
+    let (plain, keeping) = (doc_b.detection.unwrap(), doc_k.detection.unwrap());
+    assert_eq!(plain.search.kept_markers, 0);
+    assert!(keeping.search.kept_markers >= keeping.frames, "{keeping:?}");
+    assert!(keeping.markers_per_frame.mean > plain.markers_per_frame.mean + 1.0, "{keeping:?}");
 }
 
 #[test]

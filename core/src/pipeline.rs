@@ -9,6 +9,7 @@
 use nalgebra::Isometry3;
 use serde::Serialize;
 
+mod keep;
 mod synchronise;
 
 pub use synchronise::{
@@ -31,6 +32,11 @@ pub struct PipelineConfig {
     pub pose: PoseConfig,
     /// Where each frame is searched for markers.
     pub search: SearchConfig,
+    /// Markers the last frame used and this frame's search missed are looked for again where this frame's
+    /// pose puts them, and kept where their bits read their ids (`keep`). Off by default: with it the
+    /// twin's rotation error holds plateaus as the real one does, but its hole-milling becomes too easy
+    /// for its KPI (docs/fidelity.md, session 10).
+    pub keep_markers: bool,
 }
 
 /// Where each frame is searched for markers.
@@ -91,6 +97,9 @@ pub struct SearchStats {
     pub whole: usize,
     /// Frames searched in a region first, then whole (the target reached beyond it, or no pose).
     pub widened: usize,
+    /// Markers kept from the frame before, which the search had missed (summed over the frames).
+    #[serde(default)]
+    pub kept_markers: usize,
 }
 
 /// The bounding box of the target's corners projected at `camera_from_target`: `[min x, min y, max x,
@@ -146,6 +155,8 @@ pub struct PosePipeline {
     /// The projection's largest move per camera frame between the last two frames, where both had a pose.
     motion_px: Option<f64>,
     search_stats: SearchStats,
+    keep_markers: bool,
+    kept: keep::KeptMarkers,
 }
 
 impl PosePipeline {
@@ -161,6 +172,8 @@ impl PosePipeline {
             last_box: None,
             motion_px: None,
             search_stats: SearchStats::default(),
+            keep_markers: config.keep_markers,
+            kept: keep::KeptMarkers::default(),
         }
     }
 
@@ -257,6 +270,32 @@ impl PosePipeline {
             }
             None => self.search_stats.whole += 1,
         }
+        if self.keep_markers
+            && let Some(found) = pose
+        {
+            let clock = std::time::Instant::now();
+            let c = &self.calibration;
+            let kept = (self.kept).look_again(
+                &mut self.detector,
+                &view,
+                c,
+                &found.camera_from_target,
+                &mut self.detections,
+            );
+            times[0] += clock.elapsed().as_secs_f64();
+            if kept > 0 {
+                let clock = std::time::Instant::now();
+                self.search_stats.kept_markers += kept;
+                self.estimator.set_previous(start);
+                match self.estimator.estimate(&c.camera, &c.target, &self.detections) {
+                    Some(with_kept) => pose = Some(with_kept),
+                    None => self.estimator.set_previous(Some(found.camera_from_target)),
+                }
+                projection = pose.and_then(|p| projected_box(&c.camera, &c.target, &p.camera_from_target));
+                times[1] += clock.elapsed().as_secs_f64();
+            }
+        }
+        self.kept.remember(&self.detections);
         self.motion_px = match (self.last_box, projection) {
             (Some((before, last)), Some(now)) => {
                 let moved = (0..4).map(|k| (now[k] - before[k]).abs()).fold(0.0, f64::max);

@@ -147,7 +147,11 @@ impl Twin {
                 fb_from_camera,
                 target_from_tool: Isometry3::identity(),
             };
-            let mut pipeline = PosePipeline::new(told, &PipelineConfig::searching(true));
+            let config = PipelineConfig {
+                keep_markers: scenario.file.sensor.keep_markers,
+                ..PipelineConfig::searching(true)
+            };
+            let mut pipeline = PosePipeline::new(told, &config);
             let mut index = 0;
             hand_eye::register(&fb_from_camera, &poses, &drawn.camera_to_base, |camera_from_target| {
                 index += 1;

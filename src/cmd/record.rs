@@ -56,6 +56,12 @@ pub struct RecordArgs {
     /// same poses, bit for bit, while the target stays in view; slower: for comparison and diagnosis).
     #[arg(long)]
     pub whole_frames: bool,
+
+    /// Keep markers from frame to frame: look again for the markers the frame before used and this frame's
+    /// search missed, where this frame's pose puts them, and use those whose bits read their ids there
+    /// (oblique markers, which the search finds in some frames only; docs/vision.md).
+    #[arg(long)]
+    pub keep_markers: bool,
     /// Threads that render a twin camera's frames.
     #[arg(long, value_name = "N", default_value_t = 2, value_parser = clap::value_parser!(u16).range(1..=16))]
     pub render_threads: u16,
@@ -114,7 +120,10 @@ fn record(args: &RecordArgs, uris: &Uris, inputs: Inputs<'_>) -> Result<RecordSu
     let (calibration, text) = calibration_for(args.calibration.as_deref(), uris, twin_calibration.as_ref())?;
     let mut recorder =
         McapRecorder::create(&args.out, &text).with_context(|| format!("creating {}", args.out.display()))?;
-    let mut pipeline = PosePipeline::new(calibration.clone(), &PipelineConfig::searching(args.whole_frames));
+    let mut pipeline = PosePipeline::new(
+        calibration.clone(),
+        &PipelineConfig { keep_markers: args.keep_markers, ..PipelineConfig::searching(args.whole_frames) },
+    );
     let mut pacer = Pacer::new(args.realtime);
     let mut next_robot = robot.next_state()?;
     let mut next_tracker = match tracker.as_mut() {

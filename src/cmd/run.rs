@@ -166,13 +166,17 @@ pub fn machine(args: &RunArgs, scenario: Scenario) -> Result<(ReportDocument, Op
 
     let progress = TerminalProgress::new(2 + methods.len() as u64);
     let duration = args.duration.unwrap_or(scenario.file.duration_s);
+    let keep_markers = scenario.file.sensor.keep_markers;
     let mut twin = Twin::prepare(scenario, args.duration).context("setting up the cell")?;
     // The pipeline uses the calibration as its file holds it (the same bits `record` and `track` read back).
     let (calibration, calibration_text) = crate::live::twin_calibration(&twin)?;
     let calibration_path = out.join("calibration.toml");
     std::fs::write(&calibration_path, calibration_text)
         .with_context(|| format!("writing {}", calibration_path.display()))?;
-    let mut pipeline = PosePipeline::new(calibration, &PipelineConfig::searching(args.whole_frames));
+    let mut pipeline = PosePipeline::new(
+        calibration,
+        &PipelineConfig { keep_markers, ..PipelineConfig::searching(args.whole_frames) },
+    );
     let schedule = twin.schedule();
     // The splits' validation parts, checked before anything is simulated (a short run gives few rows).
     CrossValidationConfig { train_fractions: fractions.clone() }

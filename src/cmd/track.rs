@@ -75,6 +75,12 @@ pub struct TrackArgs {
     /// same poses, bit for bit, while the target stays in view; slower: for comparison and diagnosis).
     #[arg(long)]
     pub whole_frames: bool,
+
+    /// Keep markers from frame to frame: look again for the markers the frame before used and this frame's
+    /// search missed, where this frame's pose puts them, and use those whose bits read their ids there
+    /// (oblique markers, which the search finds in some frames only; docs/vision.md).
+    #[arg(long)]
+    pub keep_markers: bool,
     /// Track only this many seconds (host time from the first frame).
     #[arg(long, value_name = "S", allow_negative_numbers = true)]
     pub duration: Option<f64>,
@@ -201,7 +207,10 @@ fn track(
 ) -> Result<TrackSummary> {
     let Inputs { camera, robot, twin_calibration, .. } = inputs;
     let (calibration, text) = calibration_for(args.calibration.as_deref(), uris, twin_calibration.as_ref())?;
-    let mut pipeline = PosePipeline::new(calibration.clone(), &PipelineConfig::searching(args.whole_frames));
+    let mut pipeline = PosePipeline::new(
+        calibration.clone(),
+        &PipelineConfig { keep_markers: args.keep_markers, ..PipelineConfig::searching(args.whole_frames) },
+    );
     let mut recorder = match &args.record {
         Some(path) => {
             Some(McapRecorder::create(path, &text).with_context(|| format!("creating {}", path.display()))?)

@@ -250,6 +250,32 @@ impl Detector {
         }
     }
 
+    /// Marker `id` looked for where `quad` says it is (its corners in the marker's order, top-left first, as a
+    /// pose projects them), as a tracker looks again for a marker it found before: the edges refined from
+    /// there as a marginal candidate's are (the mid-level crossings, twice) and the bits read from the refined
+    /// corners. `None` unless they read `id` the right way up: the candidate search of [`detect`] needs none
+    /// of this, but misses markers whose thresholded blob is not a quadrilateral (oblique ones, whose narrow
+    /// border breaks up) although their edges and cells can be read.
+    ///
+    /// [`detect`]: Self::detect
+    pub fn refind(
+        &mut self,
+        image: &GrayView<'_>,
+        quad: &[Point2<f64>; 4],
+        id: u32,
+        camera: Option<&Camera>,
+    ) -> Option<Detection> {
+        let config = RefineConfig { area_estimate: false, repeat: true, ..self.config.refine? };
+        let refined = self.refiner.refine(image, quad, CELLS as f64, camera, &config)?;
+        let decoded = self.read(image, &refined.corners).ok()?;
+        (decoded.id == id && decoded.rotation == 0).then_some(Detection {
+            id,
+            corners_px: refined.corners,
+            bit_errors: decoded.bit_errors,
+            edge_rms_px: Some(refined.edge_rms_px),
+        })
+    }
+
     /// The side of the adaptive threshold's window for an image of `w x h`, pixels.
     fn window(&self, w: usize, h: usize) -> usize {
         if self.config.window_px > 0 { self.config.window_px } else { (w.min(h) / 24).max(3) | 1 }

@@ -113,8 +113,9 @@ pub fn tracker_report(twin: &Twin) -> TrackerReport {
 pub fn detection_text(d: &DetectionReport) -> String {
     format!(
         "\ndetection: {} frames, {} with a pose, {} LM failures, {} without markers; markers per frame {:.1} \
-         (min {}, max {}); {:.1} % of visible markers found ({:.1} % of clear ones), {} false; reprojection \
-         RMS {:.3} px; {} of {} samples held a pose\ncamera pose against the truth: {:.3} mm, {:.4} deg mean\n",
+         (min {}, max {}, {:.1} of them kept from the frame before); {:.1} % of visible markers found ({:.1} % \
+         of clear ones), {} false; reprojection RMS {:.3} px; {} of {} samples held a pose\ncamera pose against \
+         the truth: {:.3} mm, {:.4} deg mean\n",
         d.frames,
         d.frames_with_pose,
         d.lm_failures,
@@ -122,6 +123,7 @@ pub fn detection_text(d: &DetectionReport) -> String {
         d.markers_per_frame.mean,
         d.markers_per_frame.min,
         d.markers_per_frame.max,
+        d.search.kept_markers as f64 / d.frames.max(1) as f64,
         100.0 * d.detection_rate,
         100.0 * d.clear_detection_rate,
         d.truth.false_detections,

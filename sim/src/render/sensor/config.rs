@@ -61,6 +61,10 @@ pub struct SensorConfig {
     /// stamped on arrival, and the 10 Hz sampler takes the latest frame that has arrived, so the LM pose is
     /// this much older than the truth beside it (or one frame period, at 10 Hz frames).
     pub pipeline_latency_s: f64,
+    /// Whether the camera's pipeline keeps markers from frame to frame (core
+    /// `PipelineConfig::keep_markers`: a marker the frame before used and this frame's search missed is
+    /// looked for where this frame's pose puts it), in the camera's registration and in the run.
+    pub keep_markers: bool,
 }
 
 impl Default for SensorConfig {
@@ -81,6 +85,7 @@ impl Default for SensorConfig {
             timestamp_jitter_s: 20e-6,
             drop_rate: 0.0,
             pipeline_latency_s: 0.0,
+            keep_markers: false,
         }
     }
 }
