@@ -272,28 +272,11 @@ impl PosePipeline {
         }
         if self.keep_markers
             && let Some(found) = pose
+            && let Some(with_kept) = self.solve_with_kept(&view, start, &found, &mut times)
         {
-            let clock = std::time::Instant::now();
+            pose = Some(with_kept);
             let c = &self.calibration;
-            let kept = (self.kept).look_again(
-                &mut self.detector,
-                &view,
-                c,
-                &found.camera_from_target,
-                &mut self.detections,
-            );
-            times[0] += clock.elapsed().as_secs_f64();
-            if kept > 0 {
-                let clock = std::time::Instant::now();
-                self.search_stats.kept_markers += kept;
-                self.estimator.set_previous(start);
-                match self.estimator.estimate(&c.camera, &c.target, &self.detections) {
-                    Some(with_kept) => pose = Some(with_kept),
-                    None => self.estimator.set_previous(Some(found.camera_from_target)),
-                }
-                projection = pose.and_then(|p| projected_box(&c.camera, &c.target, &p.camera_from_target));
-                times[1] += clock.elapsed().as_secs_f64();
-            }
+            projection = projected_box(&c.camera, &c.target, &with_kept.camera_from_target);
         }
         self.kept.remember(&self.detections);
         self.motion_px = match (self.last_box, projection) {
@@ -315,6 +298,41 @@ impl PosePipeline {
             fb_from_tool,
         };
         (estimate, [detect_s, pose_s])
+    }
+
+    /// Looks again for the markers of the frame before that this frame's search missed, where `found` puts
+    /// them ([`keep`]), and solves the pose again from `start` with those kept; `None` when none was kept
+    /// (or the pose could not be solved again, which leaves `found` the last pose). Adds the seconds to
+    /// `times`.
+    fn solve_with_kept(
+        &mut self,
+        view: &crate::image::GrayView<'_>,
+        start: Option<Isometry3<f64>>,
+        found: &PoseResult,
+        times: &mut [f64; 2],
+    ) -> Option<PoseResult> {
+        let clock = std::time::Instant::now();
+        let c = &self.calibration;
+        let kept = self.kept.look_again(
+            &mut self.detector,
+            view,
+            c,
+            &found.camera_from_target,
+            &mut self.detections,
+        );
+        times[0] += clock.elapsed().as_secs_f64();
+        if kept == 0 {
+            return None;
+        }
+        let clock = std::time::Instant::now();
+        self.search_stats.kept_markers += kept;
+        self.estimator.set_previous(start);
+        let solved = self.estimator.estimate(&c.camera, &c.target, &self.detections);
+        if solved.is_none() {
+            self.estimator.set_previous(Some(found.camera_from_target));
+        }
+        times[1] += clock.elapsed().as_secs_f64();
+        solved
     }
 
     /// Detects the markers of `region` (the whole frame for `None`) and solves the pose, adding the seconds

@@ -252,10 +252,10 @@ impl Detector {
 
     /// Marker `id` looked for where `quad` says it is (its corners in the marker's order, top-left first, as a
     /// pose projects them), as a tracker looks again for a marker it found before: the edges refined from
-    /// there as a marginal candidate's are (the mid-level crossings, twice) and the bits read from the refined
-    /// corners. `None` unless they read `id` the right way up: the candidate search of [`detect`] needs none
-    /// of this, but misses markers whose thresholded blob is not a quadrilateral (oblique ones, whose narrow
-    /// border breaks up) although their edges and cells can be read.
+    /// there as a marginal candidate's are ([`marginal`]) and the bits read from the refined corners; `None`
+    /// unless they read `id` the right way up. The search of [`detect`] finds a marker only where its
+    /// thresholded blob is a quadrilateral; an oblique one's narrow border breaks up in some frames, while its
+    /// edges and cells can still be read.
     ///
     /// [`detect`]: Self::detect
     pub fn refind(
@@ -265,8 +265,8 @@ impl Detector {
         id: u32,
         camera: Option<&Camera>,
     ) -> Option<Detection> {
-        let config = RefineConfig { area_estimate: false, repeat: true, ..self.config.refine? };
-        let refined = self.refiner.refine(image, quad, CELLS as f64, camera, &config)?;
+        let refined =
+            self.refiner.refine(image, quad, CELLS as f64, camera, &marginal(self.config.refine?))?;
         let decoded = self.read(image, &refined.corners).ok()?;
         (decoded.id == id && decoded.rotation == 0).then_some(Detection {
             id,
@@ -303,11 +303,7 @@ impl Detector {
             Err(first) => {
                 let worth_retrying = first != Reject::NotMarker && narrowest_cell(quad) < RETRY_BELOW_CELL_PX;
                 let retry = self.config.refine.filter(|_| worth_retrying).and_then(|config| {
-                    // Marginal markers: the mid-level crossings only (the area estimate's window can reach
-                    // the next cell there), refined twice (the coarse quad can be a pixel off a border that
-                    // is hardly wider), whatever the configuration says.
-                    let config = RefineConfig { area_estimate: false, repeat: true, ..config };
-                    let r = self.refiner.refine(image, quad, CELLS as f64, camera, &config)?;
+                    let r = self.refiner.refine(image, quad, CELLS as f64, camera, &marginal(config))?;
                     let decoded = self.read(image, &r.corners).ok()?;
                     Some((decoded, r.corners, Some(r)))
                 });
@@ -403,6 +399,13 @@ enum Reject {
     Code,
     /// Something inside is darker than the "border": not a marker however well its corners are known.
     NotMarker,
+}
+
+/// The refinement of a marginal marker, whatever `config` says: the mid-level crossings only (the area
+/// estimate's window can reach the next cell there), refined twice (the coarse quad can be a pixel off a
+/// border that is hardly wider).
+fn marginal(config: RefineConfig) -> RefineConfig {
+    RefineConfig { area_estimate: false, repeat: true, ..config }
 }
 
 /// Candidates whose narrowest cell is below this that fail to decode are refined and read again, pixels.
