@@ -4,6 +4,7 @@ pub mod components;
 pub mod detector;
 pub mod dictionary;
 pub mod quad;
+mod read;
 pub mod refine;
 pub mod sample;
 pub mod threshold;
