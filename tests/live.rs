@@ -114,12 +114,24 @@ fn record_export_train_track_on_the_twin() {
     ]);
     assert!(d.join("models/m1.snfir.toml").is_file());
     let mcap = format!("mcap:{}", rec.display());
-    // `track` on the recording, one JSON line a frame into `name`.
+    // `track` on the recording, one JSON line a frame into `name`, keeping markers from frame to frame as
+    // the scenario's pipeline does (`[sensor] keep_markers`, on by default).
     let track_into = |name: &str, flag: &str| {
         let jsonl = d.join(name);
         let out = format!("jsonl:{}", jsonl.display());
-        let summary =
-            ok(&["track", "--camera", &mcap, "--robot", &mcap, "--model", s(&model), "--out", &out, flag]);
+        let summary = ok(&[
+            "track",
+            "--camera",
+            &mcap,
+            "--robot",
+            &mcap,
+            "--model",
+            s(&model),
+            "--out",
+            &out,
+            "--keep-markers",
+            flag,
+        ]);
         (lines(&jsonl), summary)
     };
     let (track, summary) = track_into("track.jsonl", "--json");
@@ -209,6 +221,7 @@ fn record_export_train_track_on_the_twin() {
         s(&model),
         "--out",
         &format!("jsonl:{}", jsonl2.display()),
+        "--keep-markers",
     ]);
     let track2 = lines(&jsonl2);
     assert_eq!(track2.len(), track.len());

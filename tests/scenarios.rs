@@ -67,8 +67,9 @@ fn check_kpis(name: &str, doc: &ReportDocument) {
     // since a twin whose error every method removes is too easy (the real cell's gains over whole processes:
     // 49-73 %). Measured on the runs below with the cell of issue 17 (the drives' friction, the camera's
     // latency, focus breathing, the registration through the pipeline, hand-glued faces with their wedges
-    // resting on them): EKF 53-75 %, paper-mode SNFIR 40-86 % over two minutes; over five minutes
-    // milling-yaw 41 % and 73 %, hole-milling 92 % and 95 %.
+    // resting on them, the camera along the reach, markers kept from frame to frame; docs/scenarios.md,
+    // "Measured"): EKF 37-83 %, paper-mode SNFIR 22-86 % over two minutes; over five minutes milling-yaw
+    // 47 % and 78 %, hole-milling 93 % and 94.8 % (the synthetic helix is still nearly too easy).
     let last_split = |m: &MethodReport| m.splits.last().unwrap().metric.et_mm;
     let lm_last = last_split(lm);
     for m in doc.processes[0].methods.iter().filter(|m| m.method != MethodName::Lm) {
@@ -189,8 +190,8 @@ fn the_other_processes_meet_their_kpis() {
     let dir = tempfile::tempdir().unwrap();
     // Milling-yaw turns the target through 60 deg: two minutes do not show its correctors every face it
     // turns to, five do. Hole-milling repeats its turns (94 x 94 x 40 mm over five minutes), where the twin's
-    // error is nearly a function of the pose: over two minutes, validated on the last 36 s, the EKF removes
-    // 95.4 % of it (too easy, which this test is there to say); over five, 92 %.
+    // error is nearly a function of the pose: over two minutes, validated on the last 36 s, paper-mode SNFIR
+    // removes 93 % of it; over five, 94.8 % (near the bound, which this test is there to guard).
     for (name, seconds) in [
         ("milling-2", "120"),
         ("hole-milling", "300"),
@@ -223,12 +224,17 @@ fn same_scenario_and_seed_give_the_same_bits() {
     assert_eq!(doc_a.detection, doc_b.detection);
     assert_eq!(method(&doc_a, MethodName::Lm).metric, method(&doc_b, MethodName::Lm).metric);
 
-    // The same cell with its pipeline keeping markers from frame to frame: more markers a frame (the
-    // oblique ones its search finds in some frames only).
-    let kept = dir.path().join("kept");
-    let doc_k =
-        run("hole-milling", "15", "lm", &kept, &["--no-recording", "--set", "sensor.keep_markers=true"]);
-    let (plain, keeping) = (doc_b.detection.unwrap(), doc_k.detection.unwrap());
+    // The same cell with a pipeline that does not keep markers from frame to frame (the default keeps
+    // them): fewer markers a frame (the oblique ones its search finds in some frames only).
+    let plain_dir = dir.path().join("plain");
+    let doc_p = run(
+        "hole-milling",
+        "15",
+        "lm",
+        &plain_dir,
+        &["--no-recording", "--set", "sensor.keep_markers=false"],
+    );
+    let (plain, keeping) = (doc_p.detection.unwrap(), doc_b.detection.unwrap());
     assert_eq!(plain.search.kept_markers, 0);
     assert!(keeping.search.kept_markers >= keeping.frames, "{keeping:?}");
     assert!(keeping.markers_per_frame.mean > plain.markers_per_frame.mean + 1.0, "{keeping:?}");

@@ -18,7 +18,7 @@
 //! [camera]
 //! file = "../assets/camera_basler_640x480.toml"   # or inline: [camera.intrinsics] width, height, fx, ...
 //! distance_mm = 1500.0          # from the centre of the target's travel (auto placement) ...
-//! direction = [0.35, 1.0, 0.5]  # ... along this direction (FB, from the target towards the camera)
+//! direction = [1.0, 0.3, 0.4]   # ... along this direction (FB, from the target towards the camera)
 //! # position_mm = [...]; look_at_mm = [...]   (explicit placement instead)
 //!
 //! [target]

@@ -234,14 +234,18 @@ pub struct CameraSection {
     pub look_at_mm: Option<[f64; 3]>,
     /// Automatic placement: distance from the centre of the target's travel, mm (default 1500).
     pub distance_mm: Option<f64>,
-    /// Automatic placement: direction from the target towards the camera in FB (default [0.35, 1, 0.5]).
+    /// Automatic placement: direction from the target towards the camera in FB (default [1, 0.3, 0.4]).
     pub direction: Option<[f64; 3]>,
 }
 
 /// The automatic placement of the camera: its distance from the centre of the target's travel (mm) and the
-/// direction from there towards it (FB): 1.5 m away on the +y side of the part, above it.
+/// direction from there towards it (FB): 1.5 m away along the robot's reach (+x), 17 deg towards +y and
+/// 21 deg above the part. Sized from the real cell's error, which points there: the position error's
+/// principal axis lies 17-40 deg from +x towards +y on all four public recordings (a depth error along the
+/// camera's line of sight), its rotation error turns about the horizontal axis across it (docs/fidelity.md,
+/// sessions 9 and 11).
 pub fn default_camera_placement() -> (f64, [f64; 3]) {
-    (1500.0, [0.35, 1.0, 0.5])
+    (1500.0, [1.0, 0.3, 0.4])
 }
 
 /// `[target]`.

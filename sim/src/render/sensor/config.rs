@@ -63,7 +63,10 @@ pub struct SensorConfig {
     pub pipeline_latency_s: f64,
     /// Whether the camera's pipeline keeps markers from frame to frame (core
     /// `PipelineConfig::keep_markers`: a marker the frame before used and this frame's search missed is
-    /// looked for where this frame's pose puts it), in the camera's registration and in the run.
+    /// looked for where this frame's pose puts it), in the camera's registration and in the run. On by
+    /// default: the real LM rotation error holds plateaus for about a second and jumps between them 0.7-0.95
+    /// times a second, which a pipeline that carries its marker set from frame to frame does, and one that
+    /// finds oblique markers in some frames only does not (docs/fidelity.md, sessions 10 and 11).
     pub keep_markers: bool,
 }
 
@@ -85,7 +88,7 @@ impl Default for SensorConfig {
             timestamp_jitter_s: 20e-6,
             drop_rate: 0.0,
             pipeline_latency_s: 0.0,
-            keep_markers: false,
+            keep_markers: true,
         }
     }
 }
