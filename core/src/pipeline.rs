@@ -33,9 +33,10 @@ pub struct PipelineConfig {
     /// Where each frame is searched for markers.
     pub search: SearchConfig,
     /// Markers the last frame used and this frame's search missed are looked for again where this frame's
-    /// pose puts them, and kept where their bits read their ids (`keep`). Off by default: with it the
-    /// twin's rotation error holds plateaus as the real one does, but its hole-milling becomes too easy
-    /// for its KPI (docs/fidelity.md, session 10).
+    /// pose puts them, and kept where their bits read their ids (`keep`). Off by default here (`record`
+    /// and `track` turn it on with `--keep-markers`); the twin's scenarios keep markers unless told not to
+    /// (`[sensor] keep_markers`), since with it the twin's rotation error holds plateaus as the real one
+    /// does (docs/fidelity.md, sessions 10 and 11).
     pub keep_markers: bool,
 }
 
