@@ -130,7 +130,7 @@ fn the_gpu_image_is_what_the_cpu_ray_caster_sees() {
 /// camera stands where the check was set up, on the +y side: from the default camera of the process cells
 /// (along the reach), one of these frames shows two wedge markers abutting in the image (marker 13's
 /// border within a pixel of its neighbour's), whose thresholded blobs merge, so the search cannot see it
-/// as a quadrilateral; a stream keeps such a marker from the frames before (`keep_markers`).
+/// as a quadrilateral (a stream that keeps markers, `keep_markers`, can carry it over from a frame before).
 #[test]
 fn the_detector_finds_every_clear_marker_of_noise_free_frames_to_five_hundredths_of_a_pixel() {
     let scenario = scenario("[camera]\ndirection = [0.35, 1.0, 0.5]\n");

@@ -65,8 +65,9 @@ pub struct SensorConfig {
     /// `PipelineConfig::keep_markers`: a marker the frame before used and this frame's search missed is
     /// looked for where this frame's pose puts it), in the camera's registration and in the run. On by
     /// default: the real LM rotation error holds plateaus for about a second and jumps between them 0.7-0.95
-    /// times a second, which a pipeline that carries its marker set from frame to frame does, and one that
-    /// finds oblique markers in some frames only does not (docs/fidelity.md, sessions 10 and 11).
+    /// times a second (milling-1, milling-2, hole-milling), which a pipeline that carries its marker set
+    /// from frame to frame does, and one that finds oblique markers in some frames only does not
+    /// (docs/fidelity.md, sessions 10 and 11).
     pub keep_markers: bool,
 }
 
