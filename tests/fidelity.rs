@@ -126,6 +126,23 @@ fn the_real_rotation_error_holds_plateaus_and_does_not_come_back_with_the_place(
 }
 
 #[test]
+fn the_real_torques_change_smoothly_from_row_to_row() {
+    let Some(dataset) = common::dataset_dir() else { return };
+    let dir = dataset.display().to_string();
+    // An independent numpy computation (each torque's lag-1 autocorrelation about its mean) gives these to
+    // the digits given.
+    let near = |value: f64, expected: f64| (value - expected).abs() <= 0.00005;
+    for (process, expected) in [
+        ("milling-1", [0.9500, 0.9664, 0.9496, 0.9798, 0.9696, 0.9680]),
+        ("milling-roll", [0.7902, 0.8049, 0.8528, 0.8574, 0.7837, 0.8238]),
+    ] {
+        let r = fidelity(&dir, process, &[]).recording;
+        let ours = [r.tq_lag1_1, r.tq_lag1_2, r.tq_lag1_3, r.tq_lag1_4, r.tq_lag1_5, r.tq_lag1_6];
+        assert!(ours.iter().zip(expected).all(|(a, b)| near(*a, b)), "{process}: {ours:?}");
+    }
+}
+
+#[test]
 fn a_recording_against_itself_is_inside_every_band_and_plots_are_written() {
     let Some(dataset) = common::dataset_dir() else { return };
     let dir = dataset.display().to_string();

@@ -102,6 +102,27 @@ pub struct FidelityStats {
     pub tq_std_5: f64,
     /// The same, joint 6.
     pub tq_std_6: f64,
+    /// Lag-1 autocorrelation of joint torque 1 (this project's, which the reference script lacks): how
+    /// smoothly it changes from row to row. The real torques' are 0.92-0.98 on milling-1, milling-2 and
+    /// hole-milling (0.78-0.86 on milling-roll, whose wrist turns back and forth); a drive whose friction
+    /// flips with the sign of a joint that hardly moves shows it here, not in its spread.
+    #[serde(default)]
+    pub tq_lag1_1: f64,
+    /// The same, joint 2.
+    #[serde(default)]
+    pub tq_lag1_2: f64,
+    /// The same, joint 3.
+    #[serde(default)]
+    pub tq_lag1_3: f64,
+    /// The same, joint 4.
+    #[serde(default)]
+    pub tq_lag1_4: f64,
+    /// The same, joint 5.
+    #[serde(default)]
+    pub tq_lag1_5: f64,
+    /// The same, joint 6.
+    #[serde(default)]
+    pub tq_lag1_6: f64,
     /// Rows of the recording.
     pub rows: usize,
 }
@@ -309,6 +330,7 @@ pub fn stats(recording: &Recording) -> Result<FidelityStats> {
             .collect::<Vec<_>>(),
     );
     let tq: Vec<f64> = (0..6).map(|j| std(&axis(&rows.torques, j))).collect();
+    let tq_lag1: Vec<f64> = (0..6).map(|j| lag1_acf(&axis(&rows.torques, j))).collect();
     let rotation = rotation::figures(&rows, period)?;
     Ok(FidelityStats {
         raw_et: avg(&raw, false),
@@ -336,6 +358,12 @@ pub fn stats(recording: &Recording) -> Result<FidelityStats> {
         tq_std_4: tq[3],
         tq_std_5: tq[4],
         tq_std_6: tq[5],
+        tq_lag1_1: tq_lag1[0],
+        tq_lag1_2: tq_lag1[1],
+        tq_lag1_3: tq_lag1[2],
+        tq_lag1_4: tq_lag1[3],
+        tq_lag1_5: tq_lag1[4],
+        tq_lag1_6: tq_lag1[5],
         rows: n,
     })
 }
@@ -351,7 +379,7 @@ fn lag1_acf(r: &[f64]) -> f64 {
 
 impl FidelityStats {
     /// The figures by name, in the reference script's order, the rotation figures (which it lacks) after
-    /// `jump_share`.
+    /// `jump_share` and the torques' lag-1 autocorrelations (which it lacks too) after their spreads.
     pub fn figures(&self) -> Vec<(&'static str, f64)> {
         vec![
             ("raw_et", self.raw_et),
@@ -379,6 +407,12 @@ impl FidelityStats {
             ("tq_std_4", self.tq_std_4),
             ("tq_std_5", self.tq_std_5),
             ("tq_std_6", self.tq_std_6),
+            ("tq_lag1_1", self.tq_lag1_1),
+            ("tq_lag1_2", self.tq_lag1_2),
+            ("tq_lag1_3", self.tq_lag1_3),
+            ("tq_lag1_4", self.tq_lag1_4),
+            ("tq_lag1_5", self.tq_lag1_5),
+            ("tq_lag1_6", self.tq_lag1_6),
             ("rows", self.rows as f64),
         ]
     }

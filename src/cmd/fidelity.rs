@@ -28,7 +28,8 @@ use millpose_core::io::fidelity::{FIDELITY_FORMAT, FidelityDocument, FidelityInp
 /// the rotation error itself, the median step between rows (`rot_step_median`, deg), how often it jumps by
 /// more than 0.3 deg (`rot_jump_rate`, per second), and how far apart the errors of two visits to one place
 /// are (`rot_revisit_sd`, deg: within 2 mm, at least 30 s apart, over `rot_revisits` rows), the part no map of
-/// the pose can remove.
+/// the pose can remove. And how smoothly each torque changes from row to row (`tq_lag1_1..6`, its lag-1
+/// autocorrelation).
 ///
 /// With `--against DATASET`, the same figures of a reference (the real process of the same name, unless
 /// `--against-process` names another) beside them, with the ratio, the band a faithful twin must meet
