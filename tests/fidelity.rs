@@ -158,6 +158,7 @@ fn a_recording_against_itself_is_inside_every_band_and_plots_are_written() {
         "autocorrelation.png",
         "error_vs_velocity.png",
         "torques.png",
+        "torque_series.png",
         "rotation_residual.png",
     ] {
         let bytes = std::fs::read(plots.path().join(plot)).unwrap();

@@ -58,8 +58,8 @@ pub struct FidelityArgs {
     #[arg(long)]
     json: bool,
 
-    /// Write PNG plots (error spectra, autocorrelations, error against velocity, torque histograms, the
-    /// rotation residual over time; the reference overlaid) into this folder.
+    /// Write PNG plots (error spectra, autocorrelations, error against velocity, torque histograms and
+    /// their first minute, the rotation residual over time; the reference overlaid) into this folder.
     #[arg(long, value_name = "DIR")]
     plots: Option<PathBuf>,
 }

@@ -1,6 +1,6 @@
 //! The fidelity plots: the LM error's spectrum, the residual's autocorrelation, the error against the
-//! tool's velocity, the torques' histograms and the rotation residual over time, the recording and the
-//! reference overlaid.
+//! tool's velocity, the torques' histograms and their first minute, and the rotation residual over time,
+//! the recording and the reference overlaid.
 
 use std::path::{Path, PathBuf};
 
@@ -69,6 +69,10 @@ pub fn write_all(dir: &Path, recording: &Recording, reference: Option<&Recording
     histograms(&path, &sets.iter().map(|(n, c, _, r)| (n.clone(), *c, *r)).collect::<Vec<_>>())
         .with_context(|| format!("writing {}", path.display()))?;
     written.push(path);
+    let path = dir.join("torque_series.png");
+    torque_series(&path, &sets.iter().map(|(n, c, _, r)| (n.clone(), *c, *r)).collect::<Vec<_>>())
+        .with_context(|| format!("writing {}", path.display()))?;
+    written.push(path);
     let path = dir.join("rotation_residual.png");
     let lines: Vec<Line> = sets
         .iter()
@@ -98,6 +102,10 @@ pub fn write_all(dir: &Path, recording: &Recording, reference: Option<&Recording
 
 /// How much of the rotation residual its plot shows, s: enough to see how long it dwells at a level.
 const ROTATION_SHOWN_S: f64 = 120.0;
+
+/// How much of the torques their series plot shows, s: enough to see whether each follows the motion's
+/// direction or flips from row to row (`tq_lag1_*`).
+const TORQUES_SHOWN_S: f64 = 60.0;
 
 type Line = (String, RGBColor, Vec<(f64, f64)>);
 
@@ -323,6 +331,59 @@ fn histograms(path: &Path, sets: &[(String, RGBColor, &Recording)]) -> Result<()
                 .collect();
             chart
                 .draw_series(LineSeries::new(steps, c.stroke_width(2)))?
+                .label(name.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+        }
+        if j == 0 {
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.8))
+                .border_style(BLACK)
+                .label_font(("sans-serif", 13))
+                .draw()?;
+        }
+    }
+    root.present()?;
+    Ok(())
+}
+
+/// Each torque over the first [`TORQUES_SHOWN_S`] seconds, less its mean over them (the recordings' postures
+/// differ, so their levels do; their changes are what compare).
+fn torque_series(path: &Path, sets: &[(String, RGBColor, &Recording)]) -> Result<()> {
+    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (top, body) = root.split_vertically(40);
+    top.draw_text(
+        &format!("joint torques over the first {TORQUES_SHOWN_S:.0} s, each less its mean"),
+        &("sans-serif", 22).into_text_style(&top),
+        (20, 10),
+    )?;
+    for (j, area) in body.split_evenly((2, 3)).iter().enumerate() {
+        let lines: Vec<Vec<(f64, f64)>> = sets
+            .iter()
+            .map(|(_, _, r)| {
+                let shown = ((TORQUES_SHOWN_S / r.sample_period_secs) as usize).min(r.samples.len());
+                let values: Vec<f64> = r.samples[..shown].iter().map(|s| s.torques_nm[j]).collect();
+                let mean = values.iter().sum::<f64>() / values.len().max(1) as f64;
+                values.iter().enumerate().map(|(i, v)| (i as f64 * r.sample_period_secs, v - mean)).collect()
+            })
+            .collect();
+        let reach = lines.iter().flatten().fold(0.0f64, |a, (_, v)| a.max(v.abs())) * 1.1;
+        let mut chart = ChartBuilder::on(area)
+            .margin(10)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(0.0..TORQUES_SHOWN_S, -reach.max(1e-6)..reach.max(1e-6))?;
+        chart
+            .configure_mesh()
+            .x_desc("time (s)")
+            .y_desc(format!("tau{} (N m)", j + 1))
+            .label_style(("sans-serif", 13))
+            .draw()?;
+        for ((name, colour, _), line) in sets.iter().zip(lines) {
+            let c = *colour;
+            chart
+                .draw_series(LineSeries::new(line, c.stroke_width(1)))?
                 .label(name.as_str())
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
         }
