@@ -70,6 +70,24 @@ fn plotted_split(m: &MethodResult) -> Option<&millpose_core::eval::SplitResult> 
     m.splits.iter().max_by_key(|s| s.train_rows)
 }
 
+/// A drawing area of a PNG plot.
+pub type Canvas<'a> = DrawingArea<BitMapBackend<'a>, plotters::coord::Shift>;
+
+/// A white canvas of `size` pixels for `path` with `title` across its top in `font_px` type; returns the
+/// whole canvas (to present once drawn) and the area below the title.
+pub fn titled_canvas<'a>(
+    path: &'a Path,
+    size: (u32, u32),
+    title: &str,
+    font_px: u32,
+) -> Result<(Canvas<'a>, Canvas<'a>)> {
+    let root = BitMapBackend::new(path, size).into_drawing_area();
+    root.fill(&WHITE)?;
+    let (top, body) = root.split_vertically(40);
+    top.draw_text(title, &("sans-serif", font_px).into_text_style(&top), (20, 10))?;
+    Ok((root, body))
+}
+
 /// The colour of `name` (a method, or `truth`) as everywhere else.
 pub fn color(name: &str) -> RGBColor {
     let [r, g, b] = super::colour(name);
@@ -94,15 +112,12 @@ fn position_plot(path: &Path, report: &ProcessResults) -> Result<()> {
     let period = report.recording.sample_period_secs;
     let time = |i: usize| (start + i) as f64 * period;
     let truth: Vec<XyzRpy> = report.recording.samples[start..].iter().map(|s| s.truth).collect();
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE)?;
     let title = format!(
         "{}: position against ground truth, validation after {:.0} % training",
         report.process,
         first.train_fraction * 100.0
     );
-    let (top, body) = root.split_vertically(40);
-    top.draw_text(&title, &("sans-serif", 24).into_text_style(&top), (20, 10))?;
+    let (root, body) = titled_canvas(path, SIZE, &title, 24)?;
     for (axis, area) in body.split_evenly((3, 1)).iter().enumerate() {
         let truth_line: Vec<(f64, f64)> =
             truth.iter().enumerate().map(|(i, p)| (time(i), p.position_m[axis] * MM_PER_M)).collect();
@@ -132,15 +147,9 @@ fn axis_error_plot(
     names: [&str; 3],
     unit: &str,
 ) -> Result<()> {
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE)?;
     let kind = if first_axis == 0 { "position" } else { "orientation" };
-    let (top, body) = root.split_vertically(40);
-    top.draw_text(
-        &format!("{}: {kind} errors (estimate - truth) on the validation part", report.process),
-        &("sans-serif", 24).into_text_style(&top),
-        (20, 10),
-    )?;
+    let title = format!("{}: {kind} errors (estimate - truth) on the validation part", report.process);
+    let (root, body) = titled_canvas(path, SIZE, &title, 24)?;
     let period = report.recording.sample_period_secs;
     for (k, area) in body.split_evenly((3, 1)).iter().enumerate() {
         let mut lines = Vec::new();

@@ -9,6 +9,8 @@ use millpose_core::fidelity::{Series, series};
 use millpose_core::recording::Recording;
 use plotters::prelude::*;
 
+use crate::report::plots::titled_canvas;
+
 const SIZE: (u32, u32) = (1400, 800);
 /// The recording is drawn in LM's colour, the reference in the truth's (as in every plot).
 fn recording_colour() -> RGBColor {
@@ -169,10 +171,7 @@ fn lines_plot(
     lines: &[Line],
     log: bool,
 ) -> Result<()> {
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (top, body) = root.split_vertically(40);
-    top.draw_text(title, &("sans-serif", 22).into_text_style(&top), (20, 10))?;
+    let (root, body) = titled_canvas(path, SIZE, title, 22)?;
     let points = lines.iter().flat_map(|(_, _, l)| l.iter());
     let (x0, x1, y0, y1) = points.fold(
         (f64::INFINITY, f64::NEG_INFINITY, f64::INFINITY, f64::NEG_INFINITY),
@@ -218,14 +217,8 @@ fn lines_plot(
 }
 
 fn scatter(path: &Path, sets: &[(String, RGBColor, &Series)]) -> Result<()> {
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (top, body) = root.split_vertically(40);
-    top.draw_text(
-        "LM position error against the tool's velocity, each axis (at most 3000 rows each)",
-        &("sans-serif", 22).into_text_style(&top),
-        (20, 10),
-    )?;
+    let title = "LM position error against the tool's velocity, each axis (at most 3000 rows each)";
+    let (root, body) = titled_canvas(path, SIZE, title, 22)?;
     for (j, area) in body.split_evenly((1, 3)).iter().enumerate() {
         let pts: Vec<Vec<(f64, f64)>> = sets
             .iter()
@@ -268,12 +261,7 @@ fn scatter(path: &Path, sets: &[(String, RGBColor, &Series)]) -> Result<()> {
                 .legend(move |(x, y)| Circle::new((x + 10, y), 4, c.filled()));
         }
         if j == 0 {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 14))
-                .draw()?;
+            panel_legend(&mut chart, 14)?;
         }
     }
     root.present()?;
@@ -281,14 +269,7 @@ fn scatter(path: &Path, sets: &[(String, RGBColor, &Series)]) -> Result<()> {
 }
 
 fn histograms(path: &Path, sets: &[(String, RGBColor, &Recording)]) -> Result<()> {
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (top, body) = root.split_vertically(40);
-    top.draw_text(
-        "joint torques: share of rows per bin (40 bins)",
-        &("sans-serif", 22).into_text_style(&top),
-        (20, 10),
-    )?;
+    let (root, body) = titled_canvas(path, SIZE, "joint torques: share of rows per bin (40 bins)", 22)?;
     for (j, area) in body.split_evenly((2, 3)).iter().enumerate() {
         let values: Vec<Vec<f64>> =
             sets.iter().map(|(_, _, r)| r.samples.iter().map(|s| s.torques_nm[j]).collect()).collect();
@@ -322,42 +303,62 @@ fn histograms(path: &Path, sets: &[(String, RGBColor, &Recording)]) -> Result<()
             .x_desc(format!("tau{} (N m)", j + 1))
             .label_style(("sans-serif", 13))
             .draw()?;
-        for ((name, colour, _), h) in sets.iter().zip(&shares) {
-            let c = *colour;
-            let steps: Vec<(f64, f64)> = h
+        let steps = sets.iter().zip(&shares).map(|((name, colour, _), h)| {
+            let steps = h
                 .iter()
                 .enumerate()
-                .flat_map(|(k, s)| [(lo + k as f64 * width, *s), (lo + (k + 1) as f64 * width, *s)])
-                .collect();
-            chart
-                .draw_series(LineSeries::new(steps, c.stroke_width(2)))?
-                .label(name.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
-        }
-        if j == 0 {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 13))
-                .draw()?;
-        }
+                .flat_map(|(k, s)| [(lo + k as f64 * width, *s), (lo + (k + 1) as f64 * width, *s)]);
+            (name.as_str(), *colour, steps.collect())
+        });
+        panel_lines(&mut chart, steps, 2, j == 0)?;
     }
     root.present()?;
+    Ok(())
+}
+
+/// A panel's chart of a grid of panels.
+type PanelChart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// Draws each `(name, colour, points)` line on `chart`, `width` pixels wide, with the legend where `legend`
+/// (on the grid's first panel).
+fn panel_lines<'a, 'n>(
+    chart: &mut PanelChart<'a, 'a>,
+    lines: impl Iterator<Item = (&'n str, RGBColor, Vec<(f64, f64)>)>,
+    width: u32,
+    legend: bool,
+) -> Result<()> {
+    for (name, c, points) in lines {
+        chart
+            .draw_series(LineSeries::new(points, c.stroke_width(width)))?
+            .label(name)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
+    }
+    if legend {
+        panel_legend(chart, 13)?;
+    }
+    Ok(())
+}
+
+/// The legend of the lines drawn on `chart`, in `font_px` type.
+fn panel_legend<'a>(chart: &mut PanelChart<'a, 'a>, font_px: u32) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.8))
+        .border_style(BLACK)
+        .label_font(("sans-serif", font_px))
+        .draw()?;
     Ok(())
 }
 
 /// Each torque over the first [`TORQUES_SHOWN_S`] seconds, less its mean over them (the recordings' postures
 /// differ, so their levels do; their changes are what compare).
 fn torque_series(path: &Path, sets: &[(String, RGBColor, &Recording)]) -> Result<()> {
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (top, body) = root.split_vertically(40);
-    top.draw_text(
-        &format!("joint torques over the first {TORQUES_SHOWN_S:.0} s, each less its mean"),
-        &("sans-serif", 22).into_text_style(&top),
-        (20, 10),
-    )?;
+    let title = format!("joint torques over the first {TORQUES_SHOWN_S:.0} s, each less its mean");
+    let (root, body) = titled_canvas(path, SIZE, &title, 22)?;
     for (j, area) in body.split_evenly((2, 3)).iter().enumerate() {
         let lines: Vec<Vec<(f64, f64)>> = sets
             .iter()
@@ -380,21 +381,8 @@ fn torque_series(path: &Path, sets: &[(String, RGBColor, &Recording)]) -> Result
             .y_desc(format!("tau{} (N m)", j + 1))
             .label_style(("sans-serif", 13))
             .draw()?;
-        for ((name, colour, _), line) in sets.iter().zip(lines) {
-            let c = *colour;
-            chart
-                .draw_series(LineSeries::new(line, c.stroke_width(1)))?
-                .label(name.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(2)));
-        }
-        if j == 0 {
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.8))
-                .border_style(BLACK)
-                .label_font(("sans-serif", 13))
-                .draw()?;
-        }
+        let named = sets.iter().zip(lines).map(|((name, colour, _), line)| (name.as_str(), *colour, line));
+        panel_lines(&mut chart, named, 1, j == 0)?;
     }
     root.present()?;
     Ok(())

@@ -9,6 +9,7 @@ use plotters::prelude::*;
 
 use super::summary::spread;
 use super::table::Table;
+use crate::report::plots::titled_canvas;
 
 const SIZE: (u32, u32) = (1400, 800);
 
@@ -99,10 +100,7 @@ fn colour(m: MethodName) -> RGBColor {
 }
 
 fn box_plot(path: &Path, title: &str, panels: &[Panel; 2]) -> Result<()> {
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (top, body) = root.split_vertically(40);
-    top.draw_text(title, &("sans-serif", 24).into_text_style(&top), (20, 10))?;
+    let (root, body) = titled_canvas(path, SIZE, title, 24)?;
     for ((label, boxes), area) in panels.iter().zip(body.split_evenly((1, 2)).iter()) {
         let quartiles: Vec<Option<[f64; 5]>> = boxes
             .iter()
@@ -184,14 +182,7 @@ fn box_plot(path: &Path, title: &str, panels: &[Panel; 2]) -> Result<()> {
 }
 
 fn scatter(path: &Path, x_name: &str, series: &[(MethodName, Vec<(f64, f64)>)]) -> Result<()> {
-    let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-    root.fill(&WHITE)?;
-    let (top, body) = root.split_vertically(40);
-    top.draw_text(
-        &format!("E_T of each method against {x_name}"),
-        &("sans-serif", 24).into_text_style(&top),
-        (20, 10),
-    )?;
+    let (root, body) = titled_canvas(path, SIZE, &format!("E_T of each method against {x_name}"), 24)?;
     // A log scale: LM's error and the corrected ones lie orders of magnitude apart.
     let series: Vec<(MethodName, Vec<(f64, f64)>)> =
         series.iter().map(|(m, p)| (*m, p.iter().copied().filter(|(_, y)| *y > 0.0).collect())).collect();
