@@ -126,19 +126,29 @@ fn the_real_rotation_error_holds_plateaus_and_does_not_come_back_with_the_place(
 }
 
 #[test]
-fn the_real_torques_change_smoothly_from_row_to_row() {
+fn the_real_torques_smoothness_and_means_are_numpys() {
     let Some(dataset) = common::dataset_dir() else { return };
     let dir = dataset.display().to_string();
-    // An independent numpy computation (each torque's lag-1 autocorrelation about its mean) gives these to
-    // the digits given.
+    // An independent numpy computation (each torque's lag-1 autocorrelation about its mean, and its mean)
+    // gives these to the digits given.
     let near = |value: f64, expected: f64| (value - expected).abs() <= 0.00005;
-    for (process, expected) in [
-        ("milling-1", [0.9500, 0.9664, 0.9496, 0.9798, 0.9696, 0.9680]),
-        ("milling-roll", [0.7902, 0.8049, 0.8528, 0.8574, 0.7837, 0.8238]),
+    for (process, lag1, means) in [
+        (
+            "milling-1",
+            [0.9500, 0.9664, 0.9496, 0.9798, 0.9696, 0.9680],
+            [33.2924, -98.0074, -1650.7672, -39.5177, 284.6489, -3.4151],
+        ),
+        (
+            "milling-roll",
+            [0.7902, 0.8049, 0.8528, 0.8574, 0.7837, 0.8238],
+            [108.5654, -323.1258, -2199.5457, -41.2173, 249.5512, 0.0649],
+        ),
     ] {
         let r = fidelity(&dir, process, &[]).recording;
         let ours = [r.tq_lag1_1, r.tq_lag1_2, r.tq_lag1_3, r.tq_lag1_4, r.tq_lag1_5, r.tq_lag1_6];
-        assert!(ours.iter().zip(expected).all(|(a, b)| near(*a, b)), "{process}: {ours:?}");
+        assert!(ours.iter().zip(lag1).all(|(a, b)| near(*a, b)), "{process}: lag-1 {ours:?}");
+        let ours = [r.tq_mean_1, r.tq_mean_2, r.tq_mean_3, r.tq_mean_4, r.tq_mean_5, r.tq_mean_6];
+        assert!(ours.iter().zip(means).all(|(a, b)| near(*a, b)), "{process}: means {ours:?}");
     }
 }
 

@@ -123,6 +123,26 @@ pub struct FidelityStats {
     /// The same, joint 6.
     #[serde(default)]
     pub tq_lag1_6: f64,
+    /// Mean of joint torque 1, N m (this project's): what the drives hold on average, mostly gravity. The
+    /// wrist's (tau4 to tau6) tell the end effector's first moment about the wrist, which the twin's payload
+    /// is sized from (docs/fidelity.md, session 13).
+    #[serde(default)]
+    pub tq_mean_1: f64,
+    /// The same, joint 2.
+    #[serde(default)]
+    pub tq_mean_2: f64,
+    /// The same, joint 3.
+    #[serde(default)]
+    pub tq_mean_3: f64,
+    /// The same, joint 4.
+    #[serde(default)]
+    pub tq_mean_4: f64,
+    /// The same, joint 5.
+    #[serde(default)]
+    pub tq_mean_5: f64,
+    /// The same, joint 6.
+    #[serde(default)]
+    pub tq_mean_6: f64,
     /// Rows of the recording.
     pub rows: usize,
 }
@@ -331,6 +351,7 @@ pub fn stats(recording: &Recording) -> Result<FidelityStats> {
     );
     let tq: Vec<f64> = (0..6).map(|j| std(&axis(&rows.torques, j))).collect();
     let tq_lag1: Vec<f64> = (0..6).map(|j| lag1_acf(&axis(&rows.torques, j))).collect();
+    let tq_mean: Vec<f64> = (0..6).map(|j| mean(&axis(&rows.torques, j))).collect();
     let rotation = rotation::figures(&rows, period)?;
     Ok(FidelityStats {
         raw_et: avg(&raw, false),
@@ -364,6 +385,12 @@ pub fn stats(recording: &Recording) -> Result<FidelityStats> {
         tq_lag1_4: tq_lag1[3],
         tq_lag1_5: tq_lag1[4],
         tq_lag1_6: tq_lag1[5],
+        tq_mean_1: tq_mean[0],
+        tq_mean_2: tq_mean[1],
+        tq_mean_3: tq_mean[2],
+        tq_mean_4: tq_mean[3],
+        tq_mean_5: tq_mean[4],
+        tq_mean_6: tq_mean[5],
         rows: n,
     })
 }
@@ -413,6 +440,12 @@ impl FidelityStats {
             ("tq_lag1_4", self.tq_lag1_4),
             ("tq_lag1_5", self.tq_lag1_5),
             ("tq_lag1_6", self.tq_lag1_6),
+            ("tq_mean_1", self.tq_mean_1),
+            ("tq_mean_2", self.tq_mean_2),
+            ("tq_mean_3", self.tq_mean_3),
+            ("tq_mean_4", self.tq_mean_4),
+            ("tq_mean_5", self.tq_mean_5),
+            ("tq_mean_6", self.tq_mean_6),
             ("rows", self.rows as f64),
         ]
     }
