@@ -194,6 +194,7 @@ fn scenario_fields_are_checked_where_they_are_read() {
         ("[target]\nquiet_zone_cells = -5\n", "quiet_zone_cells"),
         ("[evaluation]\nmethods = [\"bogus\"]\n", "bogus"),
         ("[evaluation]\nmethods = [\"lm\", \"lm\"]\n", "twice"),
+        ("[cell]\nspindle_tilt_deg = 120\n", "spindle_tilt_deg = 120"),
     ] {
         let s = scenario(dir.path(), "", sections);
         assert_says(&refused(&["render", &s, "--frames", "2", "--out", path(&out)]), &[says]);

@@ -28,16 +28,7 @@ fn scene() -> SceneGeometry {
     let mut scene = SceneGeometry::from_target(&target, &BodyConfig::default()).unwrap();
     let cell = Cell::default();
     let target_from_flange = cell.flange_from_target.inverse();
-    for s in &cell.flange_shapes {
-        let c = Cylinder {
-            base: Point3::from(s.start_m),
-            axis: Vector3::z(),
-            length_m: s.length_m,
-            radius_m: s.radius_m,
-            albedo: s.albedo,
-        };
-        scene.cylinders.push(c.transformed(&target_from_flange));
-    }
+    scene.cylinders.extend(cell.flange_shapes.iter().map(|s| s.cylinder(&target_from_flange)));
     scene
 }
 

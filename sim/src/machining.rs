@@ -122,12 +122,14 @@ pub struct MachiningRun {
     pub steps: usize,
 }
 
-/// Joint angles that reach the path's first pose, from a handful of typical seeds (elbow up, wrist not
-/// flipped), the best-conditioned one kept.
+/// Joint angles that reach the path's first pose, from a handful of typical seeds (elbow up, A5 of the sign
+/// `a5_negative` asks for: the wrist's configuration, KUKA's Status bit 2), each turning joint at its angle
+/// nearest 0, the best-conditioned one kept.
 pub fn start_configuration(
     model: &RobotModel,
     base_from_tool: &Isometry3<f64>,
     flange_from_tool: &Isometry3<f64>,
+    a5_negative: bool,
     config: &IkConfig,
 ) -> Result<Joints> {
     let p = base_from_tool.translation.vector;
@@ -135,11 +137,15 @@ pub fn start_configuration(
     let mut best: Option<(f64, Joints)> = None;
     for a2 in [-40.0f64, -60.0, -80.0] {
         for a3 in [60.0f64, 90.0, 120.0] {
-            for a5 in [60.0f64, 90.0, -60.0, -90.0] {
-                let seed = [a1, a2.to_radians(), a3.to_radians(), 0.0, a5.to_radians(), 0.0];
+            // The wrist's two configurations: A4 near 0 with A5 one way, near 180 deg with it the other.
+            for (a4, a5) in
+                [(0.0f64, 60.0f64), (0.0, 90.0), (0.0, -60.0), (0.0, -90.0), (180.0, -60.0), (180.0, -90.0)]
+            {
+                let seed = [a1, a2.to_radians(), a3.to_radians(), a4.to_radians(), a5.to_radians(), 0.0];
                 if let Ok(q) = model.inverse_kinematics(base_from_tool, flange_from_tool, &seed, config) {
-                    let within =
-                        model.joints.iter().zip(&q).all(|(j, v)| *v >= j.lower_rad && *v <= j.upper_rad);
+                    let q = nearest_turn(model, q);
+                    let within = (q[4] < 0.0) == a5_negative
+                        && model.joints.iter().zip(&q).all(|(j, v)| *v >= j.lower_rad && *v <= j.upper_rad);
                     let margin = crate::robot::kinematics::smallest_singular_value(
                         &model.jacobian(&q, flange_from_tool),
                     );
@@ -156,8 +162,19 @@ pub fn start_configuration(
         reason: format!(
             "no seed reaches tool position {:?} m in the robot's base frame within the joint limits",
             p.as_slice()
-        ),
+        ) + if a5_negative { " with A5 below 0" } else { " with A5 at or above 0" },
     })
+}
+
+/// `q` with each joint that can turn a whole revolution or more (A1, A4, A6) taken to its angle nearest 0:
+/// the same pose, as far from the joint's limits as it can be.
+fn nearest_turn(model: &RobotModel, mut q: Joints) -> Joints {
+    for (v, joint) in q.iter_mut().zip(&model.joints) {
+        if joint.upper_rad - joint.lower_rad >= std::f64::consts::TAU {
+            *v -= std::f64::consts::TAU * (*v / std::f64::consts::TAU).round();
+        }
+    }
+    q
 }
 
 /// Runs `config` in `cell`.
@@ -238,7 +255,8 @@ pub fn simulate_with(
             }
         })
     };
-    let q0 = start_configuration(&model, &desired(0.0), &cell.flange_from_tool, &config.ik)?;
+    let q0 =
+        start_configuration(&model, &desired(0.0), &cell.flange_from_tool, cell.a5_negative, &config.ik)?;
     check_limits(&model, &q0, 0.0)?;
     let mut plant = Plant::new(&dynamics, config.plant, &q0)?;
     plant.set_motor_positions(&controller.motor_angles(&dynamics, &q0, &[0.0; 6], &[0.0; 6]));

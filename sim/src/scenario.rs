@@ -14,7 +14,8 @@
 //! sample_rate_hz = 10.0        # synchronised samples (LM, torques, tracker)
 //!
 //! [cell]                       # base_mm, base_yaw_deg, tracker_mm, tracker_yaw_deg, target_on_flange_mm,
-//!                              # target_on_flange_rpy_deg, tool_length_mm (defaults: `Cell::default`)
+//!                              # target_on_flange_rpy_deg, tool_length_mm, spindle_tilt_deg, a5_negative
+//!                              # (defaults: `Cell::default`)
 //! [camera]
 //! file = "../assets/camera_basler_640x480.toml"   # or inline: [camera.intrinsics] width, height, fx, ...
 //! distance_mm = 1500.0          # from the centre of the target's travel (auto placement) ...

@@ -67,7 +67,8 @@ fn torques_have_realistic_magnitudes() {
     for s in &r.samples {
         let t = s.torques_nm;
         assert!((500.0..4000.0).contains(&t[1].abs()) && (500.0..4000.0).contains(&t[2].abs()), "{t:?}");
-        assert!(t[3].abs() < 300.0 && t[4].abs() < 300.0 && t[5].abs() < 100.0, "{t:?}");
+        // The wrist's: tau5 holds the payload's first moment (about 300 N m, the real mean 250-286).
+        assert!(t[3].abs() < 300.0 && (150.0..600.0).contains(&t[4]) && t[5].abs() < 100.0, "{t:?}");
     }
 }
 
@@ -84,6 +85,26 @@ fn tracker_ground_truth_has_the_configured_noise() {
     let rms = (errors.iter().map(|e| e * e).sum::<f64>() / errors.len() as f64).sqrt();
     // Lever ~0.2 m x 8.7e-5 rad x sqrt(2 axes) = 25 um and 5 um x sqrt(3): about 25 um RMS; 200 samples.
     assert!((12.0..45.0).contains(&rms), "tracker RMS error {rms:.1} um");
+}
+
+/// The wrist's configuration is the cell's (KUKA's Status bit 2), and either reaches the same tool poses;
+/// the joints that turn whole revolutions start at their angles nearest 0 (the hole's first pose solved to
+/// A6 at 350 deg, 10 deg from its limit, before).
+#[test]
+fn the_wrist_takes_the_configuration_the_cell_asks_for() {
+    let hole = run(Process::HoleMilling, 1.0, |_, _| {}).unwrap();
+    let q = hole.samples[0].joints_rad;
+    assert!([q[0], q[3], q[5]].iter().all(|v| v.abs() <= std::f64::consts::PI), "{q:?}");
+    let below = run(Process::Milling1, 2.0, |_, cell| cell.a5_negative = true).unwrap();
+    let above = run(Process::Milling1, 2.0, |_, cell| cell.a5_negative = false).unwrap();
+    assert!(below.samples.iter().all(|s| s.joints_rad[4] < 0.0));
+    assert!(above.samples.iter().all(|s| s.joints_rad[4] > 0.0));
+    for (b, a) in below.samples.iter().zip(&above.samples) {
+        let apart = (b.fb_from_tool_commanded.translation.vector
+            - a.fb_from_tool_commanded.translation.vector)
+            .norm();
+        assert!(apart < 1e-9, "commanded tools {apart} m apart at t = {}", b.time_secs);
+    }
 }
 
 #[test]

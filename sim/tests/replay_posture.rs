@@ -1,6 +1,7 @@
 //! The replayed path's placement in the cell (`sim::process::replay`, step 3) puts the robot where the real
-//! one stood and turns the tool as it did: each real joint torque's two modes (the drive train's friction,
-//! one per direction of motion) follow the sign of the twin's rate of the same joint along the replayed path.
+//! one stood and turns the tool as it did, and the cell's wrist (A5 below 0, the spindle tilted from A6)
+//! moves as the real one: each real joint torque's two modes (the drive train's friction, one per direction
+//! of motion) follow the sign of the twin's rate of the same joint along the replayed path.
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, reason = "tests fail loudly")]
 
@@ -37,7 +38,10 @@ fn replayed(process: &str, torques: &str) -> Option<(PerJoint, PerJoint)> {
     let desired = |t: f64| base_from_fb * cell.fb_from_workpiece * path.sample(t).workpiece_from_tool;
     let (dt, half) = (0.01, 10);
     let steps = (config.duration_secs / dt) as usize;
-    let mut q = vec![start_configuration(&model, &desired(0.0), &cell.flange_from_tool, &config.ik).unwrap()];
+    let mut q = vec![
+        start_configuration(&model, &desired(0.0), &cell.flange_from_tool, cell.a5_negative, &config.ik)
+            .unwrap(),
+    ];
     for k in 1..=steps {
         let next =
             model.inverse_kinematics(&desired(k as f64 * dt), &cell.flange_from_tool, &q[k - 1], &config.ik);
@@ -74,12 +78,17 @@ fn the_real_arm_torques_follow_the_replayed_joints_directions() {
     let Some((rates, torques)) = replayed("hole-milling", "Torques_Milling_3.mat") else { return };
     let own: Vec<f64> = (0..6).map(|j| pearson(&signs(&rates[j]), &torques[j])).collect();
     eprintln!("hole-milling: each real torque against the sign of the twin's rate of its joint: {own:.2?}");
-    // Measured: A1 -0.93, A2 0.97, A3 0.96 (A4 -0.05, A5 -0.76, A6 -0.72); with the dataset's x along the
-    // robot's reach, as before, 0.07, 0.01, 0.01. A1's sign is the other way round (the dataset's x is
-    // mirrored against the robot's axes, or its A1 torque counted the other way): the placement is a
-    // rotation, and no rotation matches the signs of all three.
-    for j in 0..3 {
-        assert!(own[j].abs() > 0.85, "A{}: {:.2}", j + 1, own[j]);
+    // Measured: A1 -0.92, A2 0.96, A3 0.96, A4 -0.91, A5 0.79, A6 -0.75; with the dataset's x along the
+    // robot's reach, as before, A1-A3 0.07, 0.01, 0.01. The joints whose axes lie in the vertical plane of
+    // the reach (A1, and A4 and A6, which undo A1's turn of the tool) come out reversed and those across it
+    // (A2, A3, A5) do not: what a mirror across that plane does to turns, so the dataset's x is mirrored
+    // against the robot's axes (the placement is a rotation, and no rotation matches all six). The wrist's
+    // pair needs the cell's A5 below 0 (with A5 above 0, A5 comes out reversed too: -0.82) and the
+    // spindle's tilt (upright, A4 does not move: 0.00).
+    let mirrored = [true, false, false, true, false, true];
+    for j in 0..6 {
+        let agreement = if mirrored[j] { -own[j] } else { own[j] };
+        assert!(agreement > 0.7, "A{}: {:.2}", j + 1, own[j]);
     }
     // The arm's axes are told apart: the tangential A1 does not follow the radial A2's direction (measured
     // 0.05).
@@ -94,10 +103,11 @@ fn on_milling_roll_the_wrist_turns_the_tool_as_the_real_torques_show() {
     let speed: Vec<f64> = rates.iter().map(|r| mean_abs_deg_s(r)).collect();
     let own: Vec<f64> = (0..6).map(|j| pearson(&signs(&rates[j]), &torques[j])).collect();
     eprintln!("milling-roll: mean joint speeds {speed:.2?} deg/s; torque against direction {own:.2?}");
-    // Measured: A4 12.3, A5 2.0, A6 10.5 deg/s; the real tau4 and tau6 against their joints' directions
-    // -0.91 and -0.92, tau5 0.00 (the real tau5 has no modes on milling-roll). Read as a roll about x, the
-    // turn would be A5's (9.8 deg/s, A4 and A6 under 1.4). The bound on A5, a quarter of the slower of A4
-    // and A6 (2.6 deg/s), sits between the two readings.
+    // Measured: A4 18.5, A5 2.4, A6 15.0 deg/s (the spindle upright: 12.3, 2.0, 10.5); the real tau4 and
+    // tau6 against their joints' directions -0.91 and -0.92, tau5 0.00 (the real tau5 has no modes on
+    // milling-roll). Read as a roll about x, the turn would be A5's (9.8 deg/s, A4 and A6 under 1.4 with the
+    // spindle upright). The bound on A5, a quarter of the slower of A4 and A6 (3.8 deg/s), sits between the
+    // two readings.
     assert!(speed[4] < 0.25 * speed[3].min(speed[5]), "{speed:.2?}");
     assert!(own[3].abs() > 0.85 && own[5].abs() > 0.85, "{own:.2?}");
 }

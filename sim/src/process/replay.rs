@@ -16,7 +16,11 @@
 //! 2. **Smoothing.** Positions and orientations (as rotation vectors from the mean orientation) are
 //!    resampled onto the period's grid and smoothed with a Gaussian of [`SMOOTHING_S`] (the tracker's
 //!    +-10 um and the sampler's timing left out of the commanded path; a sharp corner is rounded by about
-//!    a millimetre at the feed rate).
+//!    a millimetre at the feed rate). A path whose smoothed orientation stays within
+//!    [`FIXED_ORIENTATION_DEG`] of its mean is a fixed-orientation process: the robot was told one
+//!    orientation, and what the tracker shows about it is the arm's deflection and the probe's noise, which
+//!    the twin makes itself; its tool is held at the mean orientation. Replayed, those hundredths of a
+//!    degree would turn A4 to and fro about rest, flipping its friction's sign at random.
 //! 3. **Placement** (the fit into the cell). The dataset's FB has y up: the spindle points along -y (the
 //!    layers of milling-1 and the helices of hole-milling descend in y, the retracts climb). The real robot
 //!    reached along its z: each real torque has two modes, one per direction of its joint's motion (the
@@ -62,6 +66,12 @@ pub const STEADY_SHARE: f64 = 0.8;
 pub const JUMP_PERIODS: f64 = 3.0;
 /// Standard deviation of the smoothing, s.
 pub const SMOOTHING_S: f64 = 0.1;
+/// A path whose smoothed orientation stays within this of its mean, degrees, is a fixed-orientation
+/// process: the tool is held at the mean orientation (step 2). The real milling-1, milling-2 and
+/// hole-milling turn within 0.26, 0.23 and 0.18 deg of their mean after the smoothing (0.01-0.03 deg
+/// standard deviation about each axis: what the arm's deflection and the probe show), milling-roll up to
+/// 6.7 deg.
+pub const FIXED_ORIENTATION_DEG: f64 = 1.0;
 /// How much longer than a replayed path a run may be, s (one period: the path holds its last pose).
 pub const END_TOLERANCE_S: f64 = PERIOD_S;
 /// Where the dataset's FB origin lies on the workpiece's top face, workpiece frame, m: milling-1's box
@@ -96,6 +106,10 @@ pub struct ReplayedPath {
     pub gaps: usize,
     /// The shift of the placement (step 3), workpiece frame, m.
     pub shift_m: Vector3<f64>,
+    /// The smoothed orientation's largest turn from its mean, rad (step 2).
+    pub widest_turn_rad: f64,
+    /// Whether the orientation is held at its mean (a fixed-orientation process, step 2).
+    pub fixed_orientation: bool,
     /// The time given to each row (step 1), s.
     row_times: Vec<f64>,
     positions: Vec<Vector3<f64>>,
@@ -149,7 +163,13 @@ impl ReplayedPath {
         let sigma = SMOOTHING_S / PERIOD_S;
         let axes = workpiece_from_dataset();
         let placed: Vec<Vector3<f64>> = smooth(&grid, sigma).iter().map(|p| axes * p).collect();
-        let turned: Vec<UnitQuaternion<f64>> = smooth(&turn_grid, sigma)
+        let mut turn_grid = smooth(&turn_grid, sigma);
+        let widest = turn_grid.iter().map(|w| w.norm()).fold(0.0, f64::max);
+        let fixed_orientation = widest <= FIXED_ORIENTATION_DEG.to_radians();
+        if fixed_orientation {
+            turn_grid.iter_mut().for_each(|w| *w = Vector3::zeros());
+        }
+        let turned: Vec<UnitQuaternion<f64>> = turn_grid
             .iter()
             .map(|w| UnitQuaternion::from_scaled_axis(axes * w) * vertical_tool(0.0))
             .collect();
@@ -179,6 +199,8 @@ impl ReplayedPath {
             held_rows,
             gaps,
             shift_m,
+            widest_turn_rad: widest,
+            fixed_orientation,
             row_times: times,
             positions,
             rotations: turned,
@@ -356,6 +378,39 @@ mod tests {
             rows.push([-50.0, -115.0 + 7.0 * f64::from(k), -50.0, 0.1, -0.05, 0.2]);
         }
         rows
+    }
+
+    /// A tool that turns by hundredths of a degree (the arm's deflection, the probe's noise) is held at its
+    /// mean orientation; one that rolls by degrees is followed.
+    #[test]
+    fn a_fixed_orientation_is_held_and_a_roll_followed() {
+        let mut wobbly = square_rows();
+        for (k, row) in wobbly.iter_mut().enumerate() {
+            row[3] += 0.03 * (k as f64 * 0.7).sin();
+            row[5] -= 0.02 * (k as f64 * 1.3).cos();
+        }
+        let held = ReplayedPath::from_rows(&wobbly, &CUT, Path::new("wobbly")).unwrap();
+        assert!(
+            held.fixed_orientation && held.widest_turn_rad > 0.0,
+            "{}",
+            held.widest_turn_rad.to_degrees()
+        );
+        let first = held.sample(0.0).workpiece_from_tool.rotation;
+        for t in [3.3, 7.1, 12.8, 20.0] {
+            assert!(held.sample(t).workpiece_from_tool.rotation.angle_to(&first) < 1e-12, "at {t} s");
+        }
+        let mut rolling = square_rows();
+        for (k, row) in rolling.iter_mut().enumerate() {
+            row[5] += 5.0 * (k as f64 * 0.05).sin();
+        }
+        let followed = ReplayedPath::from_rows(&rolling, &CUT, Path::new("rolling")).unwrap();
+        assert!(!followed.fixed_orientation, "{}", followed.widest_turn_rad.to_degrees());
+        let turned = followed
+            .sample(3.0)
+            .workpiece_from_tool
+            .rotation
+            .angle_to(&followed.sample(0.0).workpiece_from_tool.rotation);
+        assert!(turned.to_degrees() > 2.0, "{} deg", turned.to_degrees());
     }
 
     #[test]

@@ -14,7 +14,7 @@ use millpose_core::target::Target;
 use super::geometry::{Background, BodyConfig, Cylinder, SceneGeometry};
 use super::gpu::{FrameScene, RenderSettings, Renderer};
 use super::sensor::{Sensor, SensorConfig, SensorImage};
-use crate::cell::Cell;
+use crate::cell::{Cell, FlangeCylinder};
 use crate::machining::MachiningSample;
 use crate::{Error, Result};
 
@@ -110,6 +110,20 @@ pub struct RigConfig {
     pub seed: u64,
 }
 
+impl FlangeCylinder {
+    /// The shape as a scene cylinder in the frame that `frame_from_flange` maps the flange's into.
+    pub fn cylinder(&self, frame_from_flange: &Isometry3<f64>) -> Cylinder {
+        let c = Cylinder {
+            base: Point3::from(self.start_m),
+            axis: self.axis,
+            length_m: self.length_m,
+            radius_m: self.radius_m,
+            albedo: self.albedo,
+        };
+        c.transformed(frame_from_flange)
+    }
+}
+
 impl CameraRig {
     /// The rig for `camera` at `fb_from_camera`, seeing `target` with the end effector of `cell`.
     pub fn new(
@@ -135,16 +149,7 @@ impl CameraRig {
         let mut scene = SceneGeometry::from_built(design, target, &config.body)?;
         scene.background = config.background;
         let target_from_flange = cell.flange_from_target.inverse();
-        for shape in &cell.flange_shapes {
-            let c = Cylinder {
-                base: Point3::from(shape.start_m),
-                axis: Vector3::z(),
-                length_m: shape.length_m,
-                radius_m: shape.radius_m,
-                albedo: shape.albedo,
-            };
-            scene.cylinders.push(c.transformed(&target_from_flange));
-        }
+        scene.cylinders.extend(cell.flange_shapes.iter().map(|s| s.cylinder(&target_from_flange)));
         if !(config.face_gain_spread.is_finite() && (0.0..0.5).contains(&config.face_gain_spread)) {
             return Err(Error::config(
                 "render.face_gain_spread",

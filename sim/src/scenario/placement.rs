@@ -8,7 +8,7 @@ use millpose_core::pose::MM_PER_M;
 use super::Scenario;
 use super::sections::default_camera_placement;
 use crate::Result;
-use crate::cell::Cell;
+use crate::cell::{Cell, SPINDLE_TILT_DEG};
 use crate::render::geometry::{Background, BodyConfig};
 use crate::render::gpu::RenderSettings;
 use crate::render::rig::{RigConfig, look_at};
@@ -43,9 +43,10 @@ impl Scenario {
         look_at(&centre, &direction, c.distance_mm.unwrap_or(distance_mm) / MM_PER_M)
     }
 
-    /// The cell with `[cell]`'s changes to the default layout.
+    /// The cell with `[cell]`'s changes to the default layout: the end effector's are made upright and then
+    /// turned by the spindle's tilt.
     pub fn cell(&self) -> Cell {
-        let mut cell = Cell::default();
+        let mut cell = Cell::upright();
         let c = &self.file.cell;
         let mm = |v: [f64; 3]| Vector3::from(v) / MM_PER_M;
         let yaw = |deg: f64| UnitQuaternion::from_axis_angle(&Vector3::z_axis(), deg.to_radians());
@@ -71,7 +72,10 @@ impl Scenario {
         if let Some(l) = c.tool_length_mm {
             cell.flange_from_tool.translation.vector = Vector3::new(0.0, 0.0, l / MM_PER_M);
         }
-        cell
+        if let Some(a5_negative) = c.a5_negative {
+            cell.a5_negative = a5_negative;
+        }
+        cell.with_spindle_tilt(c.spindle_tilt_deg.unwrap_or(SPINDLE_TILT_DEG).to_radians())
     }
 
     /// The centre of the target's markers (target frame).

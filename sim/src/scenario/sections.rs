@@ -55,12 +55,18 @@ pub struct CellSection {
     pub tracker_mm: Option<[f64; 3]>,
     /// The tracker's rotation about FB's z, degrees.
     pub tracker_yaw_deg: Option<f64>,
-    /// The target's origin in the flange frame, mm.
+    /// The target's origin in the flange frame with the spindle upright (before its tilt), mm.
     pub target_on_flange_mm: Option<[f64; 3]>,
-    /// The target's orientation on the flange (roll, pitch, yaw about x, y, z), degrees.
+    /// The target's orientation on the flange with the spindle upright (roll, pitch, yaw about x, y, z),
+    /// degrees.
     pub target_on_flange_rpy_deg: Option<[f64; 3]>,
-    /// The tool tip's distance from the flange along its axis, mm.
+    /// The tool tip's distance from the flange along the spindle's axis, mm.
     pub tool_length_mm: Option<f64>,
+    /// The spindle mount's tilt from A6 about the flange's y axis, degrees in [-90, 90]: it turns the whole
+    /// end effector (tool, probe, target, payload) on the flange.
+    pub spindle_tilt_deg: Option<f64>,
+    /// The robot program's wrist configuration: true puts A5 below 0 (KUKA's Status bit 2).
+    pub a5_negative: Option<bool>,
 }
 
 /// `[evaluation]`: what `millpose run` trains and validates, with `evaluate`'s protocol.
@@ -90,13 +96,16 @@ impl Default for EvaluationSection {
 /// is 0.63-0.85), and half the distance between them (k-means, k = 2) is 290, 680, 328, 132, 202, 78 N m
 /// (milling-2: 281, 665, 312, 131, 209, 74).
 ///
-/// The wrist's drive trains add viscous friction, sized on milling-roll, where the replayed tool turns A4
-/// and A6 at about 12 and 10 deg/s: a least-squares fit of each real torque to a constant, the smooth sign
-/// of the replayed joint's rate and the rate itself gives 231 N m s / rad on A4 and 432 on A6 in size (their
-/// signs come out reversed with the Coulomb terms', as A1's do: see the replay's placement; explaining
-/// 90 % and 95 % of their variance, against 87 % and 85 % with the sign alone). Elsewhere the wrist turns
-/// below 0.5 deg/s, where this adds under 4 N m. The arm's joints show none that agrees between the
-/// recordings.
+/// The wrist's drive trains add viscous friction, sized on milling-roll: a least-squares fit of each real
+/// torque to a constant, the smooth sign of the replayed joint's rate and the rate itself gave 231 N m s /
+/// rad on A4 and 432 on A6 in size while the spindle was upright, where the replayed tool turns A4 and A6
+/// at 12.3 and 10.5 deg/s (their signs come out reversed with the Coulomb terms', as A1's do: see the
+/// replay's placement; explaining 90 % and 95 % of their variance, against 87 % and 85 % with the sign
+/// alone). The spindle's tilt from A6 ([`crate::cell::SPINDLE_TILT_DEG`]) makes the wrist turn them at 18.5
+/// and 15.0 deg/s for the same roll of the tool, so the same torques need 154 and 301 (the coefficients
+/// scaled by the rates). Elsewhere the wrist turns them at under 1 deg/s on average, where this adds under
+/// 5 N m.
+/// The arm's joints show none that agrees between the recordings.
 ///
 /// A2's counterbalance carries most of the arm's weight moment about A2: the real tau2's mean is -98, -109,
 /// -99 and -323 N m on milling-1, milling-2, hole-milling and milling-roll, where the model's gravity torque
@@ -126,7 +135,7 @@ impl Default for DrivesSection {
         let drives = crate::robot::controller::ControllerConfig::default();
         Self {
             coulomb_friction_nm: [290.0, 680.0, 330.0, 130.0, 200.0, 80.0],
-            viscous_friction_nm_s_per_rad: [0.0, 0.0, 0.0, 230.0, 0.0, 430.0],
+            viscous_friction_nm_s_per_rad: [0.0, 0.0, 0.0, 154.0, 0.0, 301.0],
             friction_transition_rad_s: drives.friction_transition_rad_s,
             torque_noise_nm: drives.torque_noise_nm,
             counterbalance_share: 0.95,
@@ -332,6 +341,11 @@ impl CellSection {
             && !(l.is_finite() && (0.0..=2000.0).contains(&l))
         {
             return Err(format!("[cell] tool_length_mm = {l} is not in [0, 2000]"));
+        }
+        if let Some(t) = self.spindle_tilt_deg
+            && !within(t, 90.0)
+        {
+            return Err(format!("[cell] spindle_tilt_deg = {t} is not in [-90, 90]"));
         }
         Ok(())
     }
