@@ -41,7 +41,11 @@ pub struct ErrorsSection {
     /// still applies, unabsorbed: set `intrinsics_calibrated_at_mm = 0` for an exact camera).
     pub hand_eye_registration: bool,
     /// Camera-to-base (hand-eye) calibration, position per axis, mm: the registration's error where the
-    /// target was during it (the centre of the machining path's poses).
+    /// target was during it (the centre of the machining path's poses). The default, 0.2 mm and 0.01 deg,
+    /// is the image noise's share as measured: registered on frames with the sensor's noise instead of
+    /// noise-free ones, the hole-milling replay's camera moved 0.38 mm and 0.0045 deg (seed 1 draws 0.38 mm
+    /// and 0.017 deg from these). The former 1 mm and 0.05 deg drew 1.9 mm, a constant offset that made
+    /// 35 % of hole-milling's mean-square error, where the real recordings' is 0-1 % (`bias_share`).
     pub camera_to_base_mm: f64,
     /// Camera-to-base calibration, rotation per axis about that centre, degrees.
     pub camera_to_base_deg: f64,
@@ -69,8 +73,8 @@ impl Default for ErrorsSection {
             lens_focal_length_mm: 8.5,
             intrinsics_calibrated_at_mm: 300.0,
             hand_eye_registration: true,
-            camera_to_base_mm: 1.0,
-            camera_to_base_deg: 0.05,
+            camera_to_base_mm: 0.2,
+            camera_to_base_deg: 0.01,
             target_to_tool_mm: 0.5,
             target_to_tool_deg: 0.1,
         }
