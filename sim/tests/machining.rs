@@ -99,12 +99,13 @@ fn the_wrist_takes_the_configuration_the_cell_asks_for() {
     let above = run(Process::Milling1, 2.0, |_, cell| cell.a5_negative = false).unwrap();
     assert!(below.samples.iter().all(|s| s.joints_rad[4] < 0.0));
     assert!(above.samples.iter().all(|s| s.joints_rad[4] > 0.0));
+    let mut widest: f64 = 0.0;
     for (b, a) in below.samples.iter().zip(&above.samples) {
-        let apart = (b.fb_from_tool_commanded.translation.vector
-            - a.fb_from_tool_commanded.translation.vector)
-            .norm();
-        assert!(apart < 1e-9, "commanded tools {apart} m apart at t = {}", b.time_secs);
+        widest = widest.max((b.fb_from_tool.translation.vector - a.fb_from_tool.translation.vector).norm());
     }
+    // Measured 0.024 mm: the two wrists deflect differently under the cut (the arm follows the path within
+    // 0.03 mm in air, `follows_the_path_and_deflects_under_the_cutting_forces`).
+    assert!(widest < 0.05e-3, "the tools {:.4} mm apart", widest * 1e3);
 }
 
 #[test]
