@@ -69,9 +69,10 @@ impl Default for Cell {
 
 impl Cell {
     /// The part 1.55 m in front of the robot with its top 0.8 m above the floor, a 35 kg payload (centre of
-    /// mass [`PAYLOAD_COM_M`]) with the spindle along A6 putting the tool tip 320 mm beyond the flange, the probe on the spindle's far side (away from the
-    /// robot) and the target on its left (facing +y of FB while the tool points down, towards the camera's
-    /// side of the cell), the tracker 2.6 m away to the robot's right.
+    /// mass [`PAYLOAD_COM_M`]) with the spindle along A6 putting the tool tip 320 mm beyond the flange, the
+    /// probe on the spindle's far side (away from the robot) and the target on its left (facing +y of FB
+    /// while the tool points down, towards the camera's side of the cell), the tracker 2.6 m away to the
+    /// robot's right.
     pub fn upright() -> Self {
         let z = Vector3::z();
         Self {
