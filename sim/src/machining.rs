@@ -162,7 +162,11 @@ pub fn start_configuration(
         reason: format!(
             "no seed reaches tool position {:?} m in the robot's base frame within the joint limits",
             p.as_slice()
-        ) + if a5_negative { " with A5 below 0" } else { " with A5 at or above 0" },
+        ) + if a5_negative {
+            " with A5 below 0 (the cell's wrist: `[cell] a5_negative = false` asks for the other)"
+        } else {
+            " with A5 at or above 0 (the cell's wrist: `[cell] a5_negative = true` asks for the other)"
+        },
     })
 }
 

@@ -114,7 +114,7 @@ fn bad_configurations_say_where() {
         run(Process::Milling1, 1.0, |_, cell| cell.fb_from_base = Isometry3::translation(-4.5, 0.0, -0.8))
             .unwrap_err();
     assert!(matches!(far, Error::Unreachable { .. }), "{far}");
-    assert!(far.to_string().contains("t = 0.000"), "{far}");
+    assert!(far.to_string().contains("t = 0.000") && far.to_string().contains("a5_negative"), "{far}");
     let limits = run(Process::MillingYaw, 30.0, |config, _| config.process.orientation_amplitude_deg = 400.0)
         .unwrap_err();
     assert!(matches!(limits, Error::JointLimit { joint: 6, .. } | Error::Singular { .. }), "{limits}");
