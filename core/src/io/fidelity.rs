@@ -1,9 +1,9 @@
 //! `millpose fidelity --json`: a recording's fidelity statistics, a reference's, and each figure judged.
 //!
-//! `{"format", "recording": {raw_et, raw_er, ..., tq_std_6, tq_lag1_1..6, rows}, "reference": {..} | null,
-//! "comparison": [{"figure", "value", "reference", "ratio", "band", "inside"}], "inside", "judged",
+//! `{"format", "recording": {raw_et, raw_er, ..., tq_std_6, tq_lag1_1..6, tq_mean_1..6, rows}, "reference":
+//! {..} | null, "comparison": [{"figure", "value", "reference", "ratio", "band", "inside"}], "inside", "judged",
 //! "inputs"}`: `recording` and `reference` have the keys of `../shared/checks/fidelity_stats.py --json`, and
-//! this project's rotation and torque-smoothness figures beside them.
+//! this project's rotation and torque figures (smoothness, means) beside them.
 
 use serde::{Deserialize, Serialize};
 

@@ -410,6 +410,8 @@ mod tests {
             .workpiece_from_tool
             .rotation
             .angle_to(&followed.sample(0.0).workpiece_from_tool.rotation);
+        // The roll's 5 deg sine has turned by 4.85 deg at 3 s (30 rows; the 0.1-s smoothing takes a little);
+        // held, it would be 0.
         assert!(turned.to_degrees() > 2.0, "{} deg", turned.to_degrees());
     }
 

@@ -103,8 +103,8 @@ impl Default for EvaluationSection {
 /// replay's placement; explaining 90 % and 95 % of their variance, against 87 % and 85 % with the sign
 /// alone). The spindle's tilt from A6 ([`crate::cell::SPINDLE_TILT_DEG`]) makes the wrist turn them at 18.5
 /// and 15.0 deg/s for the same roll of the tool, so the same torques need 154 and 301 (the coefficients
-/// scaled by the rates). Elsewhere the wrist turns them at under 1 deg/s on average, where this adds under
-/// 5 N m.
+/// scaled by the rates). Elsewhere the wrist turns them at 0.74 deg/s at most on average (milling-1's A6),
+/// where this adds under 4 N m.
 /// The arm's joints show none that agrees between the recordings.
 ///
 /// A2's counterbalance carries most of the arm's weight moment about A2: the real tau2's mean is -98, -109,

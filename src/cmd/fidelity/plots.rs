@@ -68,12 +68,11 @@ pub fn write_all(dir: &Path, recording: &Recording, reference: Option<&Recording
         .with_context(|| format!("writing {}", path.display()))?;
     written.push(path);
     let path = dir.join("torques.png");
-    histograms(&path, &sets.iter().map(|(n, c, _, r)| (n.clone(), *c, *r)).collect::<Vec<_>>())
-        .with_context(|| format!("writing {}", path.display()))?;
+    let torque_sets: Vec<_> = sets.iter().map(|(n, c, _, r)| (n.clone(), *c, *r)).collect();
+    histograms(&path, &torque_sets).with_context(|| format!("writing {}", path.display()))?;
     written.push(path);
     let path = dir.join("torque_series.png");
-    torque_series(&path, &sets.iter().map(|(n, c, _, r)| (n.clone(), *c, *r)).collect::<Vec<_>>())
-        .with_context(|| format!("writing {}", path.display()))?;
+    torque_series(&path, &torque_sets).with_context(|| format!("writing {}", path.display()))?;
     written.push(path);
     let path = dir.join("rotation_residual.png");
     let lines: Vec<Line> = sets
