@@ -17,11 +17,11 @@ use millpose_core::progress::NoProgress;
 use millpose_core::random::FrameStream;
 use millpose_core::target::five_face::FiveFaceConfig;
 use millpose_sim::cell::Cell;
-use millpose_sim::render::geometry::{BodyConfig, Cylinder, SceneGeometry};
+use millpose_sim::render::geometry::{BodyConfig, SceneGeometry};
 use millpose_sim::render::{FrameScene, RenderSettings, Renderer, Sensor, SensorConfig};
 use millpose_sim::scenario::{Scenario, default_camera};
 use millpose_sim::twin::Twin;
-use nalgebra::{Isometry3, Point3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
 fn scene() -> SceneGeometry {
     let target = FiveFaceConfig::default().build();
