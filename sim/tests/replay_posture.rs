@@ -8,10 +8,10 @@
 use std::path::Path;
 
 use millpose_core::dataset::load_torques;
-use millpose_core::stats::pearson;
+use millpose_core::stats::{median_midpoint, pearson};
 use millpose_sim::machining::start_configuration;
 use millpose_sim::robot::{RobotModel, kr240};
-use millpose_sim::scenario::Scenario;
+use millpose_sim::scenario::{DrivesSection, Scenario};
 use millpose_sim::twin::machining_config;
 
 /// Per joint, one value per real row.
@@ -110,4 +110,58 @@ fn on_milling_roll_the_wrist_turns_the_tool_as_the_real_torques_show() {
     // two readings.
     assert!(speed[4] < 0.25 * speed[3].min(speed[5]), "{speed:.2?}");
     assert!(own[3].abs() > 0.85 && own[5].abs() > 0.85, "{own:.2?}");
+}
+
+/// Each joint's friction as the real torques show it: half the distance between the median torque while
+/// the twin's joint moves one way and while it moves the other (faster than 0.3 deg/s either way; `None`
+/// with fewer than 50 rows in either).
+fn modes(rates: &PerJoint, torques: &PerJoint) -> Vec<Option<f64>> {
+    let moving = 0.3f64.to_radians();
+    (0..6)
+        .map(|j| {
+            let (mut up, mut down) = (Vec::new(), Vec::new());
+            for (r, t) in rates[j].iter().zip(&torques[j]) {
+                if *r > moving {
+                    up.push(*t);
+                } else if *r < -moving {
+                    down.push(*t);
+                }
+            }
+            (up.len() >= 50 && down.len() >= 50)
+                .then(|| (median_midpoint(&mut up) - median_midpoint(&mut down)).abs() / 2.0)
+        })
+        .collect()
+}
+
+#[test]
+fn the_arms_default_friction_is_the_mean_of_the_four_recordings_modes() {
+    let recordings = [
+        ("milling-1", "Torques_Milling_1.mat"),
+        ("milling-2", "Torques_Milling_2.mat"),
+        ("hole-milling", "Torques_Milling_3.mat"),
+        ("milling-roll", "Torques_Milling_Roll.mat"),
+    ];
+    let mut measured = Vec::new();
+    for (process, torques) in recordings {
+        let Some((rates, real)) = replayed(process, torques) else { return };
+        let m = modes(&rates, &real);
+        eprintln!("{process}: each real torque's modes, half apart: {m:.0?} N m");
+        measured.push(m);
+    }
+    // Measured (N m): A2 642, 634, 947, 991 and A3 301, 295, 599, 715 on milling-1, milling-2, hole-milling
+    // and milling-roll. The two recordings that reverse A2 and A3 all the time (the helix, the roll) show
+    // 1.5-2.4 times the contours' friction; hole-milling's A3 falls from 776 to 538 over its 761 s, as a
+    // gearbox warming does, milling-roll's holds about 710 over 4 600 s. One cell cannot give both, so
+    // the default is their mean: 804 and 478.
+    let default = DrivesSection::default().coulomb_friction_nm;
+    for j in [1, 2] {
+        let each: Vec<f64> = measured.iter().map(|m| m[j].unwrap()).collect();
+        let mean = each.iter().sum::<f64>() / each.len() as f64;
+        eprintln!("A{}: mean {mean:.0}, default {}", j + 1, default[j]);
+        assert!((default[j] - mean).abs() < 0.05 * mean, "A{}: {each:.0?} against {}", j + 1, default[j]);
+        // The contours' and the reversing processes' differ by far more than the 5 % above (milling-1's
+        // is 0.80 and 0.63 of the mean, milling-roll's 1.23 and 1.50), so the bound tells a default sized
+        // on milling-1 alone (680 and 330 before) from their mean.
+        assert!(each[0] < 0.85 * mean && each[3] > 1.15 * mean, "A{}: {each:.0?}", j + 1);
+    }
 }

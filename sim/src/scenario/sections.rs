@@ -91,10 +91,15 @@ impl Default for EvaluationSection {
 /// motion (`tanh(qd / friction_transition_rad_s)`, a smooth sign), and viscous friction. It changes what
 /// the drives report, not how the arm moves (the servo holds the motor where the controller puts it).
 ///
-/// The default Coulomb friction is sized from the public dataset: each real torque on milling-1 has two
-/// modes, one per direction of motion (each torque's correlation with the sign of a tool velocity component
-/// is 0.63-0.85), and half the distance between them (k-means, k = 2) is 290, 680, 328, 132, 202, 78 N m
-/// (milling-2: 281, 665, 312, 131, 209, 74).
+/// The default Coulomb friction is sized from the public dataset: each real torque has two modes, one per
+/// direction of its joint's motion along the replayed path, and half the distance between their medians
+/// (`sim/tests/replay_posture.rs`) is 306, 642, 301, 137, 203, 77 N m on milling-1 (milling-2: 324, 634,
+/// 295, 137, 206, 75). A2's and A3's are larger where the path reverses them all the time: 947 and 599 on
+/// hole-milling's helices, 991 and 715 on milling-roll's roll (hole-milling's A3 falls from about 780 to
+/// 540 over its 761 s, as a gearbox warming does; milling-roll's holds about 710 over 4 600 s). One cell
+/// cannot give both, so A2 and A3 take the four recordings' mean, 800 and 480, which puts each recording's
+/// torque spread in its band (milling-roll's tau3 was out at 330: 325 N m against 740); the other joints
+/// agree between the recordings and keep milling-1's.
 ///
 /// The wrist's drive trains add viscous friction, sized on milling-roll: a least-squares fit of each real
 /// torque to a constant, the smooth sign of the replayed joint's rate and the rate itself gave 231 N m s /
@@ -134,7 +139,7 @@ impl Default for DrivesSection {
         // The controller's own defaults, but for the friction and the counterbalance sized from the dataset.
         let drives = crate::robot::controller::ControllerConfig::default();
         Self {
-            coulomb_friction_nm: [290.0, 680.0, 330.0, 130.0, 200.0, 80.0],
+            coulomb_friction_nm: [290.0, 800.0, 480.0, 130.0, 200.0, 80.0],
             viscous_friction_nm_s_per_rad: [0.0, 0.0, 0.0, 154.0, 0.0, 301.0],
             friction_transition_rad_s: drives.friction_transition_rad_s,
             torque_noise_nm: drives.torque_noise_nm,
