@@ -151,8 +151,9 @@ fn the_arms_default_friction_is_the_mean_of_the_four_recordings_modes() {
     // Measured (N m): A2 642, 634, 947, 991 and A3 301, 295, 599, 715 on milling-1, milling-2, hole-milling
     // and milling-roll. The two recordings that reverse A2 and A3 all the time (the helix, the roll) show
     // 1.5-2.4 times the contours' friction; hole-milling's A3 falls from 776 to 538 over its 761 s, as a
-    // gearbox warming does, milling-roll's holds about 710 over 4 600 s. One cell cannot give both, so
-    // the default is their mean: 804 and 478.
+    // gearbox warming does (in eighths of it), milling-roll's holds about 710 over 4 600 s. One cell cannot
+    // give both, so the default is their mean, 804 and 478, rounded to 800 and 480; the 5 % bound leaves
+    // room for the rounding and for paths replayed a little differently, not for another sizing.
     let default = DrivesSection::default().coulomb_friction_nm;
     for j in [1, 2] {
         let each: Vec<f64> = measured.iter().map(|m| m[j].unwrap()).collect();
