@@ -92,14 +92,18 @@ fn replay_scenarios_share_one_cell_and_state_only_their_path_and_sync_offset() {
         assert!(allowed.contains(&keys), "{}: {keys:?}", path.display());
         assert!(text.contains("[errors]\nseed = 1\n"), "{}: not the shared cell", path.display());
         // A stated latency is the recording's sync offset in the twin's seconds: `offset_s` counts the
-        // dataset's rows as 0.1 s (milling-1 -0.090, `tests/fidelity.rs`; milling-2 too), and the logger's
-        // rows were 1/rate_hz s apart, so latency x rate_hz is about 0.9 of a row (0.92 and 0.94 stated; the
-        // nominal 0.09 s would be 0.64 and 0.71).
-        if keys.contains(&"pipeline_latency_s") {
-            let file: millpose_sim::scenario::ScenarioFile = toml::from_str(&text).unwrap();
-            let rows = file.sensor.pipeline_latency_s * file.logger.rate_hz.unwrap();
-            assert!((rows / 0.9 - 1.0).abs() < 0.06, "{}: {rows:.3} rows of latency", path.display());
-        }
+        // dataset's rows as 0.1 s (milling-1 -0.090, `tests/fidelity.rs`; milling-2 -0.090, hole-milling
+        // -0.015), and the logger's rows were 1/rate_hz s apart, so latency x rate_hz is that many tenths of
+        // a row: 0.92, 0.94 and 0.14 stated, within half a step of the offset's 5-ms grid (the nominal 0.09 s
+        // would be 0.64 and 0.71 on milling-1 and milling-2).
+        let file: millpose_sim::scenario::ScenarioFile = toml::from_str(&text).unwrap();
+        let offset_rows = match file.process.name() {
+            "milling-1" | "milling-2" => 0.9,
+            "hole-milling" => 0.15,
+            _ => 0.0, // milling-roll's offset is +0.005: its pose is not late
+        };
+        let rows = file.sensor.pipeline_latency_s * file.logger.rate_hz.unwrap_or(10.0);
+        assert!((rows - offset_rows).abs() < 0.05, "{}: {rows:.3} rows of latency", path.display());
         if !dataset.join("Ground_Truth_Milling_1.mat").is_file() {
             eprintln!(
                 "skipped loading {}: the public dataset is not at {}",
