@@ -93,9 +93,10 @@ fn replay_scenarios_share_one_cell_and_state_only_their_path_and_sync_offset() {
         assert!(text.contains("[errors]\nseed = 1\n"), "{}: not the shared cell", path.display());
         // A stated latency is the recording's sync offset in the twin's seconds: `offset_s` counts the
         // dataset's rows as 0.1 s (milling-1 -0.090, `tests/fidelity.rs`; milling-2 -0.090, hole-milling
-        // -0.015), and the logger's rows were 1/rate_hz s apart, so latency x rate_hz is that many tenths of
-        // a row: 0.92, 0.94 and 0.14 stated, each within one step of the offset's 5-ms grid, 0.05 of a row
-        // (the nominal 0.09 s would be 0.64 and 0.71 on milling-1 and milling-2).
+        // -0.015), and the logger's rows were 1/rate_hz s apart, so latency x rate_hz, the latency in rows, is
+        // ten times the offset: 0.92, 0.94 and 0.14 stated against 0.9, 0.9 and 0.15, each within one step of
+        // the offset's 5-ms grid, 0.05 of a row (the nominal 0.09 s would be 0.64 and 0.71 on milling-1 and
+        // milling-2).
         let file: millpose_sim::scenario::ScenarioFile = toml::from_str(&text).unwrap();
         let offset_rows = match file.process.name() {
             "milling-1" | "milling-2" => 0.9,
