@@ -1,7 +1,8 @@
 //! The replayed path's placement in the cell (`sim::process::replay`, step 3) puts the robot where the real
 //! one stood and turns the tool as it did, and the cell's wrist (A5 below 0, the spindle tilted from A6)
 //! moves as the real one: each real joint torque's two modes (the drive train's friction, one per direction
-//! of motion) follow the sign of the twin's rate of the same joint along the replayed path.
+//! of motion) follow the sign of the twin's rate of the same joint along the replayed path. How far apart
+//! those modes lie, split so, sizes the drives' default Coulomb friction (`DrivesSection::default`).
 
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic, reason = "tests fail loudly")]
 
