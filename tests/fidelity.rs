@@ -126,6 +126,26 @@ fn the_real_rotation_error_holds_plateaus_and_does_not_come_back_with_the_place(
 }
 
 #[test]
+fn the_real_rows_timing_jitter_is_numpys() {
+    let Some(dataset) = common::dataset_dir() else { return };
+    let dir = dataset.display().to_string();
+    // An independent numpy computation (the residual after pose + torques, its along-track part, the
+    // variance per 10 mm/s bin of the speed with 200 rows or more, and numpy's polyfit of those on the
+    // bins' mean speed squared) gives these to the digits given, and the bins exactly. hole-milling's
+    // helices run under 20 mm/s: one bin, no fit.
+    for (process, sd, floor, bins) in [
+        ("milling-1", 0.030909, 5.5645, 5),
+        ("milling-2", 0.031913, 8.1720, 8),
+        ("hole-milling", 0.0, 0.0, 1),
+        ("milling-roll", 0.008556, 0.5321, 11),
+    ] {
+        let r = fidelity(&dir, process, &[]).recording;
+        assert!((r.timing_sd_s - sd).abs() <= 5e-7, "{process}: {r:?}");
+        assert!((r.timing_floor_mm2 - floor).abs() <= 5e-5 && r.timing_bins == bins, "{process}: {r:?}");
+    }
+}
+
+#[test]
 fn the_real_torques_smoothness_and_means_are_numpys() {
     let Some(dataset) = common::dataset_dir() else { return };
     let dir = dataset.display().to_string();

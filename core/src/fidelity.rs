@@ -237,6 +237,7 @@ pub fn stats(recording: &Recording) -> Result<FidelityStats> {
     let tq_lag1: Vec<f64> = (0..6).map(|j| lag1_acf(&axis(&rows.torques, j))).collect();
     let tq_mean: Vec<f64> = (0..6).map(|j| mean(&axis(&rows.torques, j))).collect();
     let rotation = rotation::figures(&rows, period)?;
+    let timing = timing::timing_jitter(&residual, &velocity);
     Ok(FidelityStats {
         raw_et: avg(&raw, false),
         raw_er: avg(&raw, true),
@@ -257,6 +258,9 @@ pub fn stats(recording: &Recording) -> Result<FidelityStats> {
         rot_jump_rate: rotation.jump_rate_hz,
         rot_revisit_sd: rotation.revisit_sd,
         rot_revisits: rotation.revisits,
+        timing_sd_s: timing.sd_s,
+        timing_floor_mm2: timing.floor_mm2,
+        timing_bins: timing.bins,
         tq_std_1: tq[0],
         tq_std_2: tq[1],
         tq_std_3: tq[2],

@@ -63,6 +63,20 @@ pub struct FidelityStats {
     /// Rows with a revisit (`rot_revisit_sd` is 0 when none has).
     #[serde(default)]
     pub rot_revisits: usize,
+    /// How far the truth's and the pose's times jitter against each other, RMS, s: the slope of the
+    /// along-track position residual's variance (after pose + torques) on the speed squared, over 10 mm/s
+    /// bins of the speed from 10 to 130 mm/s (`fidelity::timing`). A white jitter of the truth's time, or
+    /// the staleness of a device held between slower updates, shows here; a delay that does not vary does
+    /// not (`offset_s`). 0 where the variance does not grow with the speed or fewer than two bins have rows.
+    #[serde(default)]
+    pub timing_sd_s: f64,
+    /// The same line's value at no speed: the along-track residual's variance that does not come with the
+    /// motion, mm^2 (the pose's own noise and marker-set steps).
+    #[serde(default)]
+    pub timing_floor_mm2: f64,
+    /// Speed bins with at least 200 rows, which the timing fit used.
+    #[serde(default)]
+    pub timing_bins: usize,
     /// Standard deviation of joint torque 1, N m.
     pub tq_std_1: f64,
     /// The same, joint 2.
@@ -121,7 +135,7 @@ pub struct FidelityStats {
 }
 
 impl FidelityStats {
-    /// The figures by name, in the reference script's order, the rotation figures (which it lacks) after
+    /// The figures by name, in the reference script's order, the rotation and timing figures (which it lacks) after
     /// `jump_share`, and the torques' lag-1 autocorrelations and means (which it lacks too) after their
     /// spreads.
     pub fn figures(&self) -> Vec<(&'static str, f64)> {
@@ -145,6 +159,9 @@ impl FidelityStats {
             ("rot_jump_rate", self.rot_jump_rate),
             ("rot_revisit_sd", self.rot_revisit_sd),
             ("rot_revisits", self.rot_revisits as f64),
+            ("timing_sd_s", self.timing_sd_s),
+            ("timing_floor_mm2", self.timing_floor_mm2),
+            ("timing_bins", self.timing_bins as f64),
             ("tq_std_1", self.tq_std_1),
             ("tq_std_2", self.tq_std_2),
             ("tq_std_3", self.tq_std_3),
