@@ -87,8 +87,13 @@ fn replay_scenarios_share_one_cell_and_state_only_their_path_and_sync_offset() {
         ];
         let offset = ["[sensor]", "pipeline_latency_s"];
         let logger = ["[logger]", "rate_hz", "held_rate_hz"];
-        let allowed =
-            [common.to_vec(), [&common[..], &logger].concat(), [&common[..], &offset, &logger].concat()];
+        let held = ["[logger]", "held_rate_hz"];
+        let allowed = [
+            common.to_vec(),
+            [&common[..], &logger].concat(),
+            [&common[..], &held].concat(),
+            [&common[..], &offset, &logger].concat(),
+        ];
         assert!(allowed.contains(&keys), "{}: {keys:?}", path.display());
         assert!(text.contains("[errors]\nseed = 1\n"), "{}: not the shared cell", path.display());
         // A stated latency is the recording's sync offset in the twin's seconds: `offset_s` counts the
@@ -150,4 +155,39 @@ fn shipped_sweeps_plan_jobs_that_load() {
         count += 1;
     }
     assert!(count >= 2, "{count} sweep files in {}", dir.display());
+}
+
+/// milling-roll's truth and pose jitter against each other by its recording's `timing_sd_s`. Its rows are
+/// the nominal 10 Hz and the twin's camera takes its frames with them, so the twin's jitter is the staleness
+/// of the tracker's values: held `held_rate_hz` times a second, each taken at the 100 Hz machining sample
+/// nearest its update (`SampleFeed::held`). That staleness's RMS over the recording's rows is the real
+/// figure: 8.59 ms against 8.56 (33.6 Hz, a period of sqrt(12) x 8.56 ms before the samples' rounding, gives
+/// 9.38, 10 % over; 50 Hz divides the rows evenly and gives none). The 5 % bound is about the fit's own
+/// spread: the twin's replay at 36.9 Hz reads 8.48 ms.
+#[test]
+fn milling_roll_holds_the_tracker_as_long_as_its_rows_jitter() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let dataset = root.join("../../shared/dataset");
+    if !dataset.join("Ground_Truth_Milling_Roll.mat").is_file() {
+        eprintln!("skipped: the public dataset is not at {}", dataset.display());
+        return;
+    }
+    let real = millpose_core::dataset::load_suffix(&dataset, "Roll", "milling-roll").unwrap();
+    let figures = millpose_core::fidelity::stats(&real).unwrap();
+    let text = std::fs::read_to_string(root.join("../scenarios/replay/milling-roll.toml")).unwrap();
+    let file: millpose_sim::scenario::ScenarioFile = toml::from_str(&text).unwrap();
+    assert!(file.logger.rate_hz.is_none(), "milling-roll's rows are the nominal 10 Hz");
+    let period = 1.0 / file.logger.held_rate_hz.unwrap();
+    let staleness: Vec<f64> = (0..real.len())
+        .map(|k| {
+            let t = k as f64 * 0.1;
+            let update = ((t + 1e-9) / period).floor() * period;
+            t - (update / 0.01).round() * 0.01
+        })
+        .collect();
+    let mean = staleness.iter().sum::<f64>() / staleness.len() as f64;
+    let rms = (staleness.iter().map(|s| (s - mean).powi(2)).sum::<f64>() / staleness.len() as f64).sqrt();
+    let want = figures.timing_sd_s;
+    assert!((0.008..0.0095).contains(&want), "the real timing_sd_s moved: {want}");
+    assert!((rms / want - 1.0).abs() < 0.05, "staleness {rms} s RMS against the real {want} s");
 }
