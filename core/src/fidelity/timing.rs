@@ -4,7 +4,8 @@
 use super::{Rows, mean};
 
 /// The timing fit's speed bins, mm/s: `[lo, lo + BIN_MM_S)` for `lo` from `FIRST_BIN_MM_S` below
-/// `LAST_BIN_MM_S`. Below 10 mm/s the along-track direction is the LM's noise more than the motion's.
+/// `LAST_BIN_MM_S`. Below 10 mm/s a jitter of 10 ms moves the truth by under 0.1 mm, lost in the pose's
+/// own noise; above 130 mm/s the recordings have too few rows (their fast moves reach about 200 mm/s).
 const FIRST_BIN_MM_S: f64 = 10.0;
 const BIN_MM_S: f64 = 10.0;
 const LAST_BIN_MM_S: f64 = 130.0;
