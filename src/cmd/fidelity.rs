@@ -28,9 +28,11 @@ use millpose_core::io::fidelity::{FIDELITY_FORMAT, FidelityDocument, FidelityInp
 /// the rotation error itself, the median step between rows (`rot_step_median`, deg), how often it jumps by
 /// more than 0.3 deg (`rot_jump_rate`, per second), and how far apart the errors of two visits to one place
 /// are (`rot_revisit_sd`, deg: within 2 mm, at least 30 s apart, over `rot_revisits` rows), the part no map of
-/// the pose can remove. And how smoothly each torque changes from row to row (`tq_lag1_1..6`, its lag-1
-/// autocorrelation), and what it holds on average (`tq_mean_1..6`, N m: the wrist's tell where the end
-/// effector's weight hangs).
+/// the pose can remove. How far the truth's and the pose's times jitter against each other (`timing_sd_s`,
+/// s RMS: the slope of the along-track residual's variance on the speed squared over 10 mm/s bins, 10 to 130
+/// mm/s, `timing_bins` of them; `timing_floor_mm2`, what does not grow with the speed). And how smoothly each
+/// torque changes from row to row (`tq_lag1_1..6`, its lag-1 autocorrelation), and what it holds on average
+/// (`tq_mean_1..6`, N m: the wrist's tell where the end effector's weight hangs).
 ///
 /// With `--against DATASET`, the same figures of a reference (the real process of the same name, unless
 /// `--against-process` names another) beside them, with the ratio, the band a faithful twin must meet
