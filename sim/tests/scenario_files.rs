@@ -161,9 +161,11 @@ fn shipped_sweeps_plan_jobs_that_load() {
 /// the nominal 10 Hz and the twin's camera takes its frames with them, so the twin's jitter is the staleness
 /// of the tracker's values: held `held_rate_hz` times a second, each taken at the 100 Hz machining sample
 /// nearest its update (`SampleFeed::held`). That staleness's RMS over the recording's rows is the real
-/// figure: 8.59 ms against 8.56 (33.6 Hz, a period of sqrt(12) x 8.56 ms before the samples' rounding, gives
-/// 9.38, 10 % over; 50 Hz divides the rows evenly and gives none). The 5 % bound is about the fit's own
-/// spread: the twin's replay at 36.9 Hz reads 8.48 ms.
+/// figure: 8.59 ms against 8.56. The twin's clocks are exact and its samples 10 ms apart, so the staleness
+/// is a jagged function of the rate: 9.38 ms at 33.6 Hz (a period of sqrt(12) x 8.56 ms before the
+/// samples' rounding), 7.07-7.48 at 34 and 37-39 Hz, 5.0 at 35, none at 40 and 50 (they divide the rows
+/// evenly). Within 33-42 Hz in steps of 0.5 Hz only 36.5 Hz (8.43) passes the 5 % bound too; the twin's
+/// replay at 36.9 Hz reads 8.48 ms.
 #[test]
 fn milling_roll_holds_the_tracker_as_long_as_its_rows_jitter() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
