@@ -29,7 +29,7 @@ use crate::scenario::Scenario;
 
 pub use camera_pool::{FrameTruth, PipelinedCamera};
 pub use drawn_errors::{CellErrors, build_target};
-pub use feed::{FedRobot, FedTorques, FedTracker, FedTrackerStream, SampleFeed, SampleWindow};
+pub use feed::{FedRobot, FedTorques, FedTracker, FedTrackerStream, SampleFeed, SampleWindow, last_update_s};
 
 /// Rate of the kept machining samples at least: the frames' exposures interpolate between them.
 pub const MACHINING_SAMPLE_RATE_HZ: f64 = 100.0;

@@ -6,6 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use millpose_sim::scenario::Scenario;
+use millpose_sim::twin::{MACHINING_SAMPLE_RATE_HZ, last_update_s};
 
 fn shipped() -> Vec<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../scenarios");
@@ -160,7 +161,7 @@ fn shipped_sweeps_plan_jobs_that_load() {
 /// milling-roll's truth and pose jitter against each other by its recording's `timing_sd_s`. Its rows are
 /// the nominal 10 Hz and the twin's camera takes its frames with them, so the twin's jitter is the staleness
 /// of the tracker's values: held `held_rate_hz` times a second, each taken at the 100 Hz machining sample
-/// nearest its update (`SampleFeed::held`). That staleness's RMS over the recording's rows is the real
+/// nearest its update (`SampleFeed::held`: [`last_update_s`], then the nearest sample). That staleness's RMS over the recording's rows is the real
 /// figure: 8.59 ms against 8.56. The twin's clocks are exact and its samples 10 ms apart, so the staleness
 /// is a jagged function of the rate: 9.38 ms at 33.6 Hz (a period of sqrt(12) x 8.56 ms before the
 /// samples' rounding), 7.07-7.48 at 34 and 37-39 Hz, 5.0 at 35, none at 40 and 50 (they divide the rows
@@ -180,11 +181,11 @@ fn milling_roll_holds_the_tracker_as_long_as_its_rows_jitter() {
     let file: millpose_sim::scenario::ScenarioFile = toml::from_str(&text).unwrap();
     assert!(file.logger.rate_hz.is_none(), "milling-roll's rows are the nominal 10 Hz");
     let period = 1.0 / file.logger.held_rate_hz.unwrap();
+    let sample = 1.0 / MACHINING_SAMPLE_RATE_HZ;
     let staleness: Vec<f64> = (0..real.len())
         .map(|k| {
             let t = k as f64 * 0.1;
-            let update = ((t + 1e-9) / period).floor() * period;
-            t - (update / 0.01).round() * 0.01
+            t - (last_update_s(t, period) / sample).round() * sample
         })
         .collect();
     let mean = staleness.iter().sum::<f64>() / staleness.len() as f64;

@@ -135,9 +135,9 @@ pub struct FidelityStats {
 }
 
 impl FidelityStats {
-    /// The figures by name, in the reference script's order, the rotation and timing figures (which it lacks) after
-    /// `jump_share`, and the torques' lag-1 autocorrelations and means (which it lacks too) after their
-    /// spreads.
+    /// The figures by name, in the reference script's order, the rotation and timing figures (which it
+    /// lacks) after `jump_share`, and the torques' lag-1 autocorrelations and means (which it lacks too)
+    /// after their spreads.
     pub fn figures(&self) -> Vec<(&'static str, f64)> {
         vec![
             ("raw_et", self.raw_et),

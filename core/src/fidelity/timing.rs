@@ -1,7 +1,7 @@
 //! The time offset of the LM pose against the truth (`offset_s`), and how much the two rows' times jitter
 //! against each other (`timing_sd_s`).
 
-use super::{Rows, mean};
+use super::{Rows, mean, var};
 
 /// The timing fit's speed bins, mm/s: `[lo, lo + BIN_MM_S)` for `lo` from `FIRST_BIN_MM_S` below
 /// `LAST_BIN_MM_S`. Below 10 mm/s a jitter of 10 ms moves the truth by under 0.1 mm, lost in the pose's
@@ -39,15 +39,13 @@ pub(super) fn timing_jitter(residual: &[[f64; 6]], velocity: &[Vec<f64>]) -> Tim
     let along: Vec<f64> = (0..n)
         .map(|i| (0..3).map(|j| residual[i][j] * velocity[j][i]).sum::<f64>() / speed[i].max(1e-9))
         .collect();
-    let (mut v2, mut var) = (Vec::new(), Vec::new());
+    let (mut v2, mut variances) = (Vec::new(), Vec::new());
     let mut lo = FIRST_BIN_MM_S;
     while lo < LAST_BIN_MM_S {
         let rows: Vec<usize> = (0..n).filter(|&i| speed[i] >= lo && speed[i] < lo + BIN_MM_S).collect();
         if rows.len() >= MIN_BIN_ROWS {
             v2.push(mean(&rows.iter().map(|&i| speed[i] * speed[i]).collect::<Vec<_>>()));
-            let a: Vec<f64> = rows.iter().map(|&i| along[i]).collect();
-            let m = mean(&a);
-            var.push(mean(&a.iter().map(|x| (x - m) * (x - m)).collect::<Vec<_>>()));
+            variances.push(var(&rows.iter().map(|&i| along[i]).collect::<Vec<_>>()));
         }
         lo += BIN_MM_S;
     }
@@ -55,9 +53,9 @@ pub(super) fn timing_jitter(residual: &[[f64; 6]], velocity: &[Vec<f64>]) -> Tim
     if bins < 2 {
         return TimingJitter { sd_s: 0.0, floor_mm2: 0.0, bins };
     }
-    let (mx, my) = (mean(&v2), mean(&var));
+    let (mx, my) = (mean(&v2), mean(&variances));
     let sxx: f64 = v2.iter().map(|x| (x - mx) * (x - mx)).sum();
-    let sxy: f64 = v2.iter().zip(&var).map(|(x, y)| (x - mx) * (y - my)).sum();
+    let sxy: f64 = v2.iter().zip(&variances).map(|(x, y)| (x - mx) * (y - my)).sum();
     let slope = if sxx > 0.0 { sxy / sxx } else { 0.0 };
     TimingJitter { sd_s: slope.max(0.0).sqrt(), floor_mm2: my - slope * mx, bins }
 }

@@ -138,7 +138,7 @@ impl SampleFeed {
     /// `held_period_s` (sample and hold; `None`: the sample nearest `time_s`).
     fn held(&self, time_s: f64, held_period_s: Option<f64>) -> millpose_core::Result<MachiningSample> {
         match held_period_s {
-            Some(p) => self.nearest(((time_s + 1e-9) / p).floor() * p),
+            Some(p) => self.nearest(last_update_s(time_s, p)),
             None => self.nearest(time_s),
         }
     }
@@ -148,6 +148,12 @@ impl SampleFeed {
         self.when_past(time_s, |samples, _| nearest(samples, time_s).copied())
             .map_err(|e| millpose_core::Error::config("machining run", e))?
     }
+}
+
+/// When a device that updates every `period_s` from the run's start last updated, at or before `time_s`
+/// (a time on the update itself counts, to a nanosecond).
+pub fn last_update_s(time_s: f64, period_s: f64) -> f64 {
+    ((time_s + 1e-9) / period_s).floor() * period_s
 }
 
 /// The controller's torque reports from a [`SampleFeed`] (at the machining samples, nearest in time), held
